@@ -1,0 +1,1 @@
+//! Pure motion maths: DH kinematics, damped least-squares IK and the hybrid force/position law.

@@ -1,0 +1,1 @@
+//! Simulated bladder phantoms: TOML format, ground-truth quality q*, B-mode rendering.

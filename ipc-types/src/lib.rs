@@ -1,0 +1,1 @@
+//! Wire messages between the sono processes: repr(C), zero-copy, validated on receipt.

@@ -1,0 +1,1 @@
+//! Thin typed layer over iceoryx2 used by every sono process.

@@ -1,0 +1,1 @@
+//! The typed, validated deployment file and the real-time set-up helpers.
