@@ -4,6 +4,7 @@ use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
 /// Text of at most `N` bytes, stored inline. Truncates on a character boundary when too long.
+/// Use an `N` that is a multiple of 4 so that the type has no padding.
 #[derive(Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
 pub struct FixedStr<const N: usize> {

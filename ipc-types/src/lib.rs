@@ -42,6 +42,34 @@ pub trait Message: ZeroCopySend + core::fmt::Debug + Send + 'static {
     fn header(&self) -> &Header;
 }
 
+/// Marker for messages made only of integers, floats and arrays of them (no `bool`, `enum`,
+/// reference or implicit padding), so that any initialized bytes form a valid value.
+///
+/// # Safety
+/// Implement only for `#[repr(C)]` types whose every field is itself `PlainData`-like (integers,
+/// floats, arrays and structs of them) and that have no padding bytes. Publishers rely on it to
+/// write large messages in place in shared memory that still holds an older sample.
+pub unsafe trait PlainData: Message {}
+
+// SAFETY: each listed type is repr(C), built only of u8/u32/u64/f64, arrays of them, and
+// structs of them (Header, Percentiles, LoopStats, FixedStr, RobotState), with explicit
+// `reserved` fields where alignment would otherwise insert padding (checked by a test).
+unsafe impl PlainData for RobotState {}
+// SAFETY: as above.
+unsafe impl PlainData for ProbeTarget {}
+// SAFETY: as above.
+unsafe impl PlainData for ControlCommand {}
+// SAFETY: as above.
+unsafe impl PlainData for UsFrame {}
+// SAFETY: as above.
+unsafe impl PlainData for QualityScore {}
+// SAFETY: as above.
+unsafe impl PlainData for ScanCommand {}
+// SAFETY: as above.
+unsafe impl PlainData for ScanStatus {}
+// SAFETY: as above.
+unsafe impl PlainData for CanWireFrame {}
+
 /// A `u32` code on the wire that maps to a Rust enum; decoding an unknown code is an error, never UB.
 pub trait WireEnum: Sized + Copy {
     /// Decodes a wire code.

@@ -128,6 +128,8 @@ pub struct ScanStatus {
     pub current_target: [f64; 3],
     /// Why the scan ended or what it is waiting for; empty when nothing to say.
     pub reason: FixedStr<128>,
+    /// Reserved, zero (keeps the size a multiple of 8 without implicit padding).
+    pub reserved: u32,
 }
 
 impl Message for ScanStatus {

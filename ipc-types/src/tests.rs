@@ -282,6 +282,7 @@ fn validates_scan_commands_and_status() {
         best_pose: [0.05, 0.06, 15.0],
         current_target: [0.07, 0.08, 14.0],
         reason: FixedStr::new("settling"),
+        reserved: 0,
     };
     assert_eq!(status.validate(), Ok(ScanState::Running));
     assert!(
@@ -344,4 +345,39 @@ fn wire_enums_round_trip_and_reject_unknown_codes() {
     }
     assert_eq!(ControlMode::from_code(1000), None);
     assert_eq!(RejectReason::ALL.len(), REJECT_REASONS);
+}
+
+#[test]
+fn plain_data_messages_have_no_padding() {
+    use core::mem::size_of;
+    // Sum of field sizes == struct size means no implicit padding anywhere.
+    assert_eq!(size_of::<Header>(), 4 + 4 + 8 + 8);
+    assert_eq!(size_of::<LoopStats>(), 6 * 8 + 2 * 24);
+    assert_eq!(
+        size_of::<RobotState>(),
+        24 + 6 * 4
+            + (3 + 4 + 3 + 3 + 3 + 1) * 8
+            + 8
+            + 3 * 8
+            + 2 * 8 * MAX_JOINTS
+            + 4 * REJECT_REASONS
+            + size_of::<LoopStats>()
+    );
+    assert_eq!(size_of::<ProbeTarget>(), 24 + 4 * 8 + 4 * 8 + 8);
+    assert_eq!(size_of::<ControlCommand>(), 24 + 8 + 4 * 8);
+    assert_eq!(
+        size_of::<UsFrame>(),
+        24 + 16 + 3 * 8 + size_of::<RobotState>() + FRAME_PIXEL_CAPACITY
+    );
+    assert_eq!(
+        size_of::<QualityScore>(),
+        24 + 8 + 8 + 8 + 5 * 8 + 8 + 8 + 4 + 4 + 3 * 8 + 8
+    );
+    assert_eq!(size_of::<FixedStr<128>>(), 4 + 128);
+    assert_eq!(size_of::<ScanCommand>(), 24 + 16 + 8 + (4 + 256) + (4 + 32));
+    assert_eq!(
+        size_of::<ScanStatus>(),
+        24 + 8 + 16 + 8 + 48 + (4 + 128) + 4
+    );
+    assert_eq!(size_of::<CanWireFrame>(), 24 + 8 + 4 + 1 + 3 + 8);
 }

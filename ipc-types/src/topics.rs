@@ -99,6 +99,10 @@ pub struct Topic<T> {
     pub name: &'static str,
     /// QoS every process opens it with.
     pub qos: Qos,
+    /// Whether publishers wake blocked subscribers through the topic's event service. Off for
+    /// the 1 kHz streams, whose consumers poll: a notification per tick would cost a system call
+    /// on the real-time path.
+    pub wakeup: bool,
     message: PhantomData<fn() -> T>,
 }
 
@@ -110,11 +114,22 @@ impl<T> Clone for Topic<T> {
 impl<T> Copy for Topic<T> {}
 
 impl<T> Topic<T> {
-    /// Declares a topic.
+    /// Declares a topic whose subscribers can block until new data arrives.
     pub const fn new(name: &'static str, qos: Qos) -> Self {
         Self {
             name,
             qos,
+            wakeup: true,
+            message: PhantomData,
+        }
+    }
+
+    /// Declares a topic whose subscribers poll (no event service).
+    pub const fn polled(name: &'static str, qos: Qos) -> Self {
+        Self {
+            name,
+            qos,
+            wakeup: false,
             message: PhantomData,
         }
     }
@@ -131,7 +146,7 @@ const SMALL: Qos = Qos {
 
 /// `state`: the controller's [`RobotState`], every tick. History 1 so a new client sees the
 /// latest state at once.
-pub const STATE: Topic<RobotState> = Topic::new(
+pub const STATE: Topic<RobotState> = Topic::polled(
     "state",
     Qos {
         max_publishers: 1,
@@ -178,9 +193,9 @@ pub const SCAN_STATUS: Topic<ScanStatus> = Topic::new(
 );
 /// `scan/command`: [`ScanCommand`]s for the planner.
 pub const SCAN_COMMAND: Topic<ScanCommand> = Topic::new("scan/command", SMALL);
-/// `can`: the shared-memory CAN bus; every endpoint publishes and subscribes. Buffers sized for
+/// `can`: the shared-memory CAN bus; every endpoint publishes and subscribes, polling. Buffers sized for
 /// several milliseconds of a 1 kHz bus with 6 drives and a sensor.
-pub const CAN_BUS: Topic<CanWireFrame> = Topic::new(
+pub const CAN_BUS: Topic<CanWireFrame> = Topic::polled(
     "can",
     Qos {
         max_publishers: 8,

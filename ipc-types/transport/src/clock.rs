@@ -1,0 +1,14 @@
+//! The one clock of the wire format.
+
+/// `CLOCK_MONOTONIC` now, in nanoseconds: the time base of every `stamp_ns` on the wire.
+///
+/// RT-safe (vDSO call, no allocation).
+pub fn now_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}

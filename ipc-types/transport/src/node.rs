@@ -1,0 +1,190 @@
+//! One process's iceoryx2 node in one namespace, and the services it opens.
+
+use core::time::Duration;
+
+use iceoryx2::config::Config;
+use iceoryx2::prelude::*;
+use sono_ipc_types::{Message, Namespace, Topic};
+use thiserror::Error;
+
+use crate::port::{Publisher, Subscriber};
+
+/// Where a process's services live.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct IpcSettings {
+    /// The deployment's namespace.
+    pub namespace: Namespace,
+    /// Directory for iceoryx2's non-shared-memory files (default `/tmp/iceoryx2/`); tests use a
+    /// private temporary directory.
+    pub root_dir: Option<String>,
+}
+
+impl IpcSettings {
+    /// Settings for a namespace with iceoryx2's default root directory.
+    pub fn new(namespace: Namespace) -> Self {
+        Self {
+            namespace,
+            root_dir: None,
+        }
+    }
+}
+
+/// A failure to set up IPC; carries the service or node it concerns.
+#[derive(Debug, Error)]
+pub enum IpcError {
+    /// A node or configuration could not be created.
+    #[error("cannot create iceoryx2 node {node:?}: {reason}")]
+    Node {
+        /// Node name.
+        node: String,
+        /// What iceoryx2 reported.
+        reason: String,
+    },
+    /// A service could not be opened or created (often: another process opened it with other
+    /// QoS or another message type, i.e. another build of the product).
+    #[error("cannot open service {service:?}: {reason}")]
+    Service {
+        /// Service name.
+        service: String,
+        /// What iceoryx2 reported.
+        reason: String,
+    },
+    /// A publisher, subscriber, notifier or listener could not be created.
+    #[error("cannot create a {port} on {service:?}: {reason}")]
+    Port {
+        /// Which port.
+        port: &'static str,
+        /// Service name.
+        service: String,
+        /// What iceoryx2 reported.
+        reason: String,
+    },
+}
+
+/// What start-up cleanup found.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct CleanupReport {
+    /// Dead nodes whose resources were removed.
+    pub removed: usize,
+    /// Dead nodes that could not be cleaned (e.g. owned by another user).
+    pub failed: usize,
+}
+
+/// One process's node in one namespace.
+pub struct Ipc {
+    node: Node<ipc::Service>,
+    namespace: Namespace,
+    node_name: String,
+    cleanup: CleanupReport,
+}
+
+impl core::fmt::Debug for Ipc {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Ipc")
+            .field("namespace", &self.namespace)
+            .field("node", &self.node_name)
+            .finish()
+    }
+}
+
+fn node_error(node: &str, reason: impl core::fmt::Debug) -> IpcError {
+    IpcError::Node {
+        node: node.to_owned(),
+        reason: format!("{reason:?}"),
+    }
+}
+
+impl Ipc {
+    /// Opens this process's node `node_name` in the settings' namespace, after removing the
+    /// stale resources of dead nodes in that namespace.
+    pub fn open(settings: &IpcSettings, node_name: &str) -> Result<Self, IpcError> {
+        let config = Self::config(settings).map_err(|reason| node_error(node_name, reason))?;
+        let cleanup = Self::cleanup_dead_nodes(&config);
+        let name = NodeName::new(node_name).map_err(|e| node_error(node_name, e))?;
+        let node = NodeBuilder::new()
+            .name(&name)
+            .config(&config)
+            .create::<ipc::Service>()
+            .map_err(|e| node_error(node_name, e))?;
+        Ok(Self {
+            node,
+            namespace: settings.namespace.clone(),
+            node_name: node_name.to_owned(),
+            cleanup,
+        })
+    }
+
+    fn config(settings: &IpcSettings) -> Result<Config, String> {
+        let mut config = Config::default();
+        let prefix = settings.namespace.file_prefix();
+        config.global.prefix =
+            FileName::new(prefix.as_bytes()).map_err(|e| format!("prefix {prefix:?}: {e:?}"))?;
+        if let Some(root) = &settings.root_dir {
+            let mut root = root.clone();
+            if !root.ends_with('/') {
+                root.push('/');
+            }
+            let path =
+                Path::new(root.as_bytes()).map_err(|e| format!("root_dir {root:?}: {e:?}"))?;
+            config.global.set_root_path(&path);
+        }
+        Ok(config)
+    }
+
+    fn cleanup_dead_nodes(config: &Config) -> CleanupReport {
+        let mut report = CleanupReport::default();
+        let _ = Node::<ipc::Service>::list(config, |state| {
+            if let NodeState::Dead(view) = state {
+                match view.try_remove_stale_resources() {
+                    Ok(()) => report.removed += 1,
+                    Err(_) => report.failed += 1,
+                }
+            }
+            CallbackProgression::Continue
+        });
+        report
+    }
+
+    /// What the start-up cleanup of dead nodes did.
+    pub fn cleanup_report(&self) -> CleanupReport {
+        self.cleanup
+    }
+
+    /// The namespace this node lives in.
+    pub fn namespace(&self) -> &Namespace {
+        &self.namespace
+    }
+
+    /// Creates a publisher on `topic`.
+    pub fn publisher<T: Message>(&self, topic: Topic<T>) -> Result<Publisher<T>, IpcError> {
+        Publisher::create(self, topic)
+    }
+
+    /// Creates a subscriber on `topic`.
+    pub fn subscriber<T: Message>(&self, topic: Topic<T>) -> Result<Subscriber<T>, IpcError> {
+        Subscriber::create(self, topic)
+    }
+
+    /// True once SIGINT or SIGTERM was received. Call it in every loop: iceoryx2 installs its
+    /// signal handling on the first call, and without it SIGTERM kills the process like SIGKILL
+    /// and leaves stale files behind.
+    pub fn shutdown_requested(&self) -> bool {
+        self.node.wait(Duration::ZERO).is_err()
+    }
+
+    /// Sleeps up to `timeout`, returning `false` early when SIGINT or SIGTERM arrives.
+    pub fn sleep(&self, timeout: Duration) -> bool {
+        self.node.wait(timeout).is_ok()
+    }
+
+    pub(crate) fn node(&self) -> &Node<ipc::Service> {
+        &self.node
+    }
+
+    pub(crate) fn service_name(&self, name: &str) -> Result<ServiceName, IpcError> {
+        ServiceName::new(name).map_err(|e| IpcError::Service {
+            service: name.to_owned(),
+            reason: format!("{e:?}"),
+        })
+    }
+}
