@@ -1,0 +1,716 @@
+//! The hybrid force/position control law: x, y under rate-limited position control, the probe
+//! axis under PI admittance force control, orientation fixed normal to the (flat) phantom.
+//!
+//! This module owns the law's phases (Idle, Approach, ForceRamp, Hold, Retract), its set-point
+//! generation and the `settled` flag. It is a pure function of its state, its input and the time
+//! step passed in: no clock, no I/O, no allocation. Safety shaping (limits, trips, staleness) is
+//! not here but in [`crate::safety`], which the loop applies to every output of this law.
+//!
+//! Frame: the region frame (x, y on the phantom surface, z up, surface at z = 0). The tool z axis
+//! points down into the tissue, so pressing harder means moving towards negative region z.
+
+use nalgebra::{UnitQuaternion, Vector2, Vector3};
+
+/// Limits of the x, y set-point motion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct XyMotion {
+    /// Highest x, y set-point speed (norm of the planar velocity), m/s.
+    pub max_speed_m_s: f64,
+    /// Highest x, y set-point acceleration (norm), m/s^2; also the braking deceleration.
+    pub max_accel_m_s2: f64,
+}
+
+impl XyMotion {
+    /// Limits from their values, m/s and m/s^2.
+    pub const fn new(max_speed_m_s: f64, max_accel_m_s2: f64) -> Self {
+        Self {
+            max_speed_m_s,
+            max_accel_m_s2,
+        }
+    }
+}
+
+/// Gains and limits of the admittance PI along the probe axis. The output is a velocity along
+/// tool z (positive = into the tissue) computed from the force error (set-point minus measured).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ForcePi {
+    /// Proportional gain, (m/s) per N of force error.
+    pub kp_m_s_per_n: f64,
+    /// Integral gain, (m/s) per N*s of integrated force error.
+    pub ki_m_s_per_n_s: f64,
+    /// Clamp of the integrated force error, N*s (symmetric).
+    pub integral_limit_n_s: f64,
+    /// Highest probe-axis speed while in contact, m/s; out of contact the approach speed caps it.
+    pub max_speed_m_s: f64,
+}
+
+impl ForcePi {
+    /// Gains and limits from their values (see the field docs for units).
+    pub const fn new(
+        kp_m_s_per_n: f64,
+        ki_m_s_per_n_s: f64,
+        integral_limit_n_s: f64,
+        max_speed_m_s: f64,
+    ) -> Self {
+        Self {
+            kp_m_s_per_n,
+            ki_m_s_per_n_s,
+            integral_limit_n_s,
+            max_speed_m_s,
+        }
+    }
+}
+
+/// Speeds, thresholds and heights of the phase sequence.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PhaseParams {
+    /// Downward speed while looking for contact, m/s (also the probe-axis speed cap whenever the
+    /// measured force is below the contact threshold).
+    pub approach_speed_m_s: f64,
+    /// Measured force above which the probe is in contact, N.
+    pub contact_force_n: f64,
+    /// Slew rate of the force set-point (contact ramp and target changes), N/s.
+    pub force_ramp_rate_n_s: f64,
+    /// Upward speed while retracting, m/s.
+    pub retract_speed_m_s: f64,
+    /// Region-frame z at which a retract ends (safe height above the phantom), m.
+    pub retract_height_m: f64,
+}
+
+impl PhaseParams {
+    /// Parameters from their values (see the field docs for units).
+    pub const fn new(
+        approach_speed_m_s: f64,
+        contact_force_n: f64,
+        force_ramp_rate_n_s: f64,
+        retract_speed_m_s: f64,
+        retract_height_m: f64,
+    ) -> Self {
+        Self {
+            approach_speed_m_s,
+            contact_force_n,
+            force_ramp_rate_n_s,
+            retract_speed_m_s,
+            retract_height_m,
+        }
+    }
+}
+
+/// When the law reports `settled`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SettleCriteria {
+    /// Largest x, y distance between measured tool position and target, m.
+    pub pos_tolerance_m: f64,
+    /// Largest |target force - measured force|, N.
+    pub force_tolerance_n: f64,
+    /// How long both tolerances must hold without a break, s.
+    pub settle_time_s: f64,
+}
+
+impl SettleCriteria {
+    /// Criteria from their values, m, N and s.
+    pub const fn new(pos_tolerance_m: f64, force_tolerance_n: f64, settle_time_s: f64) -> Self {
+        Self {
+            pos_tolerance_m,
+            force_tolerance_n,
+            settle_time_s,
+        }
+    }
+}
+
+/// Everything the law needs from configuration. Validation happens where the config is loaded.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LawConfig {
+    /// x, y motion limits.
+    pub xy: XyMotion,
+    /// Probe-axis admittance PI.
+    pub force: ForcePi,
+    /// Phase sequence parameters.
+    pub phases: PhaseParams,
+    /// `settled` criteria.
+    pub settle: SettleCriteria,
+}
+
+impl LawConfig {
+    /// A configuration from its parts.
+    pub const fn new(
+        xy: XyMotion,
+        force: ForcePi,
+        phases: PhaseParams,
+        settle: SettleCriteria,
+    ) -> Self {
+        Self {
+            xy,
+            force,
+            phases,
+            settle,
+        }
+    }
+}
+
+/// Phase of the law.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    /// Holding the last set-point, no force control.
+    Idle,
+    /// Moving down at the approach speed until the measured force exceeds the contact threshold.
+    Approach,
+    /// In contact; the force set-point ramps from the contact threshold to the target.
+    ForceRamp,
+    /// Tracking the target force and (while in contact) the target x, y.
+    Hold,
+    /// Moving up at the retract speed to the retract height; then Idle.
+    Retract,
+}
+
+/// An operator or planner command, delivered on the tick it arrives (edge, not level).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LawCommand {
+    /// From Idle: start the approach. While held: resume following the target.
+    Enable,
+    /// Freeze: stop x, y (braking within the acceleration limit), keep the current force
+    /// set-point and pause an approach, ignoring target changes until the next Enable.
+    Hold,
+    /// Leave the tissue: move up to the retract height, then Idle. Accepted in every phase.
+    Retract,
+}
+
+/// The target the law follows (already validated and clamped by the safety layer).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LawTarget {
+    /// Target tool x in the region frame, m.
+    pub x_m: f64,
+    /// Target tool y in the region frame, m.
+    pub y_m: f64,
+    /// Target contact force along tool z, N (positive pressing).
+    pub force_n: f64,
+}
+
+/// One tick's input to the law.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LawInput {
+    /// Measured tool (probe tip) position in the region frame, m.
+    pub measured_pos_m: Vector3<f64>,
+    /// Measured contact force along tool z, N (positive when pressing).
+    pub measured_force_n: f64,
+    /// The position set-point actually commanded last tick (after safety shaping), region frame,
+    /// m; on the first tick, the measured position. The law integrates from it so that it never
+    /// drifts away from what the shaper let through.
+    pub last_setpoint_m: Vector3<f64>,
+    /// Current target.
+    pub target: LawTarget,
+    /// Command arriving this tick, if any.
+    pub command: Option<LawCommand>,
+}
+
+/// One tick's output of the law (before safety shaping).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LawOutput {
+    /// Next tool position set-point in the region frame, m.
+    pub setpoint_m: Vector3<f64>,
+    /// Commanded tool velocity in the region frame, m/s (`(setpoint - last_setpoint) / dt`).
+    pub velocity_m_s: Vector3<f64>,
+    /// Commanded tool orientation in the region frame (tool z along -region z).
+    pub orientation: UnitQuaternion<f64>,
+    /// Force set-point the admittance loop tracked this tick, N (0 when not force-controlling).
+    pub force_setpoint_n: f64,
+    /// Phase after this tick.
+    pub phase: Phase,
+    /// Measured force above the contact threshold.
+    pub in_contact: bool,
+    /// Position and force within tolerance for the whole settle time (Hold only).
+    pub settled: bool,
+    /// A Hold command froze the law (cleared by Enable).
+    pub held: bool,
+}
+
+/// Tool orientation normal to a flat phantom: tool z pointing down (region -z), tool x along
+/// region x. A rotation of pi about region x. RT-safe.
+pub fn surface_normal_orientation() -> UnitQuaternion<f64> {
+    UnitQuaternion::from_axis_angle(&Vector3::x_axis(), core::f64::consts::PI)
+}
+
+/// PI admittance with anti-windup: the integrator is clamped and, while the output saturates in
+/// the direction the error pushes, it stops integrating (conditional integration), so a long
+/// saturation leaves no stored charge to overshoot with afterwards.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct AdmittancePi {
+    /// Integrated force error, N*s.
+    pub integral_n_s: f64,
+}
+
+impl AdmittancePi {
+    /// Velocity along tool z (m/s, positive into the tissue) for `error_n` (set-point minus
+    /// measured) over `dt_s`, limited to `+-max_speed_m_s`; returns the velocity and whether it
+    /// saturated. RT-safe.
+    pub fn update(
+        &mut self,
+        gains: &ForcePi,
+        error_n: f64,
+        dt_s: f64,
+        max_speed_m_s: f64,
+    ) -> (f64, bool) {
+        let limit = gains.integral_limit_n_s;
+        let candidate = (self.integral_n_s + error_n * dt_s).clamp(-limit, limit);
+        let unsat = gains.kp_m_s_per_n * error_n + gains.ki_m_s_per_n_s * candidate;
+        let saturated = unsat.abs() > max_speed_m_s;
+        // Integrate unless that would drive a saturated output further into saturation.
+        if !saturated || unsat.signum() != error_n.signum() {
+            self.integral_n_s = candidate;
+        }
+        let out = gains.kp_m_s_per_n * error_n + gains.ki_m_s_per_n_s * self.integral_n_s;
+        (out.clamp(-max_speed_m_s, max_speed_m_s), saturated)
+    }
+
+    /// Forgets the integrated error. RT-safe.
+    pub fn reset(&mut self) {
+        self.integral_n_s = 0.0;
+    }
+}
+
+/// Speed from which a discrete-time brake at `accel` per tick `dt` stops within `dist` without
+/// passing it (the continuous `sqrt(2 a d)` would overshoot by up to one tick of travel).
+fn braking_speed(dist: f64, accel: f64, dt: f64) -> f64 {
+    let half_step = 0.5 * accel * dt;
+    ((half_step * half_step + 2.0 * accel * dist).sqrt() - half_step).max(0.0)
+}
+
+/// The hybrid force/position law. Create it with [`HybridController::new`]; call
+/// [`HybridController::step`] once per tick.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HybridController {
+    config: LawConfig,
+    phase: Phase,
+    held: bool,
+    xy_velocity_m_s: Vector2<f64>,
+    force_setpoint_n: f64,
+    pi: AdmittancePi,
+    settle_timer_s: f64,
+}
+
+impl HybridController {
+    /// A law in Idle with the given configuration.
+    pub fn new(config: LawConfig) -> Self {
+        Self {
+            config,
+            phase: Phase::Idle,
+            held: false,
+            xy_velocity_m_s: Vector2::zeros(),
+            force_setpoint_n: 0.0,
+            pi: AdmittancePi::default(),
+            settle_timer_s: 0.0,
+        }
+    }
+
+    /// Current phase.
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &LawConfig {
+        &self.config
+    }
+
+    /// The admittance integrator (for state reports and tests).
+    pub fn integrator(&self) -> &AdmittancePi {
+        &self.pi
+    }
+
+    /// Drops to Idle at once, forgetting motion and integrator state; the loop calls this when
+    /// the safety layer quick-stops so that the law restarts from rest. RT-safe.
+    pub fn stop(&mut self) {
+        self.phase = Phase::Idle;
+        self.held = false;
+        self.xy_velocity_m_s = Vector2::zeros();
+        self.force_setpoint_n = 0.0;
+        self.pi.reset();
+        self.settle_timer_s = 0.0;
+    }
+
+    fn apply_command(&mut self, command: Option<LawCommand>) {
+        match command {
+            None => {}
+            Some(LawCommand::Enable) => {
+                self.held = false;
+                if self.phase == Phase::Idle {
+                    self.phase = Phase::Approach;
+                    self.xy_velocity_m_s = Vector2::zeros();
+                }
+            }
+            Some(LawCommand::Hold) if self.phase != Phase::Idle && self.phase != Phase::Retract => {
+                self.held = true;
+            }
+            // Nothing to freeze in Idle, and a retract is never paused.
+            Some(LawCommand::Hold) => {}
+            Some(LawCommand::Retract) => {
+                self.held = false;
+                self.phase = Phase::Retract;
+            }
+        }
+    }
+
+    /// x, y set-point step towards `goal` (or braking to rest when `None`), within the speed and
+    /// acceleration limits and never passing the goal. RT-safe.
+    fn xy_step(
+        &mut self,
+        from: Vector2<f64>,
+        goal: Option<Vector2<f64>>,
+        dt_s: f64,
+    ) -> Vector2<f64> {
+        let lim = self.config.xy;
+        let (wanted, dist) = match goal {
+            Some(goal) => {
+                let delta = goal - from;
+                let dist = delta.norm();
+                if dist <= f64::EPSILON {
+                    (Vector2::zeros(), 0.0)
+                } else {
+                    let speed = lim
+                        .max_speed_m_s
+                        .min(braking_speed(dist, lim.max_accel_m_s2, dt_s))
+                        .min(dist / dt_s);
+                    (delta * (speed / dist), dist)
+                }
+            }
+            None => (Vector2::zeros(), f64::INFINITY),
+        };
+        let change = wanted - self.xy_velocity_m_s;
+        let max_change = lim.max_accel_m_s2 * dt_s;
+        let change_norm = change.norm();
+        self.xy_velocity_m_s += if change_norm > max_change {
+            change * (max_change / change_norm)
+        } else {
+            change
+        };
+        let step = self.xy_velocity_m_s * dt_s;
+        if let Some(goal) = goal
+            && step.norm() >= dist
+        {
+            // The last step lands exactly on the goal; it is below one tick of acceleration.
+            self.xy_velocity_m_s = Vector2::zeros();
+            return goal;
+        }
+        from + step
+    }
+
+    /// One tick of the law. `dt_s` is the time since the previous tick, seconds (passed in: the
+    /// law never reads a clock). RT-safe.
+    pub fn step(&mut self, input: &LawInput, dt_s: f64) -> LawOutput {
+        self.apply_command(input.command);
+        let p = self.config.phases;
+        let force = input.measured_force_n;
+        let in_contact = force > p.contact_force_n;
+        let last = input.last_setpoint_m;
+        let last_xy = last.xy();
+        let target_xy = Vector2::new(input.target.x_m, input.target.y_m);
+
+        // Phase transitions driven by measurements, before computing this tick's motion.
+        if self.phase == Phase::Approach && in_contact && !self.held {
+            self.phase = Phase::ForceRamp;
+            self.force_setpoint_n = p.contact_force_n;
+            self.pi.reset();
+        }
+
+        let mut z_velocity = 0.0;
+        let mut xy_goal = None;
+        match self.phase {
+            Phase::Idle => {
+                self.force_setpoint_n = 0.0;
+            }
+            Phase::Approach => {
+                self.force_setpoint_n = 0.0;
+                if !self.held {
+                    z_velocity = -p.approach_speed_m_s;
+                }
+            }
+            Phase::ForceRamp | Phase::Hold => {
+                if !self.held {
+                    let max_change = p.force_ramp_rate_n_s * dt_s;
+                    let change = (input.target.force_n - self.force_setpoint_n)
+                        .clamp(-max_change, max_change);
+                    self.force_setpoint_n += change;
+                    if self.phase == Phase::ForceRamp
+                        && self.force_setpoint_n == input.target.force_n
+                    {
+                        self.phase = Phase::Hold;
+                    }
+                    // x, y follow the target only in Hold and only while touching: sliding a
+                    // probe that lost contact would scan nothing and could catch an edge.
+                    if self.phase == Phase::Hold && in_contact {
+                        xy_goal = Some(target_xy);
+                    }
+                }
+                let speed_cap = if in_contact {
+                    self.config.force.max_speed_m_s
+                } else {
+                    self.config.force.max_speed_m_s.min(p.approach_speed_m_s)
+                };
+                let error = self.force_setpoint_n - force;
+                let (into_tissue, _) = self.pi.update(&self.config.force, error, dt_s, speed_cap);
+                z_velocity = -into_tissue;
+            }
+            Phase::Retract => {
+                self.force_setpoint_n = 0.0;
+                self.pi.reset();
+                z_velocity = p.retract_speed_m_s;
+            }
+        }
+
+        let xy = if self.phase == Phase::Idle {
+            self.xy_velocity_m_s = Vector2::zeros();
+            last_xy
+        } else {
+            self.xy_step(last_xy, xy_goal, dt_s)
+        };
+        let mut z = last.z + z_velocity * dt_s;
+        if self.phase == Phase::Retract && z >= p.retract_height_m {
+            z = z.min(last.z.max(p.retract_height_m));
+            if self.xy_velocity_m_s.norm() == 0.0 {
+                self.phase = Phase::Idle;
+            }
+        }
+
+        let setpoint = Vector3::new(xy.x, xy.y, z);
+        let settled = self.update_settled(input, in_contact, dt_s);
+        LawOutput {
+            setpoint_m: setpoint,
+            velocity_m_s: (setpoint - last) / dt_s,
+            orientation: surface_normal_orientation(),
+            force_setpoint_n: self.force_setpoint_n,
+            phase: self.phase,
+            in_contact,
+            settled,
+            held: self.held,
+        }
+    }
+
+    fn update_settled(&mut self, input: &LawInput, in_contact: bool, dt_s: f64) -> bool {
+        let s = self.config.settle;
+        let pos_error =
+            (Vector2::new(input.target.x_m, input.target.y_m) - input.measured_pos_m.xy()).norm();
+        let force_error = (input.target.force_n - input.measured_force_n).abs();
+        let within = self.phase == Phase::Hold
+            && in_contact
+            && pos_error < s.pos_tolerance_m
+            && force_error < s.force_tolerance_n;
+        self.settle_timer_s = if within {
+            self.settle_timer_s + dt_s
+        } else {
+            0.0
+        };
+        // Half a tick of slack so that summing `dt` in floating point cannot add a tick.
+        within && self.settle_timer_s >= s.settle_time_s - 0.5 * dt_s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const DT: f64 = 0.001;
+
+    fn config() -> LawConfig {
+        LawConfig::new(
+            XyMotion::new(0.02, 0.2),
+            ForcePi::new(0.004, 0.02, 0.5, 0.01),
+            PhaseParams::new(0.005, 1.0, 20.0, 0.02, 0.05),
+            SettleCriteria::new(0.001, 0.5, 0.1),
+        )
+    }
+
+    fn input(pos: Vector3<f64>, force: f64, target: LawTarget) -> LawInput {
+        LawInput {
+            measured_pos_m: pos,
+            measured_force_n: force,
+            last_setpoint_m: pos,
+            target,
+            command: None,
+        }
+    }
+
+    const TARGET: LawTarget = LawTarget {
+        x_m: 0.0,
+        y_m: 0.0,
+        force_n: 16.0,
+    };
+
+    #[test]
+    fn idle_holds_the_last_setpoint() {
+        let mut law = HybridController::new(config());
+        let pos = Vector3::new(0.01, 0.02, 0.03);
+        let out = law.step(&input(pos, 0.0, TARGET), DT);
+        assert_eq!(out.phase, Phase::Idle);
+        assert_eq!(out.setpoint_m, pos);
+        assert_eq!(out.velocity_m_s, Vector3::zeros());
+    }
+
+    #[test]
+    fn enable_starts_approach_at_approach_speed() {
+        let mut law = HybridController::new(config());
+        let pos = Vector3::new(0.0, 0.0, 0.03);
+        let mut inp = input(pos, 0.0, TARGET);
+        inp.command = Some(LawCommand::Enable);
+        let out = law.step(&inp, DT);
+        assert_eq!(out.phase, Phase::Approach);
+        assert!((out.velocity_m_s.z + 0.005).abs() < 1e-12);
+        assert_eq!(out.setpoint_m.xy(), pos.xy());
+    }
+
+    #[test]
+    fn contact_starts_the_force_ramp_from_the_contact_threshold() {
+        let mut law = HybridController::new(config());
+        let pos = Vector3::new(0.0, 0.0, 0.0);
+        let mut inp = input(pos, 0.0, TARGET);
+        inp.command = Some(LawCommand::Enable);
+        law.step(&inp, DT);
+        let out = law.step(&input(pos, 1.2, TARGET), DT);
+        assert_eq!(out.phase, Phase::ForceRamp);
+        assert!((out.force_setpoint_n - (1.0 + 20.0 * DT)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn retract_moves_up_then_goes_idle_at_the_safe_height() {
+        let mut law = HybridController::new(config());
+        let mut sp = Vector3::new(0.0, 0.0, 0.049);
+        let mut inp = input(sp, 0.0, TARGET);
+        inp.command = Some(LawCommand::Retract);
+        let out = law.step(&inp, DT);
+        assert_eq!(out.phase, Phase::Retract);
+        assert!((out.velocity_m_s.z - 0.02).abs() < 1e-12);
+        sp = out.setpoint_m;
+        let mut phase = out.phase;
+        for _ in 0..100 {
+            let out = law.step(&input(sp, 0.0, TARGET), DT);
+            sp = out.setpoint_m;
+            phase = out.phase;
+            assert!(sp.z <= 0.05 + 1e-12);
+        }
+        assert_eq!(phase, Phase::Idle);
+        assert!((sp.z - 0.05).abs() < 1e-12);
+    }
+
+    #[test]
+    fn xy_motion_respects_speed_and_acceleration_without_overshoot() {
+        let mut law = HybridController::new(config());
+        // Put the law in Hold by hand: contact at the target force.
+        law.phase = Phase::Hold;
+        law.force_setpoint_n = 16.0;
+        let target = LawTarget {
+            x_m: 0.05,
+            y_m: 0.0,
+            force_n: 16.0,
+        };
+        let mut sp = Vector3::zeros();
+        let mut last_v: f64 = 0.0;
+        let mut max_speed: f64 = 0.0;
+        let mut max_accel: f64 = 0.0;
+        for _ in 0..5000 {
+            let inp = LawInput {
+                measured_pos_m: sp,
+                measured_force_n: 16.0,
+                last_setpoint_m: sp,
+                target,
+                command: None,
+            };
+            let out = law.step(&inp, DT);
+            let v = out.velocity_m_s.x;
+            max_speed = max_speed.max(v.abs());
+            max_accel = max_accel.max((v - last_v).abs() / DT);
+            assert!(
+                out.setpoint_m.x <= 0.05,
+                "overshoot to {}",
+                out.setpoint_m.x
+            );
+            assert!(out.setpoint_m.x >= sp.x, "x went backwards");
+            last_v = v;
+            sp = out.setpoint_m;
+        }
+        assert_eq!(sp.x, 0.05);
+        assert!(max_speed <= 0.02 + 1e-12, "{max_speed}");
+        assert!(max_accel <= 0.2 + 1e-9, "{max_accel}");
+    }
+
+    #[test]
+    fn xy_stays_put_while_out_of_contact_in_hold() {
+        let mut law = HybridController::new(config());
+        law.phase = Phase::Hold;
+        law.force_setpoint_n = 16.0;
+        let target = LawTarget {
+            x_m: 0.05,
+            y_m: 0.0,
+            force_n: 16.0,
+        };
+        let out = law.step(&input(Vector3::zeros(), 0.0, target), DT);
+        assert_eq!(out.setpoint_m.xy(), Vector2::zeros());
+        // Out of contact the probe axis is capped at the approach speed.
+        assert!((out.velocity_m_s.z + 0.005).abs() < 1e-12);
+    }
+
+    #[test]
+    fn hold_command_freezes_force_setpoint_and_xy() {
+        let mut law = HybridController::new(config());
+        law.phase = Phase::Hold;
+        law.force_setpoint_n = 12.0;
+        let mut inp = input(Vector3::zeros(), 12.0, TARGET);
+        inp.command = Some(LawCommand::Hold);
+        let out = law.step(&inp, DT);
+        assert!(out.held);
+        assert_eq!(out.force_setpoint_n, 12.0);
+        let mut inp = input(Vector3::zeros(), 12.0, TARGET);
+        inp.command = Some(LawCommand::Enable);
+        let out = law.step(&inp, DT);
+        assert!(!out.held);
+        assert!(out.force_setpoint_n > 12.0);
+    }
+
+    #[test]
+    fn anti_windup_stops_integrating_while_saturated() {
+        let gains = ForcePi::new(0.004, 0.02, 0.5, 0.01);
+        let mut pi = AdmittancePi::default();
+        // 16 N of error for 2 s: the P term alone (0.064 m/s) saturates the 0.01 m/s limit.
+        for _ in 0..2000 {
+            let (v, saturated) = pi.update(&gains, 16.0, DT, 0.01);
+            assert_eq!(v, 0.01);
+            assert!(saturated);
+        }
+        assert_eq!(pi.integral_n_s, 0.0, "integrated while saturated");
+        // The moment the error reverses the output follows at once: no stored charge.
+        let (v, _) = pi.update(&gains, -1.0, DT, 0.01);
+        assert!(v < 0.0);
+    }
+
+    #[test]
+    fn integrator_is_clamped() {
+        let gains = ForcePi::new(0.0, 0.02, 0.5, 1.0);
+        let mut pi = AdmittancePi::default();
+        for _ in 0..10_000 {
+            pi.update(&gains, 1.0, DT, 1.0);
+        }
+        assert_eq!(pi.integral_n_s, 0.5);
+    }
+
+    #[test]
+    fn settled_needs_tolerances_for_the_whole_settle_time() {
+        let mut law = HybridController::new(config());
+        law.phase = Phase::Hold;
+        law.force_setpoint_n = 16.0;
+        let mut settled_at = None;
+        for i in 0..200 {
+            let force = if i == 50 { 17.0 } else { 16.1 };
+            let out = law.step(&input(Vector3::zeros(), force, TARGET), DT);
+            if out.settled && settled_at.is_none() {
+                settled_at = Some(i);
+            }
+        }
+        // The 1 N spike at tick 50 restarts the 100-tick timer: settled from tick 150 on.
+        assert_eq!(settled_at, Some(150));
+    }
+
+    #[test]
+    fn orientation_points_tool_z_down() {
+        let q = surface_normal_orientation();
+        assert!((q * Vector3::z() + Vector3::z()).norm() < 1e-12);
+        assert!((q * Vector3::x() - Vector3::x()).norm() < 1e-12);
+    }
+}
