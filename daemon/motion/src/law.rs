@@ -270,7 +270,7 @@ impl AdmittancePi {
 
 /// Speed from which a discrete-time brake at `accel` per tick `dt` stops within `dist` without
 /// passing it (the continuous `sqrt(2 a d)` would overshoot by up to one tick of travel).
-fn braking_speed(dist: f64, accel: f64, dt: f64) -> f64 {
+pub(crate) fn braking_speed(dist: f64, accel: f64, dt: f64) -> f64 {
     let half_step = 0.5 * accel * dt;
     ((half_step * half_step + 2.0 * accel * dist).sqrt() - half_step).max(0.0)
 }

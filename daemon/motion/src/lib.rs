@@ -7,6 +7,8 @@
 
 pub mod kinematics;
 pub mod law;
+pub mod safety;
 
 pub use kinematics::{Arm, DhJoint, IkError, IkParams, JointLimit, JointVector};
 pub use law::{HybridController, LawCommand, LawConfig, LawInput, LawOutput, LawTarget, Phase};
+pub use safety::{FaultBits, RejectReason, SafetyAction, SafetyConfig, SafetyShaper};
