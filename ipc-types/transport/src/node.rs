@@ -3,6 +3,7 @@
 use core::time::Duration;
 
 use iceoryx2::config::Config;
+use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use sono_ipc_types::{Message, Namespace, Topic};
 use thiserror::Error;
@@ -143,6 +144,37 @@ impl Ipc {
             CallbackProgression::Continue
         });
         report
+    }
+
+    /// Removes what a namespace leaves in shared memory after its last process stopped:
+    /// iceoryx2 keeps one persistent management segment per prefix (`sono_<ns>_..global_mgmt`)
+    /// on purpose. Refuses while a live node is still in the namespace. Returns whether a
+    /// segment was removed.
+    pub fn remove_namespace_files(settings: &IpcSettings) -> Result<bool, IpcError> {
+        let what = format!("namespace {}", settings.namespace);
+        let config = Self::config(settings).map_err(|reason| node_error(&what, reason))?;
+        Self::cleanup_dead_nodes(&config);
+        let mut alive = Vec::new();
+        let _ = Node::<ipc::Service>::list(&config, |state| {
+            if let NodeState::Alive(view) = state {
+                alive.push(
+                    view.details()
+                        .as_ref()
+                        .map_or_else(|| "?".to_owned(), |d| format!("{:?}", d.name())),
+                );
+            }
+            CallbackProgression::Continue
+        });
+        if !alive.is_empty() {
+            return Err(node_error(
+                &what,
+                format!("still used by live nodes {alive:?}"),
+            ));
+        }
+        // SAFETY: no live node is left in this namespace (checked just above); a process that
+        // opens it from now on recreates the segment.
+        unsafe { iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(&config) }
+            .map_err(|e| node_error(&what, e))
     }
 
     /// What the start-up cleanup of dead nodes did.
