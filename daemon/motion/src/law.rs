@@ -232,7 +232,9 @@ pub fn surface_normal_orientation() -> UnitQuaternion<f64> {
 
 /// PI admittance with anti-windup: the integrator is clamped and, while the output saturates in
 /// the direction the error pushes, it stops integrating (conditional integration), so a long
-/// saturation leaves no stored charge to overshoot with afterwards.
+/// saturation leaves no stored charge to overshoot with afterwards. The caller can also freeze it
+/// (`integrate = false`) while the force set-point slews: the proportional lag behind a ramp is
+/// expected and would otherwise charge the integrator into an overshoot at the end of the ramp.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct AdmittancePi {
     /// Integrated force error, N*s.
@@ -241,21 +243,22 @@ pub struct AdmittancePi {
 
 impl AdmittancePi {
     /// Velocity along tool z (m/s, positive into the tissue) for `error_n` (set-point minus
-    /// measured) over `dt_s`, limited to `+-max_speed_m_s`; returns the velocity and whether it
-    /// saturated. RT-safe.
+    /// measured) over `dt_s`, limited to `+-max_speed_m_s`; `integrate = false` freezes the
+    /// integrator this tick. Returns the velocity and whether it saturated. RT-safe.
     pub fn update(
         &mut self,
         gains: &ForcePi,
         error_n: f64,
         dt_s: f64,
         max_speed_m_s: f64,
+        integrate: bool,
     ) -> (f64, bool) {
         let limit = gains.integral_limit_n_s;
         let candidate = (self.integral_n_s + error_n * dt_s).clamp(-limit, limit);
         let unsat = gains.kp_m_s_per_n * error_n + gains.ki_m_s_per_n_s * candidate;
         let saturated = unsat.abs() > max_speed_m_s;
         // Integrate unless that would drive a saturated output further into saturation.
-        if !saturated || unsat.signum() != error_n.signum() {
+        if integrate && (!saturated || unsat.signum() != error_n.signum()) {
             self.integral_n_s = candidate;
         }
         let out = gains.kp_m_s_per_n * error_n + gains.ki_m_s_per_n_s * self.integral_n_s;
@@ -425,11 +428,13 @@ impl HybridController {
                 }
             }
             Phase::ForceRamp | Phase::Hold => {
+                let mut slewing = false;
                 if !self.held {
                     let max_change = p.force_ramp_rate_n_s * dt_s;
                     let change = (input.target.force_n - self.force_setpoint_n)
                         .clamp(-max_change, max_change);
                     self.force_setpoint_n += change;
+                    slewing = change != 0.0;
                     if self.phase == Phase::ForceRamp
                         && self.force_setpoint_n == input.target.force_n
                     {
@@ -447,7 +452,9 @@ impl HybridController {
                     self.config.force.max_speed_m_s.min(p.approach_speed_m_s)
                 };
                 let error = self.force_setpoint_n - force;
-                let (into_tissue, _) = self.pi.update(&self.config.force, error, dt_s, speed_cap);
+                let (into_tissue, _) =
+                    self.pi
+                        .update(&self.config.force, error, dt_s, speed_cap, !slewing);
                 z_velocity = -into_tissue;
             }
             Phase::Retract => {
@@ -670,13 +677,13 @@ mod tests {
         let mut pi = AdmittancePi::default();
         // 16 N of error for 2 s: the P term alone (0.064 m/s) saturates the 0.01 m/s limit.
         for _ in 0..2000 {
-            let (v, saturated) = pi.update(&gains, 16.0, DT, 0.01);
+            let (v, saturated) = pi.update(&gains, 16.0, DT, 0.01, true);
             assert_eq!(v, 0.01);
             assert!(saturated);
         }
         assert_eq!(pi.integral_n_s, 0.0, "integrated while saturated");
         // The moment the error reverses the output follows at once: no stored charge.
-        let (v, _) = pi.update(&gains, -1.0, DT, 0.01);
+        let (v, _) = pi.update(&gains, -1.0, DT, 0.01, true);
         assert!(v < 0.0);
     }
 
@@ -685,9 +692,18 @@ mod tests {
         let gains = ForcePi::new(0.0, 0.02, 0.5, 1.0);
         let mut pi = AdmittancePi::default();
         for _ in 0..10_000 {
-            pi.update(&gains, 1.0, DT, 1.0);
+            pi.update(&gains, 1.0, DT, 1.0, true);
         }
         assert_eq!(pi.integral_n_s, 0.5);
+    }
+
+    #[test]
+    fn integrator_is_frozen_on_request() {
+        let gains = ForcePi::new(0.004, 0.02, 0.5, 1.0);
+        let mut pi = AdmittancePi::default();
+        let (v, _) = pi.update(&gains, 2.0, DT, 1.0, false);
+        assert_eq!(pi.integral_n_s, 0.0);
+        assert_eq!(v, 0.008);
     }
 
     #[test]

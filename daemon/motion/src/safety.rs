@@ -242,16 +242,25 @@ pub struct RetractParams {
     pub speed_m_s: f64,
     /// Region-frame z where the retract stops, m.
     pub height_m: f64,
+    /// Set-point acceleration limit while the shaper retracts, m/s^2; may exceed the normal
+    /// `max_accel_m_s2` so that a force trip leaves the tissue quickly.
+    pub accel_m_s2: f64,
     /// Rate at which the reported force set-point ramps down to zero, N/s.
     pub force_ramp_down_n_s: f64,
 }
 
 impl RetractParams {
-    /// Parameters from their values, m/s, m, N/s.
-    pub const fn new(speed_m_s: f64, height_m: f64, force_ramp_down_n_s: f64) -> Self {
+    /// Parameters from their values, m/s, m, m/s^2, N/s.
+    pub const fn new(
+        speed_m_s: f64,
+        height_m: f64,
+        accel_m_s2: f64,
+        force_ramp_down_n_s: f64,
+    ) -> Self {
         Self {
             speed_m_s,
             height_m,
+            accel_m_s2,
             force_ramp_down_n_s,
         }
     }
@@ -648,13 +657,14 @@ impl SafetyShaper {
 
         let mut limited = Limited::default();
         let last = self.last_setpoint_m;
+        let max_accel = self.config.setpoint.max_accel_m_s2;
         let (setpoint, velocity) = match action {
             SafetyAction::QuickStop => {
                 // The drives run their own quick-stop ramp; the set-point freezes.
                 self.force_setpoint_n = 0.0;
                 (last, Vector3::zeros())
             }
-            SafetyAction::Hold => self.limit_motion(last, dt, &mut limited),
+            SafetyAction::Hold => self.limit_motion(last, dt, max_accel, &mut limited),
             SafetyAction::Retract => {
                 let r = self.config.retract;
                 let ramp = r.force_ramp_down_n_s * dt;
@@ -662,17 +672,21 @@ impl SafetyShaper {
                 // Brake into the retract height instead of overshooting it under the
                 // acceleration limit.
                 let rise = (r.height_m - last.z).max(0.0);
-                let accel = self.config.setpoint.max_accel_m_s2;
-                let speed = r.speed_m_s.min(braking_speed(rise, accel, dt));
+                let speed = r.speed_m_s.min(braking_speed(rise, r.accel_m_s2, dt));
                 let up = (last.z + speed * dt).min(last.z.max(r.height_m));
-                self.limit_motion(Vector3::new(last.x, last.y, up), dt, &mut limited)
+                self.limit_motion(
+                    Vector3::new(last.x, last.y, up),
+                    dt,
+                    r.accel_m_s2,
+                    &mut limited,
+                )
             }
             SafetyAction::Pass => {
                 let max = self.config.force.force_max_n;
                 let clamped = input.force_setpoint_n.clamp(0.0, max);
                 limited.force = clamped != input.force_setpoint_n;
                 self.force_setpoint_n = clamped;
-                self.limit_motion(input.setpoint_m, dt, &mut limited)
+                self.limit_motion(input.setpoint_m, dt, max_accel, &mut limited)
             }
         };
         self.previous_setpoint_m = last;
@@ -689,12 +703,14 @@ impl SafetyShaper {
         }
     }
 
-    /// Box clamp, speed limit, acceleration limit, box clamp again (the acceleration limit may
-    /// bend the step out of the box). Returns the set-point and its velocity. RT-safe.
+    /// Box clamp, speed limit, acceleration limit (`max_accel_m_s2`), box clamp again (the
+    /// acceleration limit may bend the step out of the box). Returns the set-point and its
+    /// velocity. RT-safe.
     fn limit_motion(
         &self,
         wanted: Vector3<f64>,
         dt: f64,
+        max_accel_m_s2: f64,
         limited: &mut Limited,
     ) -> (Vector3<f64>, Vector3<f64>) {
         let lim = &self.config.setpoint;
@@ -708,7 +724,7 @@ impl SafetyShaper {
             limited.speed = true;
         }
         let change = velocity - self.last_velocity_m_s;
-        let max_change = lim.max_accel_m_s2 * dt;
+        let max_change = max_accel_m_s2 * dt;
         let change_norm = change.norm();
         if change_norm > max_change {
             velocity = self.last_velocity_m_s + change * (max_change / change_norm);
@@ -747,7 +763,7 @@ mod tests {
             ),
             ForceLimits::new(8.0, 20.0, 25.0),
             StalenessConfig::new(3, 5, 20.0, DT),
-            RetractParams::new(0.02, 0.05, 100.0),
+            RetractParams::new(0.02, 0.05, 2.0, 100.0),
             100.0,
         )
     }
