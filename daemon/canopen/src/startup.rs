@@ -1,0 +1,503 @@
+//! Start-up configuration of one CSP drive: the list of SDO writes and the driver that performs
+//! them, then starts the node.
+//!
+//! The sequence (all expedited downloads, in this order):
+//!
+//! 1. NMT enter pre-operational for the node (PDOs stop; mapping may be changed).
+//! 2. 0x6060:00 = 8 (i8): modes of operation = cyclic synchronous position.
+//! 3. For RPDO1 (0x1400/0x1600), TPDO1 (0x1800/0x1A00) and TPDO2 (0x1801/0x1A01), as CiA 301
+//!    requires: disable (comm :01 = 0x8000_0000 | COB-ID), clear the mapping (map :00 = 0), write
+//!    the entries of [`crate::pdo::mapping`] (map :01..), set the count (map :00 = n), set the
+//!    transmission type (comm :02 = 1, synchronous every SYNC), enable (comm :01 = COB-ID).
+//! 4. If [`DriveConfig::disable_unused_pdos`]: RPDO2-4 and TPDO3-4 disabled (comm :01 = 0x8000_0000
+//!    | default COB-ID), so that factory mappings do not load the bus.
+//! 5. 0x1006:00 = communication cycle period (u32, µs).
+//! 6. 0x1017:00 = heartbeat producer time (u16, ms).
+//! 7. 0x1016:01 = consumer heartbeat entry (u32: producer node << 16 | timeout ms), if configured:
+//!    the drive watches the controller's heartbeat.
+//! 8. 0x6007:00 = abort connection option code (i16). We choose 3 = quick stop: when the drive
+//!    loses the controller (heartbeat consumer timeout, bus-off, ...) it stops on the quick-stop
+//!    ramp rather than coasting (0, 2) or braking hard into fault (1), matching the system's
+//!    "connection lost -> quick stop" policy.
+//! 9. NMT start for the node.
+//!
+//! Any SDO abort or timeout stops the sequence with a [`StartupError`] naming the step and object;
+//! nothing is retried (a drive that refuses its configuration needs a human).
+
+use crate::frame::{CanFrame, NodeId, PdoNum, cob};
+use crate::nmt::{NmtCommand, NmtRequest};
+use crate::pdo::mapping;
+use crate::sdo::{SdoClient, SdoError, SdoEvent};
+
+/// Most writes a plan can hold.
+pub const MAX_WRITES: usize = 32;
+
+/// Bit 31 of a PDO COB-ID entry: PDO not valid.
+pub const PDO_DISABLED: u32 = 0x8000_0000;
+
+/// A value to download, with its CANopen type (the length on the wire).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum SdoValue {
+    /// UNSIGNED8.
+    U8(u8),
+    /// UNSIGNED16.
+    U16(u16),
+    /// UNSIGNED32.
+    U32(u32),
+    /// INTEGER8.
+    I8(i8),
+    /// INTEGER16.
+    I16(i16),
+    /// INTEGER32.
+    I32(i32),
+}
+
+impl SdoValue {
+    /// Little-endian bytes and their count (1, 2 or 4).
+    pub const fn to_le(self) -> ([u8; 4], usize) {
+        match self {
+            SdoValue::U8(v) => ([v, 0, 0, 0], 1),
+            SdoValue::I8(v) => ([v as u8, 0, 0, 0], 1),
+            SdoValue::U16(v) => {
+                let b = v.to_le_bytes();
+                ([b[0], b[1], 0, 0], 2)
+            }
+            SdoValue::I16(v) => {
+                let b = v.to_le_bytes();
+                ([b[0], b[1], 0, 0], 2)
+            }
+            SdoValue::U32(v) => (v.to_le_bytes(), 4),
+            SdoValue::I32(v) => (v.to_le_bytes(), 4),
+        }
+    }
+}
+
+/// One SDO write of the start-up sequence.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct SdoWrite {
+    /// Object index.
+    pub index: u16,
+    /// Sub-index.
+    pub sub: u8,
+    /// Value.
+    pub value: SdoValue,
+}
+
+/// The controller's heartbeat as a drive should consume it (object 0x1016:01).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct ConsumerEntry {
+    /// Node id of the heartbeat producer (the controller).
+    pub producer: NodeId,
+    /// Consumer timeout, ms; should be at least twice the producer's period.
+    pub timeout_ms: u16,
+}
+
+/// What the drive does when the connection to the controller is lost (object 0x6007).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum AbortConnectionOption {
+    /// 0: no action.
+    NoAction,
+    /// 1: fault signal.
+    Fault,
+    /// 2: disable voltage.
+    DisableVoltage,
+    /// 3: quick stop (what this system uses).
+    QuickStop,
+}
+
+impl AbortConnectionOption {
+    /// The object value.
+    pub const fn code(self) -> i16 {
+        match self {
+            AbortConnectionOption::NoAction => 0,
+            AbortConnectionOption::Fault => 1,
+            AbortConnectionOption::DisableVoltage => 2,
+            AbortConnectionOption::QuickStop => 3,
+        }
+    }
+}
+
+/// Start-up parameters of one drive; units are in the field names.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct DriveConfig {
+    /// The drive's node id.
+    pub node: NodeId,
+    /// Communication cycle period written to 0x1006, µs (1000 for a 1 kHz SYNC).
+    pub cycle_period_us: u32,
+    /// Heartbeat producer time written to 0x1017, ms.
+    pub heartbeat_producer_ms: u16,
+    /// Heartbeat consumer entry written to 0x1016:01; `None` leaves 0x1016 untouched.
+    pub heartbeat_consumer: Option<ConsumerEntry>,
+    /// Abort connection option code written to 0x6007.
+    pub abort_connection: AbortConnectionOption,
+    /// Whether to disable RPDO2-4 and TPDO3-4.
+    pub disable_unused_pdos: bool,
+    /// SDO response timeout, µs.
+    pub sdo_timeout_us: u64,
+}
+
+/// A configuration value that cannot work.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum ConfigError {
+    /// A zero period or timeout.
+    #[error("node {node}: {field} must be positive")]
+    Zero {
+        /// The drive.
+        node: NodeId,
+        /// The field name.
+        field: &'static str,
+    },
+}
+
+impl DriveConfig {
+    /// Checks that periods and timeouts are positive (0 would silently disable monitoring).
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let zero = |field| {
+            Err(ConfigError::Zero {
+                node: self.node,
+                field,
+            })
+        };
+        if self.cycle_period_us == 0 {
+            return zero("cycle_period_us");
+        }
+        if self.heartbeat_producer_ms == 0 {
+            return zero("heartbeat_producer_ms");
+        }
+        if self.heartbeat_consumer.is_some_and(|c| c.timeout_ms == 0) {
+            return zero("heartbeat_consumer.timeout_ms");
+        }
+        if self.sdo_timeout_us == 0 {
+            return zero("sdo_timeout_us");
+        }
+        Ok(())
+    }
+
+    /// The SDO writes of the sequence, in order.
+    pub fn plan(&self) -> StartupPlan {
+        let mut p = StartupPlan::default();
+        let node = self.node;
+        p.push(0x6060, 0, SdoValue::I8(8));
+        p.pdo(
+            0x1400,
+            0x1600,
+            u32::from(cob::rpdo(PdoNum::Pdo1, node)),
+            &mapping::RPDO1,
+        );
+        p.pdo(
+            0x1800,
+            0x1A00,
+            u32::from(cob::tpdo(PdoNum::Pdo1, node)),
+            &mapping::TPDO1,
+        );
+        p.pdo(
+            0x1801,
+            0x1A01,
+            u32::from(cob::tpdo(PdoNum::Pdo2, node)),
+            &mapping::TPDO2,
+        );
+        if self.disable_unused_pdos {
+            for pdo in [PdoNum::Pdo2, PdoNum::Pdo3, PdoNum::Pdo4] {
+                let id = u32::from(cob::rpdo(pdo, node));
+                p.push(0x1400 + pdo.offset(), 1, SdoValue::U32(PDO_DISABLED | id));
+            }
+            for pdo in [PdoNum::Pdo3, PdoNum::Pdo4] {
+                let id = u32::from(cob::tpdo(pdo, node));
+                p.push(0x1800 + pdo.offset(), 1, SdoValue::U32(PDO_DISABLED | id));
+            }
+        }
+        p.push(0x1006, 0, SdoValue::U32(self.cycle_period_us));
+        p.push(0x1017, 0, SdoValue::U16(self.heartbeat_producer_ms));
+        if let Some(c) = self.heartbeat_consumer {
+            let v = (u32::from(c.producer.get()) << 16) | u32::from(c.timeout_ms);
+            p.push(0x1016, 1, SdoValue::U32(v));
+        }
+        p.push(0x6007, 0, SdoValue::I16(self.abort_connection.code()));
+        p
+    }
+}
+
+/// A fixed-capacity list of SDO writes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StartupPlan {
+    writes: [SdoWrite; MAX_WRITES],
+    len: usize,
+}
+
+impl Default for StartupPlan {
+    fn default() -> Self {
+        Self {
+            writes: [SdoWrite {
+                index: 0,
+                sub: 0,
+                value: SdoValue::U8(0),
+            }; MAX_WRITES],
+            len: 0,
+        }
+    }
+}
+
+impl StartupPlan {
+    fn push(&mut self, index: u16, sub: u8, value: SdoValue) {
+        if let Some(slot) = self.writes.get_mut(self.len) {
+            *slot = SdoWrite { index, sub, value };
+            self.len += 1;
+        }
+    }
+
+    fn pdo(&mut self, comm: u16, map: u16, cob_id: u32, entries: &[u32]) {
+        self.push(comm, 1, SdoValue::U32(PDO_DISABLED | cob_id));
+        self.push(map, 0, SdoValue::U8(0));
+        for (i, e) in entries.iter().enumerate() {
+            self.push(map, i as u8 + 1, SdoValue::U32(*e));
+        }
+        self.push(map, 0, SdoValue::U8(entries.len() as u8));
+        self.push(comm, 2, SdoValue::U8(1));
+        self.push(comm, 1, SdoValue::U32(cob_id));
+    }
+
+    /// The writes, in order.
+    pub fn as_slice(&self) -> &[SdoWrite] {
+        self.writes.get(..self.len).unwrap_or(&[])
+    }
+}
+
+/// The start-up of a drive stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("start-up of node {node} failed at step {step} ({index:#06x}:{sub}): {error}")]
+pub struct StartupError {
+    /// The drive.
+    pub node: NodeId,
+    /// Zero-based position of the failed write in the plan.
+    pub step: usize,
+    /// Object index of the failed write.
+    pub index: u16,
+    /// Sub-index of the failed write.
+    pub sub: u8,
+    /// What went wrong.
+    pub error: SdoError,
+}
+
+/// Where the start-up stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StartupStatus {
+    /// `poll` has not been called yet.
+    NotStarted,
+    /// Write `step` (zero-based) of `of` is in progress.
+    InProgress {
+        /// The current write.
+        step: usize,
+        /// Number of writes.
+        of: usize,
+    },
+    /// All writes confirmed and NMT start sent.
+    Done,
+    /// Stopped on an error.
+    Failed(StartupError),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    NotStarted,
+    PreOpSent,
+    Writing(usize),
+    Done,
+    Failed(StartupError),
+}
+
+/// Steps one drive through its [`StartupPlan`]; feed it received frames and poll it each tick.
+/// One frame out per call at most. Does not allocate.
+#[derive(Debug, Clone)]
+pub struct StartupDriver {
+    node: NodeId,
+    plan: StartupPlan,
+    client: SdoClient<8>,
+    phase: Phase,
+}
+
+impl StartupDriver {
+    /// A driver for `cfg` (call [`DriveConfig::validate`] first).
+    pub fn new(cfg: &DriveConfig) -> Self {
+        Self {
+            node: cfg.node,
+            plan: cfg.plan(),
+            client: SdoClient::new(cfg.node, cfg.sdo_timeout_us),
+            phase: Phase::NotStarted,
+        }
+    }
+
+    /// The plan being executed.
+    pub fn plan(&self) -> &StartupPlan {
+        &self.plan
+    }
+
+    /// Where the start-up stands.
+    pub fn status(&self) -> StartupStatus {
+        match self.phase {
+            Phase::NotStarted => StartupStatus::NotStarted,
+            Phase::PreOpSent => StartupStatus::InProgress {
+                step: 0,
+                of: self.plan.len,
+            },
+            Phase::Writing(step) => StartupStatus::InProgress {
+                step,
+                of: self.plan.len,
+            },
+            Phase::Done => StartupStatus::Done,
+            Phase::Failed(e) => StartupStatus::Failed(e),
+        }
+    }
+
+    /// Starts over (e.g. after the drive sent a boot-up message).
+    pub fn restart(&mut self) -> Option<CanFrame> {
+        let abort = self.client.cancel(crate::sdo::AbortCode::General);
+        self.phase = Phase::NotStarted;
+        abort
+    }
+
+    /// Advances on time: sends NMT pre-operational, then the first write; reports SDO timeouts.
+    pub fn poll(&mut self, now_us: u64) -> Option<CanFrame> {
+        match self.phase {
+            Phase::NotStarted => {
+                self.phase = Phase::PreOpSent;
+                Some(NmtRequest::to_node(NmtCommand::EnterPreOperational, self.node).encode())
+            }
+            Phase::PreOpSent => self.write(0, now_us),
+            Phase::Writing(step) => match self.client.poll(now_us)? {
+                SdoEvent::Failed { error, abort } => {
+                    self.fail(step, error);
+                    abort
+                }
+                _ => None,
+            },
+            Phase::Done | Phase::Failed(_) => None,
+        }
+    }
+
+    /// Takes in any received frame; returns the next frame to send, if any.
+    pub fn on_frame(&mut self, frame: &CanFrame, now_us: u64) -> Option<CanFrame> {
+        let Phase::Writing(step) = self.phase else {
+            return None;
+        };
+        match self.client.on_frame(frame, now_us)? {
+            SdoEvent::Send(f) => Some(f),
+            SdoEvent::Downloaded { .. } => self.write(step + 1, now_us),
+            SdoEvent::Uploaded { .. } => None,
+            SdoEvent::Failed { error, abort } => {
+                self.fail(step, error);
+                abort
+            }
+        }
+    }
+
+    fn write(&mut self, step: usize, now_us: u64) -> Option<CanFrame> {
+        let Some(w) = self.plan.as_slice().get(step).copied() else {
+            self.phase = Phase::Done;
+            return Some(NmtRequest::to_node(NmtCommand::Start, self.node).encode());
+        };
+        let (bytes, n) = w.value.to_le();
+        self.phase = Phase::Writing(step);
+        match self
+            .client
+            .start_download(w.index, w.sub, bytes.get(..n).unwrap_or(&[]), now_us)
+        {
+            Ok(f) => Some(f),
+            Err(error) => {
+                self.fail(step, error);
+                None
+            }
+        }
+    }
+
+    fn fail(&mut self, step: usize, error: SdoError) {
+        let (index, sub) = self
+            .plan
+            .as_slice()
+            .get(step)
+            .map_or((0, 0), |w| (w.index, w.sub));
+        self.phase = Phase::Failed(StartupError {
+            node: self.node,
+            step,
+            index,
+            sub,
+            error,
+        });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg() -> DriveConfig {
+        DriveConfig {
+            node: NodeId::new(1).unwrap(),
+            cycle_period_us: 1000,
+            heartbeat_producer_ms: 20,
+            heartbeat_consumer: Some(ConsumerEntry {
+                producer: NodeId::new(0x7F).unwrap(),
+                timeout_ms: 50,
+            }),
+            abort_connection: AbortConnectionOption::QuickStop,
+            disable_unused_pdos: true,
+            sdo_timeout_us: 50_000,
+        }
+    }
+
+    #[test]
+    fn plan_starts_with_csp_mode_and_ends_with_quick_stop_on_connection_loss() {
+        let plan = cfg().plan();
+        let w = plan.as_slice();
+        assert_eq!(
+            w.first(),
+            Some(&SdoWrite {
+                index: 0x6060,
+                sub: 0,
+                value: SdoValue::I8(8)
+            })
+        );
+        assert_eq!(
+            w.last(),
+            Some(&SdoWrite {
+                index: 0x6007,
+                sub: 0,
+                value: SdoValue::I16(3)
+            })
+        );
+        assert!(w.contains(&SdoWrite {
+            index: 0x1016,
+            sub: 1,
+            value: SdoValue::U32(0x007F_0032)
+        }));
+        assert_eq!(w.len(), 1 + 7 + 7 + 6 + 5 + 4);
+    }
+
+    #[test]
+    fn each_pdo_is_disabled_before_and_enabled_after_its_mapping() {
+        let plan = cfg().plan();
+        let w = plan.as_slice();
+        let rpdo: Vec<_> = w
+            .iter()
+            .filter(|w| w.index == 0x1400 || w.index == 0x1600)
+            .collect();
+        assert_eq!(
+            rpdo.first().map(|w| w.value),
+            Some(SdoValue::U32(0x8000_0201))
+        );
+        assert_eq!(rpdo.last().map(|w| w.value), Some(SdoValue::U32(0x201)));
+    }
+
+    #[test]
+    fn zero_periods_are_rejected() {
+        let mut c = cfg();
+        assert_eq!(c.validate(), Ok(()));
+        c.heartbeat_producer_ms = 0;
+        assert!(matches!(
+            c.validate(),
+            Err(ConfigError::Zero {
+                field: "heartbeat_producer_ms",
+                ..
+            })
+        ));
+    }
+}
