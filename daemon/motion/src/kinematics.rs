@@ -400,9 +400,9 @@ mod tests {
 
     #[test]
     fn ur5e_upright_pose_points_the_arm_straight_up() {
-        // q2 = q4 = -pi/2 stands the upper arm, forearm and wrist straight up: the flange sits at
-        // x = 0 ... the lengths add up along z: 0.1625 + 0.425 + 0.3922 + 0.0997 = 1.0794, and
-        // y = -(d4 + d6) = -0.2329.
+        // q2 = q4 = -pi/2 stands the upper arm, forearm and wrist straight up: x = 0, the
+        // lengths add up along z (0.1625 + 0.425 + 0.3922 + 0.0997 = 1.0794) and the wrist
+        // offsets along -y (d4 + d6 = 0.2329).
         let arm = Arm::ur5e(0.0);
         let q = JointVector::from_column_slice(&[0.0, -FRAC_PI_2, 0.0, -FRAC_PI_2, 0.0, 0.0]);
         let p = arm.flange_pose(&q).translation.vector;

@@ -222,6 +222,9 @@ pub struct LawOutput {
     pub settled: bool,
     /// A Hold command froze the law (cleared by Enable).
     pub held: bool,
+    /// The input or `dt` was not finite (or `dt <= 0`): the law changed no state and repeated the
+    /// last set-point at rest.
+    pub input_rejected: bool,
 }
 
 /// Tool orientation normal to a flat phantom: tool z pointing down (region -z), tool x along
@@ -269,6 +272,15 @@ impl AdmittancePi {
     pub fn reset(&mut self) {
         self.integral_n_s = 0.0;
     }
+}
+
+fn input_is_finite(input: &LawInput) -> bool {
+    input.measured_pos_m.iter().all(|v| v.is_finite())
+        && input.last_setpoint_m.iter().all(|v| v.is_finite())
+        && input.measured_force_n.is_finite()
+        && input.target.x_m.is_finite()
+        && input.target.y_m.is_finite()
+        && input.target.force_n.is_finite()
 }
 
 /// Speed from which a discrete-time brake at `accel` per tick `dt` stops within `dist` without
@@ -398,8 +410,23 @@ impl HybridController {
     }
 
     /// One tick of the law. `dt_s` is the time since the previous tick, seconds (passed in: the
-    /// law never reads a clock). RT-safe.
+    /// law never reads a clock). A non-finite input or a non-positive `dt_s` changes no state
+    /// (one NaN would otherwise poison the integrator for good) and repeats the last set-point;
+    /// the command of such a tick is dropped. RT-safe.
     pub fn step(&mut self, input: &LawInput, dt_s: f64) -> LawOutput {
+        if !(input_is_finite(input) && dt_s.is_finite() && dt_s > 0.0) {
+            return LawOutput {
+                setpoint_m: input.last_setpoint_m,
+                velocity_m_s: Vector3::zeros(),
+                orientation: surface_normal_orientation(),
+                force_setpoint_n: self.force_setpoint_n,
+                phase: self.phase,
+                in_contact: false,
+                settled: false,
+                held: self.held,
+                input_rejected: true,
+            };
+        }
         self.apply_command(input.command);
         let p = self.config.phases;
         let force = input.measured_force_n;
@@ -489,6 +516,7 @@ impl HybridController {
             in_contact,
             settled,
             held: self.held,
+            input_rejected: false,
         }
     }
 
@@ -721,6 +749,23 @@ mod tests {
         }
         // The 1 N spike at tick 50 restarts the 100-tick timer: settled from tick 150 on.
         assert_eq!(settled_at, Some(150));
+    }
+
+    #[test]
+    fn nan_force_changes_no_state_and_repeats_the_setpoint() {
+        let mut law = HybridController::new(config());
+        law.phase = Phase::Hold;
+        law.force_setpoint_n = 16.0;
+        let before = law.clone();
+        let sp = Vector3::new(0.0, 0.0, -0.005);
+        let out = law.step(&input(sp, f64::NAN, TARGET), DT);
+        assert!(out.input_rejected);
+        assert_eq!(out.setpoint_m, sp);
+        assert_eq!(law, before);
+        let out = law.step(&input(sp, 16.0, TARGET), 0.0);
+        assert!(out.input_rejected);
+        let out = law.step(&input(sp, 16.0, TARGET), DT);
+        assert!(!out.input_rejected && out.setpoint_m.iter().all(|v| v.is_finite()));
     }
 
     #[test]

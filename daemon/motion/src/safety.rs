@@ -42,7 +42,8 @@ impl FaultBits {
     /// Latched.
     pub const CONTROL_TIMEOUT: Self = Self(1 << 7);
     /// The law produced a NaN or infinite command; the previous set-point is held. Active only on
-    /// the tick it happened (a persistent one ends in `CONTROL_TIMEOUT`).
+    /// the tick it happened (a persistent one ends in `CONTROL_TIMEOUT`); latched, with a quick
+    /// stop, only if the shaper itself has no finite set-point (a non-finite start).
     pub const NON_FINITE_COMMAND: Self = Self(1 << 8);
 
     /// Every named bit with its name, for publishing and logs.
@@ -474,7 +475,8 @@ pub struct SafetyShaper {
 
 impl SafetyShaper {
     /// A shaper whose last set-point is `start_setpoint_m` (the measured tool position at start,
-    /// region frame, m) at rest.
+    /// region frame, m) at rest. A non-finite start leaves nothing safe to hold: every tick then
+    /// quick-stops with `NON_FINITE_COMMAND` latched.
     pub fn new(config: SafetyConfig, start_setpoint_m: Vector3<f64>) -> Self {
         Self {
             config,
@@ -689,6 +691,19 @@ impl SafetyShaper {
                 self.limit_motion(input.setpoint_m, dt, max_accel, &mut limited)
             }
         };
+        // Only reachable with a non-finite start set-point: nothing finite to hold, so stop.
+        if !(finite3(&setpoint) && finite3(&velocity)) {
+            self.latched.insert(FaultBits::NON_FINITE_COMMAND);
+            return ShapedCommand {
+                setpoint_m: last,
+                velocity_m_s: Vector3::zeros(),
+                force_setpoint_n: 0.0,
+                action: SafetyAction::QuickStop,
+                staleness,
+                faults: self.latched | active,
+                limited,
+            };
+        }
         self.previous_setpoint_m = last;
         self.last_setpoint_m = setpoint;
         self.last_velocity_m_s = velocity;
@@ -1035,6 +1050,14 @@ mod tests {
             s.shape(&ok_input(Vector3::zeros(), f64::NAN), DT);
         }
         assert_eq!(s.monitor.missing_feedback_ticks(), 3);
+    }
+
+    #[test]
+    fn quick_stops_when_started_from_a_non_finite_position() {
+        let mut s = SafetyShaper::new(config(), Vector3::new(f64::NAN, 0.0, 0.0));
+        let out = s.shape(&ok_input(Vector3::zeros(), 16.0), DT);
+        assert_eq!(out.action, SafetyAction::QuickStop);
+        assert!(s.latched().contains(FaultBits::NON_FINITE_COMMAND));
     }
 
     #[test]
