@@ -1,0 +1,531 @@
+//! The BO loop (the paper's Algorithm 1) as a pure state object.
+//!
+//! [`Optimizer`] holds the configuration, the prior and the observations, and the model fitted to
+//! them. The model is a pure function of (configuration, prior, observations): every random
+//! choice is drawn from a ChaCha8 stream seeded by `config.seed` and the number of observations,
+//! and nothing is warm-started from an earlier fit. So [`Optimizer::restore`] from a scan log
+//! rebuilds exactly the state a live scan had, and [`Optimizer::suggest`] takes `&self`.
+//!
+//! On each [`Optimizer::observe`]: theta is MAP-estimated under the residual kernel with the
+//! initial hyperparameters, the residual GP's hyperparameters are fitted to `q - mu_theta(p)`,
+//! theta is re-estimated under the fitted kernel, and the residual GP is conditioned on the final
+//! residuals (with the zero prior only the fit runs). [`Optimizer::suggest`] maximises EI of the
+//! total posterior (prior mean plus residual GP) over the box. Before the first observation, the
+//! suggestion is the maximum of the prior mean (the expert's best guess), or the centre of the box
+//! with the zero prior.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::acquisition::{self, AcquisitionConfig, Objective, ei_with_partials};
+use crate::gp::{Gp, HyperMode, Hyperparameters};
+use crate::metrics::{MAP_RESOLUTION, QualityMap};
+use crate::prior::{ExpertPrior, Prior, Theta};
+use crate::space::{Bounds, ForceMode, Pose, SearchSpace};
+use crate::{BoError, HyperBounds};
+
+/// Everything the optimiser needs besides the prior.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoConfig {
+    /// The box searched.
+    pub space: SearchSpace,
+    /// EI exploration margin `xi` (quality units; the paper uses 0.1).
+    pub xi: f64,
+    /// `N_max`: stop after this many evaluations (the paper uses 50).
+    pub max_evaluations: usize,
+    /// Stop once an observed quality reaches this (the quality needed for diagnosis); `None`
+    /// never stops on quality.
+    pub quality_threshold: Option<f64>,
+    /// Stop when the maximum EI falls below this (quality units); 0 disables the criterion.
+    pub ei_tolerance: f64,
+    /// Hyperparameters of the residual GP: fixed or fitted.
+    pub hyper: HyperMode,
+    /// EI maximiser settings.
+    pub acquisition: AcquisitionConfig,
+    /// L-BFGS iterations per start of the MAP estimate of theta.
+    pub theta_max_iters: u64,
+    /// Seed of every random choice.
+    pub seed: u64,
+}
+
+/// Default residual-GP hyperparameters, unit-cube units: signal variance 0.1 (quality std
+/// ~0.3), length scale 0.2 of the box, noise variance 0.004 (the paper's `alpha`).
+pub const DEFAULT_HYPERPARAMETERS: Hyperparameters = Hyperparameters {
+    signal_variance: 0.1,
+    lengthscale: 0.2,
+    noise_variance: 0.004,
+};
+
+/// Default bounds of the hyperparameter fit. The lower bound of the signal variance (std 0.14)
+/// is domain knowledge, not a numerical guard: qualities span `[0, 1]`, and when most early
+/// probes see nothing, the likelihood alone shrinks the signal variance until EI with
+/// `xi = 0.1` vanishes everywhere and the search degenerates into noise-driven picks.
+pub const DEFAULT_HYPER_BOUNDS: HyperBounds = HyperBounds {
+    signal_variance: Bounds { lo: 0.02, hi: 1.0 },
+    lengthscale: Bounds { lo: 0.05, hi: 0.3 },
+    noise_variance: Bounds { lo: 1e-6, hi: 0.01 },
+};
+
+impl BoConfig {
+    /// The paper's settings (xi = 0.1, N_max = 50) on `space`, with hyperparameters fitted from
+    /// [`DEFAULT_HYPERPARAMETERS`] inside [`DEFAULT_HYPER_BOUNDS`] (2 starts, 40 iterations,
+    /// from 3 observations on), EI tolerance 1e-6, no quality threshold, seed 0.
+    pub fn paper(space: SearchSpace) -> Self {
+        Self {
+            space,
+            xi: 0.1,
+            max_evaluations: 50,
+            quality_threshold: None,
+            ei_tolerance: 1e-6,
+            hyper: HyperMode::Fit {
+                initial: DEFAULT_HYPERPARAMETERS,
+                bounds: DEFAULT_HYPER_BOUNDS,
+                starts: 2,
+                max_iters: 40,
+                min_points: 3,
+            },
+            acquisition: AcquisitionConfig {
+                candidates: 256,
+                local_starts: 4,
+                max_iters: 30,
+            },
+            theta_max_iters: 50,
+            seed: 0,
+        }
+    }
+
+    /// Checks every field.
+    pub fn validate(&self) -> Result<(), BoError> {
+        self.space.validate()?;
+        self.hyper.validate()?;
+        let bad = |key, value, expected| {
+            Err(BoError::InvalidConfig {
+                key,
+                value,
+                expected,
+            })
+        };
+        if !(self.xi.is_finite() && self.xi >= 0.0) {
+            return bad("xi", self.xi, "finite and >= 0");
+        }
+        if self.max_evaluations == 0 {
+            return bad("max_evaluations", 0.0, "at least 1");
+        }
+        if !(self.ei_tolerance.is_finite() && self.ei_tolerance >= 0.0) {
+            return bad("ei_tolerance", self.ei_tolerance, "finite and >= 0");
+        }
+        if let Some(t) = self.quality_threshold
+            && !t.is_finite()
+        {
+            return bad("quality_threshold", t, "finite");
+        }
+        if self.acquisition.candidates == 0 {
+            return bad("acquisition.candidates", 0.0, "at least 1");
+        }
+        Ok(())
+    }
+}
+
+/// One evaluation: the pose probed and the quality scored there.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Observation {
+    /// The pose (clamped into the box; the fixed force in a 2-D search).
+    pub pose: Pose,
+    /// The image quality.
+    pub quality: f64,
+}
+
+/// The next pose to probe and why.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Suggestion {
+    /// Where to probe.
+    pub pose: Pose,
+    /// EI there (0 for the first suggestion, which maximises the prior mean).
+    pub expected_improvement: f64,
+    /// Posterior mean of the quality there.
+    pub mean: f64,
+    /// Posterior standard deviation of the quality there.
+    pub std: f64,
+}
+
+/// Why a scan stops.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum Termination {
+    /// `N_max` evaluations were made.
+    MaxEvaluations {
+        /// Evaluations made.
+        evaluations: usize,
+    },
+    /// An observed quality reached the diagnosis threshold.
+    QualityReached {
+        /// The best observed quality.
+        quality: f64,
+    },
+    /// The largest EI over the box is below the tolerance.
+    NegligibleImprovement {
+        /// The largest EI found.
+        expected_improvement: f64,
+    },
+}
+
+/// What to do next.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum Step {
+    /// Probe here and [`Optimizer::observe`] the quality.
+    Probe(Suggestion),
+    /// Stop: move to the best pose of [`Optimizer::result`].
+    Stop(Termination),
+}
+
+/// The outcome of a scan (or of the scan so far).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BoResult {
+    /// The top-k observations by quality, best first.
+    pub top: Vec<Observation>,
+    /// The estimated quality map: the posterior mean on a 31 x 31 grid over (x, y), at the fixed
+    /// force in a 2-D search and at the best observed pose's force in a 3-D search.
+    pub map: QualityMap,
+    /// Theta in use (`None` with the zero prior).
+    pub theta: Option<Theta>,
+    /// Residual-GP hyperparameters in use.
+    pub hyperparameters: Hyperparameters,
+    /// Number of evaluations.
+    pub evaluations: usize,
+}
+
+/// The BO state: configuration, prior, observations and the model fitted to them.
+#[derive(Debug, Clone)]
+pub struct Optimizer {
+    config: BoConfig,
+    prior: Prior,
+    observations: Vec<Observation>,
+    theta: Theta,
+    gp: Gp,
+}
+
+/// The total posterior `mu_theta + residual GP` as a function on the search space's unit cube.
+struct Posterior<'a> {
+    space: &'a SearchSpace,
+    prior: Option<(&'a ExpertPrior, [f64; 4])>,
+    gp: &'a Gp,
+}
+
+impl Posterior<'_> {
+    fn prior_mean(&self, u: &[f64]) -> (f64, [f64; 3]) {
+        match self.prior {
+            Some((p, t)) => p.mean_normalised(self.space.to_region(u), &t),
+            None => (0.0, [0.0; 3]),
+        }
+    }
+
+    fn mean_std(&self, u: &[f64]) -> (f64, f64) {
+        let (m, v) = self.gp.predict(u);
+        (self.prior_mean(u).0 + m, v.sqrt())
+    }
+}
+
+/// EI of the total posterior.
+struct Ei<'a> {
+    post: Posterior<'a>,
+    best: f64,
+    xi: f64,
+}
+
+impl Objective for Ei<'_> {
+    fn value(&self, u: &[f64]) -> f64 {
+        let (m, s) = self.post.mean_std(u);
+        ei_with_partials(m, s, self.best, self.xi).0
+    }
+
+    fn value_with_gradient(&self, u: &[f64]) -> (f64, Vec<f64>) {
+        let p = self.post.gp.predict_with_gradient(u);
+        let (pm, pg) = self.post.prior_mean(u);
+        let s = p.variance.sqrt();
+        let (ei, dm, ds) = ei_with_partials(pm + p.mean, s, self.best, self.xi);
+        let g = (0..u.len())
+            .map(|a| {
+                let dstd = if s > 1e-12 {
+                    p.variance_gradient[a] / (2.0 * s)
+                } else {
+                    0.0
+                };
+                dm * (p.mean_gradient[a] + pg[a]) + ds * dstd
+            })
+            .collect();
+        (ei, g)
+    }
+}
+
+/// The prior mean alone (the first suggestion maximises it).
+struct PriorMean<'a>(&'a Posterior<'a>);
+
+impl Objective for PriorMean<'_> {
+    fn value(&self, u: &[f64]) -> f64 {
+        self.0.prior_mean(u).0
+    }
+
+    fn value_with_gradient(&self, u: &[f64]) -> (f64, Vec<f64>) {
+        let (m, g) = self.0.prior_mean(u);
+        (m, g[..u.len()].to_vec())
+    }
+}
+
+/// Stream ids of the seeded generator, one per use, so uses never share random numbers.
+const STREAM_HYPER: u64 = 0;
+const STREAM_ACQUISITION: u64 = 1;
+
+impl Optimizer {
+    /// A scan with no observations yet.
+    pub fn new(config: BoConfig, prior: Prior) -> Result<Self, BoError> {
+        config.validate()?;
+        let theta = match &prior {
+            Prior::Zero => Theta::IDENTITY,
+            Prior::Expert(p) => p.theta_prior().mean,
+        };
+        let gp = Gp::new(config.space.dim(), &[], &[], config.hyper.initial())?;
+        Ok(Self {
+            config,
+            prior,
+            observations: Vec::new(),
+            theta,
+            gp,
+        })
+    }
+
+    /// Rebuilds the state of a scan from its past observations (in any order of arrival as
+    /// logged); the result equals the state of the live scan after the same observations.
+    pub fn restore(
+        config: BoConfig,
+        prior: Prior,
+        observations: &[Observation],
+    ) -> Result<Self, BoError> {
+        let mut s = Self::new(config, prior)?;
+        for o in observations {
+            s.push(o.pose, o.quality)?;
+        }
+        s.refit()?;
+        Ok(s)
+    }
+
+    /// Records the quality `quality` measured at `pose` and refits the model.
+    pub fn observe(&mut self, pose: Pose, quality: f64) -> Result<(), BoError> {
+        self.push(pose, quality)?;
+        if let Err(e) = self.refit() {
+            self.observations.pop();
+            self.refit()?;
+            return Err(e);
+        }
+        Ok(())
+    }
+
+    fn push(&mut self, pose: Pose, quality: f64) -> Result<(), BoError> {
+        if !quality.is_finite() {
+            return Err(BoError::NonFiniteQuality { quality });
+        }
+        let pose = self.config.space.clamp_pose(&pose)?;
+        self.observations.push(Observation { pose, quality });
+        Ok(())
+    }
+
+    fn rng(&self, stream: u64) -> ChaCha8Rng {
+        let mut rng = ChaCha8Rng::seed_from_u64(self.config.seed);
+        rng.set_stream(stream * 1_000_003 + self.observations.len() as u64);
+        rng
+    }
+
+    fn refit(&mut self) -> Result<(), BoError> {
+        let space = &self.config.space;
+        let d = space.dim();
+        let xs: Vec<Vec<f64>> = self
+            .observations
+            .iter()
+            .map(|o| space.normalise(&o.pose))
+            .collect();
+        let q: Vec<f64> = self.observations.iter().map(|o| o.quality).collect();
+        let mut rng = self.rng(STREAM_HYPER);
+        match &self.prior {
+            Prior::Zero => {
+                self.gp = Gp::fit(d, &xs, &q, &self.config.hyper, &mut rng)?;
+            }
+            Prior::Expert(p) => {
+                let vs: Vec<[f64; 3]> = xs.iter().map(|u| space.to_region(u)).collect();
+                let residual = |theta: &Theta| -> Vec<f64> {
+                    let t = p.normalise_theta(theta);
+                    vs.iter()
+                        .zip(&q)
+                        .map(|(v, qi)| qi - p.mean_normalised(*v, &t).0)
+                        .collect()
+                };
+                let iters = self.config.theta_max_iters;
+                let k0 = Gp::new(d, &xs, &vec![0.0; q.len()], self.config.hyper.initial())?;
+                let mut theta = p.map_theta(&vs, &q, &k0, None, iters);
+                let fitted = Gp::fit(d, &xs, &residual(&theta), &self.config.hyper, &mut rng)?;
+                if fitted.hyperparameters() != self.config.hyper.initial() {
+                    theta = p.map_theta(&vs, &q, &fitted, Some(theta), iters);
+                }
+                self.gp = Gp::new(d, &xs, &residual(&theta), fitted.hyperparameters())?;
+                self.theta = theta;
+            }
+        }
+        Ok(())
+    }
+
+    fn posterior(&self) -> Posterior<'_> {
+        let prior = match &self.prior {
+            Prior::Zero => None,
+            Prior::Expert(p) => Some((p.as_ref(), p.normalise_theta(&self.theta))),
+        };
+        Posterior {
+            space: &self.config.space,
+            prior,
+            gp: &self.gp,
+        }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &BoConfig {
+        &self.config
+    }
+
+    /// The observations so far, in arrival order.
+    pub fn observations(&self) -> &[Observation] {
+        &self.observations
+    }
+
+    /// The best observation so far.
+    pub fn best(&self) -> Option<Observation> {
+        self.observations
+            .iter()
+            .copied()
+            .max_by(|a, b| a.quality.total_cmp(&b.quality))
+    }
+
+    /// Theta in use (`None` with the zero prior).
+    pub fn theta(&self) -> Option<Theta> {
+        matches!(self.prior, Prior::Expert(_)).then_some(self.theta)
+    }
+
+    /// The residual GP's hyperparameters in use.
+    pub fn hyperparameters(&self) -> Hyperparameters {
+        self.gp.hyperparameters()
+    }
+
+    /// Posterior mean and standard deviation of the quality at `pose`.
+    pub fn predict(&self, pose: &Pose) -> (f64, f64) {
+        self.posterior()
+            .mean_std(&self.config.space.normalise(pose))
+    }
+
+    /// The next pose: the maximiser of EI (or of the prior mean before any observation).
+    pub fn suggest(&self) -> Suggestion {
+        let space = &self.config.space;
+        let d = space.dim();
+        let post = self.posterior();
+        let mut rng = self.rng(STREAM_ACQUISITION);
+        let Some(best) = self.best() else {
+            let u = match post.prior {
+                None => vec![0.5; d],
+                Some((p, _)) => {
+                    let demos: Vec<Vec<f64>> = p
+                        .demonstrations()
+                        .iter()
+                        .map(|dm| space.normalise(&dm.pose))
+                        .collect();
+                    let obj = PriorMean(&post);
+                    acquisition::maximise(d, &obj, &self.config.acquisition, &demos, &mut rng).0
+                }
+            };
+            let (mean, std) = post.mean_std(&u);
+            return Suggestion {
+                pose: space.denormalise(&u),
+                expected_improvement: 0.0,
+                mean,
+                std,
+            };
+        };
+        // The best few observations seed the local searches too (EI often peaks near them).
+        let mut sorted = self.observations.clone();
+        sorted.sort_by(|a, b| b.quality.total_cmp(&a.quality));
+        let extra: Vec<Vec<f64>> = sorted
+            .iter()
+            .take(3)
+            .map(|o| space.normalise(&o.pose))
+            .collect();
+        let ei = Ei {
+            post,
+            best: best.quality,
+            xi: self.config.xi,
+        };
+        let (u, v) = acquisition::maximise(d, &ei, &self.config.acquisition, &extra, &mut rng);
+        let (mean, std) = ei.post.mean_std(&u);
+        Suggestion {
+            pose: space.denormalise(&u),
+            expected_improvement: v,
+            mean,
+            std,
+        }
+    }
+
+    /// Why the scan should stop before probing again, from the counts alone (`N_max`, quality
+    /// threshold); [`Self::step`] adds the EI criterion.
+    pub fn termination(&self) -> Option<Termination> {
+        let n = self.observations.len();
+        if n >= self.config.max_evaluations {
+            return Some(Termination::MaxEvaluations { evaluations: n });
+        }
+        if let (Some(t), Some(b)) = (self.config.quality_threshold, self.best())
+            && b.quality >= t
+        {
+            return Some(Termination::QualityReached { quality: b.quality });
+        }
+        None
+    }
+
+    /// One step of Algorithm 1: stop (N_max, quality threshold, negligible EI) or probe.
+    pub fn step(&self) -> Step {
+        if let Some(t) = self.termination() {
+            return Step::Stop(t);
+        }
+        let s = self.suggest();
+        if !self.observations.is_empty() && s.expected_improvement < self.config.ei_tolerance {
+            return Step::Stop(Termination::NegligibleImprovement {
+                expected_improvement: s.expected_improvement,
+            });
+        }
+        Step::Probe(s)
+    }
+
+    /// The posterior mean on a `resolution x resolution` grid over (x, y) at `force_n`.
+    pub fn quality_map(&self, force_n: f64, resolution: usize) -> QualityMap {
+        let space = &self.config.space;
+        let post = self.posterior();
+        QualityMap::from_fn(&space.region, force_n, resolution, |p| {
+            let pose = Pose::new(p.x_m, p.y_m, force_n);
+            post.mean_std(&space.normalise(&pose)).0
+        })
+    }
+
+    /// The top-k observations and the estimated 31 x 31 quality map (see [`BoResult`]).
+    pub fn result(&self, top_k: usize) -> BoResult {
+        let mut top = self.observations.clone();
+        top.sort_by(|a, b| b.quality.total_cmp(&a.quality));
+        top.truncate(top_k);
+        let force_n = match self.config.space.force {
+            ForceMode::Fixed(f) => f,
+            ForceMode::Free => self.best().map_or(
+                0.5 * (self.config.space.region.force_n.lo + self.config.space.region.force_n.hi),
+                |b| b.pose.force_n,
+            ),
+        };
+        BoResult {
+            top,
+            map: self.quality_map(force_n, MAP_RESOLUTION),
+            theta: self.theta(),
+            hyperparameters: self.hyperparameters(),
+            evaluations: self.observations.len(),
+        }
+    }
+}
