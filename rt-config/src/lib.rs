@@ -1,1 +1,67 @@
-//! The typed, validated deployment file and the real-time set-up helpers.
+//! The deployment file (`config/sono.toml`) and the real-time set-up of the controller.
+//!
+//! - [`Config`] is the one TOML file of a deployment, with a section per process. Every field is
+//!   required (no silent defaults for gains or limits), unknown keys are errors, and the file is
+//!   validated once into a [`Config`]; errors name the file, the key, the bad value and what was
+//!   expected.
+//! - [`rt`] holds the real-time helpers (SCHED_FIFO, CPU affinity, mlockall, stack prefault,
+//!   timer slack); each reports what it obtained.
+
+mod error;
+mod schema;
+mod validate;
+
+pub mod rt;
+
+pub use error::{ConfigError, Problem};
+pub use schema::*;
+
+use std::path::Path;
+
+impl Config {
+    /// Reads and validates a deployment file.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
+        let path = path.as_ref();
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ConfigError::single(&file, Problem::unreadable(e.to_string())))?;
+        Self::from_toml(&file, &text)
+    }
+
+    /// Parses and validates deployment-file text; `file` names it in errors.
+    pub fn from_toml(file: &str, text: &str) -> Result<Self, ConfigError> {
+        let deserializer = toml::Deserializer::parse(text)
+            .map_err(|e| ConfigError::single(file, Problem::syntax(&e, text)))?;
+        let config: Config = serde_path_to_error::deserialize(deserializer)
+            .map_err(|e| ConfigError::single(file, Problem::schema(&e, text)))?;
+        validate::check(&config).map_err(|mut problems| {
+            for problem in &mut problems {
+                problem.line = error::line_of_key(text, &problem.key);
+            }
+            ConfigError {
+                file: file.to_owned(),
+                problems,
+            }
+        })?;
+        Ok(config)
+    }
+
+    /// The envelope targets and Goto commands must lie in (region frame and force range).
+    pub fn target_limits(&self) -> sono_ipc_types::TargetLimits {
+        sono_ipc_types::TargetLimits {
+            x_m: self.safety.workspace_x_m,
+            y_m: self.safety.workspace_y_m,
+            force_n: [self.safety.force_min_n, self.safety.force_max_n],
+            max_speed_m_s: self.safety.max_speed_m_s,
+        }
+    }
+
+    /// The validated IPC namespace.
+    pub fn namespace(&self) -> sono_ipc_types::Namespace {
+        // Checked by `validate::check`.
+        sono_ipc_types::Namespace::new(&self.ipc.namespace).expect("namespace validated at load")
+    }
+}
+
+#[cfg(test)]
+mod tests;

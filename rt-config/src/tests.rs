@@ -1,0 +1,246 @@
+//! The shipped file loads; every kind of mistake gives an error naming file, key, value and
+//! what was expected.
+
+use crate::rt::{RtPolicy, prefault_stack, set_timer_slack, setup_current_thread};
+use crate::*;
+
+const SHIPPED: &str = include_str!("../../config/sono.toml");
+
+fn with(replace: &str, by: &str) -> String {
+    assert!(
+        SHIPPED.contains(replace),
+        "fixture: {replace:?} not in sono.toml"
+    );
+    SHIPPED.replacen(replace, by, 1)
+}
+
+fn error_text(text: &str) -> String {
+    Config::from_toml("sono.toml", text)
+        .unwrap_err()
+        .to_string()
+}
+
+#[test]
+fn the_shipped_file_loads_with_the_papers_parameters() {
+    let c = Config::from_toml("sono.toml", SHIPPED).unwrap();
+    assert_eq!(c.planner.x_m, [0.0, 0.15]);
+    assert_eq!(c.planner.y_m, [0.0, 0.15]);
+    assert_eq!(c.planner.force_n, [8.0, 20.0]);
+    assert_eq!(c.planner.xi, 0.1);
+    assert_eq!(c.planner.max_evals, 50);
+    assert_eq!(c.safety.force_max_n, 20.0);
+    assert_eq!(c.safety.force_trip_n, 25.0);
+    assert_eq!(c.namespace().as_str(), "sono");
+    assert_eq!(c.target_limits().force_n, [8.0, 20.0]);
+}
+
+#[test]
+fn load_names_a_missing_file() {
+    let err = Config::load("/nonexistent/sono.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.starts_with("/nonexistent/sono.toml: cannot read the file"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_trip_below_the_force_limit_is_explained_as_in_the_issue() {
+    let err = error_text(&with("force_trip_n = 25.0", "force_trip_n = 12.0"));
+    assert!(err.contains("sono.toml:"), "{err}");
+    assert!(
+        err.contains("safety.force_trip_n = 12 must be greater than safety.force_max_n = 20"),
+        "{err}"
+    );
+}
+
+#[test]
+fn semantic_errors_carry_the_line_of_the_key() {
+    let text = with("force_trip_n = 25.0", "force_trip_n = 12.0");
+    let line = text
+        .lines()
+        .position(|l| l.starts_with("force_trip_n"))
+        .unwrap()
+        + 1;
+    assert!(error_text(&text).starts_with(&format!("sono.toml:{line}: safety.force_trip_n")));
+}
+
+#[test]
+fn unknown_keys_are_errors_naming_the_section_and_key() {
+    let err = error_text(&with(
+        "[control.xy]\n",
+        "[control.xy]\nmax_jerk_m_s3 = 5.0\n",
+    ));
+    assert!(
+        err.contains("control.xy") && err.contains("unknown field `max_jerk_m_s3`"),
+        "{err}"
+    );
+}
+
+#[test]
+fn missing_gains_are_errors_not_silent_defaults() {
+    let err = error_text(&with(
+        "kp_m_s_per_n = 0.004                  # (m/s) per N of force error\n",
+        "",
+    ));
+    assert!(
+        err.contains("control.force") && err.contains("missing field `kp_m_s_per_n`"),
+        "{err}"
+    );
+}
+
+#[test]
+fn wrong_types_name_the_key() {
+    let err = error_text(&with("rate_hz = 1000.0", "rate_hz = \"fast\""));
+    assert!(
+        err.contains("control.rate_hz") && err.contains("invalid type"),
+        "{err}"
+    );
+}
+
+#[test]
+fn syntax_errors_give_the_line() {
+    let err = error_text(&with("[safety]", "[safety"));
+    let line = SHIPPED
+        .lines()
+        .position(|l| l.starts_with("[safety]"))
+        .unwrap()
+        + 1;
+    assert!(err.starts_with(&format!("sono.toml:{line}:")), "{err}");
+}
+
+#[test]
+fn every_problem_is_reported_at_once() {
+    let text = with("force_min_n = 8.0", "force_min_n = -1.0")
+        .replacen("xi = 0.1  ", "xi = -0.5  ", 1)
+        .replacen("namespace = \"sono\"", "namespace = \"Bad/Name\"", 1);
+    let err = Config::from_toml("sono.toml", &text).unwrap_err();
+    let keys: Vec<_> = err.problems.iter().map(|p| p.key.as_str()).collect();
+    for key in ["ipc.namespace", "safety.force_min_n", "planner.xi"] {
+        assert!(keys.contains(&key), "{key} missing from {keys:?}");
+    }
+}
+
+#[test]
+fn cross_section_rules_are_checked() {
+    let cases = [
+        (
+            with(
+                "x_m = [0.0, 0.15]                     # search region A (paper)",
+                "x_m = [0.0, 0.30]",
+            ),
+            "planner.x_m",
+            "must lie within safety.workspace_x_m",
+        ),
+        (
+            with("force_n = [8.0, 20.0]", "force_n = [8.0, 24.0]"),
+            "planner.force_n",
+            "must lie within",
+        ),
+        (
+            with("bus = \"shm\"", "bus = \"socketcan\""),
+            "arm.interface",
+            "must name the SocketCAN interface",
+        ),
+        (
+            with("ft_sensor_node_id = 16", "ft_sensor_node_id = 3"),
+            "arm.drive_node_ids",
+            "unique",
+        ),
+        (
+            with("stale_retract_ticks = 5", "stale_retract_ticks = 2"),
+            "safety.stale_retract_ticks",
+            "greater than safety.stale_hold_ticks = 3",
+        ),
+        (
+            with(
+                "dh_d_m = [0.1625, 0.0, 0.0, 0.1333, 0.0997, 0.0996]",
+                "dh_d_m = [0.1625, 0.0]",
+            ),
+            "kinematics.dh_d_m",
+            "one entry per joint",
+        ),
+        (
+            with("source = \"hil\"", "source = \"v4l2\""),
+            "imaging.device",
+            "must name the V4L2 device",
+        ),
+        (
+            with("priority = 80", "priority = 120"),
+            "control.realtime.priority",
+            "1..=99",
+        ),
+        (
+            with(
+                "max_speed_m_s = 0.05                  # x, y speed limit of the probe",
+                "max_speed_m_s = 0.5",
+            ),
+            "control.xy.max_speed_m_s",
+            "must not exceed safety.max_speed_m_s",
+        ),
+    ];
+    for (text, key, expected) in cases {
+        let err = error_text(&text);
+        assert!(err.contains(key) && err.contains(expected), "{key}: {err}");
+    }
+}
+
+#[test]
+fn unknown_enum_values_list_the_choices() {
+    let err = error_text(&with("method = \"learned\"", "method = \"magic\""));
+    assert!(
+        err.contains("scorer.method") && err.contains("learned") && err.contains("segmentation"),
+        "{err}"
+    );
+}
+
+#[test]
+fn stack_prefault_touches_at_least_what_was_asked() {
+    assert!(prefault_stack(100_000) >= 100_000);
+    assert_eq!(prefault_stack(0), 0);
+}
+
+#[test]
+fn timer_slack_is_read_back() {
+    assert_eq!(set_timer_slack(1), Ok(1));
+    assert_eq!(set_timer_slack(50_000), Ok(50_000));
+}
+
+#[test]
+fn best_effort_set_up_reports_instead_of_failing() {
+    let c = Config::from_toml("sono.toml", SHIPPED).unwrap();
+    let mut rt = c.control.realtime.clone();
+    rt.cpus = vec![0];
+    rt.lock_memory = false;
+    // In a thread of its own, so SCHED_FIFO does not leak into the test harness's threads.
+    let report = std::thread::spawn(move || setup_current_thread(&rt, RtPolicy::BestEffort))
+        .join()
+        .unwrap()
+        .unwrap();
+    assert_eq!(report.cpus, Ok(vec![0]));
+    // Root (as in CI here) obtains SCHED_FIFO; others get a reason, never a silent pass.
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } == 0 {
+        assert_eq!(report.fifo_priority, Ok(80));
+        // The kernel gives real-time threads no timer slack at all, whatever was asked.
+        assert_eq!(report.timer_slack_ns, Ok(0));
+    } else {
+        assert!(report.fifo_priority.is_err());
+        assert_eq!(report.timer_slack_ns, Ok(1));
+    }
+}
+
+#[test]
+fn required_set_up_fails_with_a_report_when_a_guarantee_is_missing() {
+    let c = Config::from_toml("sono.toml", SHIPPED).unwrap();
+    let mut rt = c.control.realtime.clone();
+    rt.cpus = vec![1000]; // no such CPU: affinity cannot be granted
+    rt.lock_memory = false;
+    let err = std::thread::spawn(move || setup_current_thread(&rt, RtPolicy::Required))
+        .join()
+        .unwrap()
+        .unwrap_err();
+    assert!(err.report.cpus.is_err());
+    assert!(err.to_string().contains("--no-rt"), "{err}");
+}
