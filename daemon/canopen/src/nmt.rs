@@ -187,6 +187,85 @@ impl Sync {
     }
 }
 
+/// What a device must do after an NMT command addressed to it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum NmtAction {
+    /// The NMT state changed (start, stop, enter pre-operational).
+    StateChanged(NmtState),
+    /// Reset the application and communication parameters, then call [`NmtSlave::boot`].
+    ResetNode,
+    /// Reset the communication parameters (0x1000-0x1FFF), then call [`NmtSlave::boot`].
+    ResetCommunication,
+}
+
+/// NMT state machine of a device (the fake arm's nodes).
+///
+/// Starts in [`NmtState::BootUp`] (initialising); [`boot`](Self::boot) returns the boot-up frame
+/// and enters pre-operational, as CiA 301 does automatically after initialisation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct NmtSlave {
+    node: NodeId,
+    state: NmtState,
+}
+
+impl NmtSlave {
+    /// A node that is initialising.
+    pub const fn new(node: NodeId) -> Self {
+        Self {
+            node,
+            state: NmtState::BootUp,
+        }
+    }
+
+    /// The node id.
+    pub const fn node(&self) -> NodeId {
+        self.node
+    }
+
+    /// The current NMT state.
+    pub const fn state(&self) -> NmtState {
+        self.state
+    }
+
+    /// Ends initialisation: enters pre-operational and returns the boot-up frame to send.
+    pub fn boot(&mut self) -> CanFrame {
+        self.state = NmtState::PreOperational;
+        CanFrame::build(cob::heartbeat(self.node), [0; 8], 1)
+    }
+
+    /// Whether PDOs may be sent and received (operational).
+    pub const fn pdo_allowed(&self) -> bool {
+        matches!(self.state, NmtState::Operational)
+    }
+
+    /// Whether SDOs, SYNC and EMCY are served (pre-operational or operational).
+    pub const fn sdo_allowed(&self) -> bool {
+        matches!(self.state, NmtState::Operational | NmtState::PreOperational)
+    }
+
+    /// Takes in any frame; acts on valid NMT commands that address this node. RT-safe.
+    pub fn on_frame(&mut self, frame: &CanFrame) -> Option<NmtAction> {
+        let req = NmtRequest::decode(frame).ok()?;
+        if !req.target.addresses(self.node) || self.state == NmtState::BootUp {
+            return None;
+        }
+        let new = match req.command {
+            NmtCommand::Start => NmtState::Operational,
+            NmtCommand::Stop => NmtState::Stopped,
+            NmtCommand::EnterPreOperational => NmtState::PreOperational,
+            NmtCommand::ResetNode => {
+                self.state = NmtState::BootUp;
+                return Some(NmtAction::ResetNode);
+            }
+            NmtCommand::ResetCommunication => {
+                self.state = NmtState::BootUp;
+                return Some(NmtAction::ResetCommunication);
+            }
+        };
+        (core::mem::replace(&mut self.state, new) != new).then_some(NmtAction::StateChanged(new))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -233,6 +312,40 @@ mod tests {
         for s in [Sync { counter: None }, Sync { counter: Some(7) }] {
             assert_eq!(Sync::decode(&s.encode()), Ok(s));
         }
+    }
+
+    #[test]
+    fn a_device_boots_pre_operational_and_follows_nmt_commands() {
+        let me = NodeId::new(4).unwrap();
+        let other = NodeId::new(5).unwrap();
+        let mut n = NmtSlave::new(me);
+        let start_me = NmtRequest::to_node(NmtCommand::Start, me).encode();
+        assert_eq!(n.on_frame(&start_me), None, "initialising nodes ignore NMT");
+        assert_eq!(n.boot().data(), &[0x00]);
+        assert!(n.sdo_allowed() && !n.pdo_allowed());
+        assert_eq!(
+            n.on_frame(&NmtRequest::to_node(NmtCommand::Start, other).encode()),
+            None
+        );
+        assert_eq!(
+            n.on_frame(&start_me),
+            Some(NmtAction::StateChanged(NmtState::Operational))
+        );
+        assert_eq!(n.on_frame(&start_me), None);
+        assert!(n.pdo_allowed());
+        let stop_all = NmtRequest {
+            command: NmtCommand::Stop,
+            target: NmtTarget::All,
+        }
+        .encode();
+        assert_eq!(
+            n.on_frame(&stop_all),
+            Some(NmtAction::StateChanged(NmtState::Stopped))
+        );
+        assert!(!n.sdo_allowed());
+        let reset = NmtRequest::to_node(NmtCommand::ResetCommunication, me).encode();
+        assert_eq!(n.on_frame(&reset), Some(NmtAction::ResetCommunication));
+        assert_eq!(n.state(), NmtState::BootUp);
     }
 
     #[test]

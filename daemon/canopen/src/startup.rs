@@ -92,6 +92,28 @@ pub struct ConsumerEntry {
     pub timeout_ms: u16,
 }
 
+impl ConsumerEntry {
+    /// The 0x1016 sub-entry value: bits 23-16 producer node id, bits 15-0 timeout ms.
+    pub const fn to_u32(self) -> u32 {
+        ((self.producer.get() as u32) << 16) | self.timeout_ms as u32
+    }
+
+    /// Parses a 0x1016 sub-entry (device side); `None` when the node id is 0 or above 127
+    /// (CiA 301: entry not used) or bits 31-24 are not zero.
+    pub const fn from_u32(v: u32) -> Option<Self> {
+        if v >> 24 != 0 {
+            return None;
+        }
+        match NodeId::new((v >> 16) as u8) {
+            Ok(producer) => Some(Self {
+                producer,
+                timeout_ms: v as u16,
+            }),
+            Err(_) => None,
+        }
+    }
+}
+
 /// What the drive does when the connection to the controller is lost (object 0x6007).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum AbortConnectionOption {
@@ -209,8 +231,7 @@ impl DriveConfig {
         p.push(0x1006, 0, SdoValue::U32(self.cycle_period_us));
         p.push(0x1017, 0, SdoValue::U16(self.heartbeat_producer_ms));
         if let Some(c) = self.heartbeat_consumer {
-            let v = (u32::from(c.producer.get()) << 16) | u32::from(c.timeout_ms);
-            p.push(0x1016, 1, SdoValue::U32(v));
+            p.push(0x1016, 1, SdoValue::U32(c.to_u32()));
         }
         p.push(0x6007, 0, SdoValue::I16(self.abort_connection.code()));
         p
@@ -485,6 +506,18 @@ mod tests {
             Some(SdoValue::U32(0x8000_0201))
         );
         assert_eq!(rpdo.last().map(|w| w.value), Some(SdoValue::U32(0x201)));
+    }
+
+    #[test]
+    fn consumer_entries_round_trip_through_their_u32() {
+        let c = ConsumerEntry {
+            producer: NodeId::new(0x7F).unwrap(),
+            timeout_ms: 60,
+        };
+        assert_eq!(c.to_u32(), 0x007F_003C);
+        assert_eq!(ConsumerEntry::from_u32(c.to_u32()), Some(c));
+        assert_eq!(ConsumerEntry::from_u32(0x0000_003C), None);
+        assert_eq!(ConsumerEntry::from_u32(0x0100_0000 | c.to_u32()), None);
     }
 
     #[test]

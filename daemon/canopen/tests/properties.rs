@@ -7,7 +7,7 @@ use sono_canopen::emcy::Emcy;
 use sono_canopen::ft_sensor::{FtHalf, FtHalfKind, FtReceiver, FtStatus};
 use sono_canopen::heartbeat::{Heartbeat, HeartbeatConsumer};
 use sono_canopen::message::NodeRoles;
-use sono_canopen::nmt::{NmtRequest, NmtState, Sync};
+use sono_canopen::nmt::{NmtRequest, NmtSlave, NmtState, Sync};
 use sono_canopen::pdo::{Rpdo1, Tpdo1, Tpdo2};
 use sono_canopen::sdo::{AbortCode, ObjectDictionary, SdoClient, SdoEvent, SdoServer};
 use sono_canopen::startup::{AbortConnectionOption, DriveConfig, StartupDriver};
@@ -196,13 +196,18 @@ proptest! {
     }
 
     #[test]
-    fn heartbeat_consumer_and_ft_receiver_survive_any_frames(
+    fn heartbeat_consumer_ft_receiver_and_nmt_slave_survive_any_frames(
         frames in prop::collection::vec(any_frame(), 0..40), step_us in 0u64..100_000
     ) {
         let mut hb = HeartbeatConsumer::<2>::new();
         hb.watch(node(), 50, 0).unwrap();
         let mut ft = FtReceiver::new(node());
+        let mut nmt = NmtSlave::new(node());
+        let _ = nmt.boot();
         for (i, f) in frames.iter().enumerate() {
+            if nmt.on_frame(f).is_some() && nmt.state() == NmtState::BootUp {
+                let _ = nmt.boot();
+            }
             let now = i as u64 * step_us;
             let _ = hb.on_frame(f, now);
             while hb.poll(now).is_some() {}
