@@ -18,7 +18,7 @@ use rand::Rng;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
-use crate::optim::minimise;
+use crate::optim::{ACQUISITION_TOLERANCES, minimise};
 use crate::special::{norm_cdf, norm_pdf};
 
 /// Expected Improvement over `best` with margin `xi` for a Gaussian with mean `mean` and standard
@@ -103,7 +103,7 @@ pub(crate) fn maximise<O: Objective, R: Rng + ?Sized>(
     };
     for (_, u0) in scored.iter().take(config.local_starts) {
         let t0 = DVector::from_fn(d, |a, _| (2.0 * u0[a] - 1.0).clamp(-1.0, 1.0).asin());
-        let (t, c) = minimise(cost, t0, config.max_iters);
+        let (t, c) = minimise(cost, t0, config.max_iters, ACQUISITION_TOLERANCES);
         if -c > best_v {
             best_v = -c;
             best_u = to_u(&t);

@@ -13,7 +13,7 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::BoError;
-use crate::optim::minimise;
+use crate::optim::{LIKELIHOOD_TOLERANCES, minimise};
 use crate::space::Bounds;
 
 /// Kernel hyperparameters.
@@ -229,18 +229,25 @@ fn lml_with_gradient(
     let lml = -0.5 * y.dot(&alpha)
         - 0.5 * factor.log_det()
         - 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln();
-    // d lml / d theta_j = 1/2 tr((alpha alpha^T - K^-1) dK/dtheta_j).
+    // d lml / d theta_j = 1/2 tr((alpha alpha^T - K^-1) dK/dtheta_j), with dK/d ln sigma_r the
+    // RBF part of K itself and dK/d ln l = RBF * r^2 / l^2: reuse K's entries (no second exp),
+    // and sum the symmetric off-diagonal terms once.
     let kinv = factor.inverse();
     let inv_l2 = 1.0 / (h.lengthscale * h.lengthscale);
     let mut g = [0.0; 3];
     for j in 0..n {
-        for i in 0..n {
-            let w = alpha[i] * alpha[j] - kinv[(i, j)];
-            let e = h.signal_variance * (-0.5 * r2[(i, j)] * inv_l2).exp();
-            g[0] += w * e;
-            g[1] += w * e * r2[(i, j)] * inv_l2;
+        let (col_k, col_r2, col_inv) = (k.column(j), r2.column(j), kinv.column(j));
+        let (mut g0, mut g1) = (0.0, 0.0);
+        for i in 0..j {
+            let w = alpha[i] * alpha[j] - col_inv[i];
+            let e = col_k[i];
+            g0 += w * e;
+            g1 += w * e * col_r2[i];
         }
-        g[2] += (alpha[j] * alpha[j] - kinv[(j, j)]) * h.noise_variance;
+        let wd = alpha[j] * alpha[j] - col_inv[j];
+        g[0] += 2.0 * g0 + wd * h.signal_variance;
+        g[1] += 2.0 * g1 * inv_l2;
+        g[2] += wd * h.noise_variance;
     }
     Ok((lml, g.map(|v| 0.5 * v)))
 }
@@ -376,7 +383,7 @@ impl Gp {
                     lb[i].0 + (lb[i].1 - lb[i].0) * u
                 }))
             };
-            let (t, c) = minimise(cost, t0, max_iters);
+            let (t, c) = minimise(cost, t0, max_iters, LIKELIHOOD_TOLERANCES);
             if c.is_finite() && best.is_none_or(|(bc, _)| c < bc) {
                 best = Some((c, to_z(&t).0));
             }

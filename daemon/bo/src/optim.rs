@@ -56,10 +56,37 @@ impl<F: Fn(&DVector<f64>) -> (f64, DVector<f64>)> Gradient for Problem<F> {
     }
 }
 
+/// Stopping tolerances of one L-BFGS run, in the units of the cost.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Tolerances {
+    /// Stop when the gradient norm falls below this.
+    pub grad: f64,
+    /// Stop when the cost changes by less than this between iterations.
+    pub cost: f64,
+}
+
+/// For costs of order 1 to 100 (negative log likelihoods, the MAP objective): changes below
+/// 1e-7 are far below what moves a decision.
+pub(crate) const LIKELIHOOD_TOLERANCES: Tolerances = Tolerances {
+    grad: 1e-6,
+    cost: 1e-7,
+};
+
+/// For EI, whose values can be 1e-6 and less: tight.
+pub(crate) const ACQUISITION_TOLERANCES: Tolerances = Tolerances {
+    grad: 1e-12,
+    cost: 1e-15,
+};
+
 /// Minimises `f` from `x0` with L-BFGS (More-Thuente line search, memory 7) for at most
 /// `max_iters` iterations. Returns the best point found and its cost; if the solver fails (for
 /// instance a line search that finds no descent from a stationary start), the start point.
-pub(crate) fn minimise<F>(f: F, x0: DVector<f64>, max_iters: u64) -> (DVector<f64>, f64)
+pub(crate) fn minimise<F>(
+    f: F,
+    x0: DVector<f64>,
+    max_iters: u64,
+    tol: Tolerances,
+) -> (DVector<f64>, f64)
 where
     F: Fn(&DVector<f64>) -> (f64, DVector<f64>),
 {
@@ -73,8 +100,8 @@ where
     }
     let solver = LBFGS::new(MoreThuenteLineSearch::new(), LBFGS_MEMORY);
     let solver = match solver
-        .with_tolerance_grad(1e-10)
-        .and_then(|s| s.with_tolerance_cost(1e-14))
+        .with_tolerance_grad(tol.grad)
+        .and_then(|s| s.with_tolerance_cost(tol.cost))
     {
         Ok(s) => s,
         Err(_) => return (x0, c0),
@@ -104,7 +131,7 @@ mod tests {
             let d = x - DVector::from_vec(vec![1.0, -2.0]);
             (d.dot(&d), 2.0 * d)
         };
-        let (x, c) = minimise(f, DVector::zeros(2), 100);
+        let (x, c) = minimise(f, DVector::zeros(2), 100, ACQUISITION_TOLERANCES);
         assert!(c < 1e-12, "cost {c}");
         assert!((x[0] - 1.0).abs() < 1e-6 && (x[1] + 2.0).abs() < 1e-6);
     }
@@ -112,7 +139,7 @@ mod tests {
     #[test]
     fn returns_the_start_at_a_stationary_point() {
         let f = |x: &DVector<f64>| (x.dot(x), 2.0 * x);
-        let (x, c) = minimise(f, DVector::zeros(3), 100);
+        let (x, c) = minimise(f, DVector::zeros(3), 100, ACQUISITION_TOLERANCES);
         assert_eq!(c, 0.0);
         assert_eq!(x, DVector::zeros(3));
     }

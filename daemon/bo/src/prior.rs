@@ -38,7 +38,7 @@ use serde::{Deserialize, Serialize};
 use crate::BoError;
 use crate::error::{ParseError, ParseErrorKind};
 use crate::gp::{Gp, HyperMode};
-use crate::optim::minimise;
+use crate::optim::{LIKELIHOOD_TOLERANCES, minimise};
 use crate::space::{Pose, Region};
 
 /// The header line of a demonstrations file.
@@ -370,7 +370,7 @@ impl ExpertPrior {
         starts.push(DVector::from_column_slice(&align));
         let mut best: Option<(f64, DVector<f64>)> = None;
         for s in starts {
-            let (t, c) = minimise(cost, s, max_iters);
+            let (t, c) = minimise(cost, s, max_iters, LIKELIHOOD_TOLERANCES);
             if best.as_ref().is_none_or(|(bc, _)| c < *bc) {
                 best = Some((c, t));
             }
