@@ -295,8 +295,9 @@ impl Optimizer {
         })
     }
 
-    /// Rebuilds the state of a scan from its past observations (in any order of arrival as
-    /// logged); the result equals the state of the live scan after the same observations.
+    /// Rebuilds the state of a scan from its past observations, in the order they were observed
+    /// (as the scan log holds them); the result equals, bit for bit, the state of the live scan
+    /// after the same observations with the same configuration and prior.
     pub fn restore(
         config: BoConfig,
         prior: Prior,
