@@ -49,6 +49,21 @@ fn main() {
                 m.q / best.q
             );
         }
+        if std::env::var_os("MAP").is_some() {
+            // The 31 x 31 map at f*, y up: ' ' < 0.1 <= '.' < 0.3 <= ':' < 0.5 <= 'o' < 0.8 <= '#'.
+            for iy in (0..map.n).rev() {
+                let row: String = (0..map.n)
+                    .map(|ix| match map.at(ix, iy) {
+                        q if q >= 0.8 => '#',
+                        q if q >= 0.5 => 'o',
+                        q if q >= 0.3 => ':',
+                        q if q >= 0.1 => '.',
+                        _ => ' ',
+                    })
+                    .collect();
+                println!("  |{row}|");
+            }
+        }
         for f in [4.0, 8.0, 10.0, 12.0, 14.0, 16.0, 18.0, 20.0] {
             let o = optimum_at_force(&p, f);
             print!("  {f}N:{:.3}", o.q);

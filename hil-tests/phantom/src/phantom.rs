@@ -52,7 +52,7 @@
 //! [probe]                            # optional table; the default is a micro-convex probe
 //! kind = "convex"                    # "convex" or "linear"
 //! radius_m = 0.020                   # convex only: radius of the face
-//! fan_deg = 70.0                     # convex only: opening angle of the sector
+//! fan_deg = 80.0                     # convex only: opening angle of the sector
 //! width_m = 0.040                    # linear only: aperture width
 //! depth_m = 0.100                    # imaging depth from the probe face
 //! ```
@@ -237,7 +237,7 @@ pub struct Probe {
     pub kind: ProbeKind,
     /// Convex only: radius of curvature of the face, m. Default 0.020.
     pub radius_m: f64,
-    /// Convex only: opening angle of the sector, degrees, in (0, 150]. Default 70.
+    /// Convex only: opening angle of the sector, degrees, in (0, 150]. Default 80.
     pub fan_deg: f64,
     /// Linear only: aperture width, m. Default 0.040.
     pub width_m: f64,
@@ -250,7 +250,7 @@ impl Default for Probe {
         Self {
             kind: ProbeKind::Convex,
             radius_m: 0.020,
-            fan_deg: 70.0,
+            fan_deg: 80.0,
             width_m: 0.040,
             depth_m: 0.100,
         }
@@ -404,7 +404,7 @@ impl Phantom {
             d.resemblance,
             0.0,
             0.9,
-            "a value in [0, 0.9]",
+            "a resemblance",
         )
     }
 

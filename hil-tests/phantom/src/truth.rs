@@ -36,7 +36,10 @@ const AREA_REF_M2: f64 = 2e-4;
 /// Width of the visibility sigmoid, dB.
 const SNR_WIDTH_DB: f64 = 6.0;
 /// Strength of the centring preference.
-const CENTERING: f64 = 0.35;
+const CENTERING: f64 = 0.25;
+/// Linear share of the section term `S = 1 - k Q - (1 - k) Q^2`, `Q = 1 - rho^2`: gives the
+/// optimum a definite peak at the bladder's middle.
+const SECTION_LINEAR: f64 = 0.3;
 
 /// The factors of q* at one pose, for explanations and tests.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -108,7 +111,7 @@ fn visibility(p: &Phantom, scene: &Scene, bottom: f64) -> f64 {
 #[inline]
 fn section_terms(beams: &Beams, footprint: f64, sec: &Section) -> ([f64; 4], (f64, f64)) {
     let q_min = 1.0 - sec.rho * sec.rho;
-    let s = 1.0 - q_min * q_min;
+    let s = 1.0 - SECTION_LINEAR * q_min - (1.0 - SECTION_LINEAR) * q_min * q_min;
     let (uc, uw) = beams.lateral_extent(sec);
     let lateral = ellipse_fraction(uc, uw, -footprint, footprint);
     let vertical = ellipse_fraction(sec.z, sec.h, 0.0, beams.depth);
