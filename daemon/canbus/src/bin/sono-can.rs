@@ -1,0 +1,3 @@
+//! `sono-can`: candump-like tool for the sono CAN buses (to come).
+
+fn main() {}
