@@ -51,8 +51,8 @@ fn main() {
         ),
         (
             "lateral",
-            "probe moved along -x at f*",
-            Box::new(move |t| (bx - t * 0.06, by, bf)),
+            "probe moved along -x (and a little -y) at f*",
+            Box::new(move |t| (bx - t * 0.075, by - t * 0.03, bf)),
         ),
     ];
     let targets = [0.9, 0.7, 0.5, 0.3, 0.1];
@@ -92,6 +92,84 @@ fn main() {
                 montage[dst..dst + w].copy_from_slice(&frame.pixels[r * w..(r + 1) * w]);
             }
         }
+    }
+    // Single frames of other situations.
+    let cyst = &p.distractors[0];
+    let calc = &p.distractors[1];
+    let load = |name: &str| {
+        Phantom::load(format!(
+            "{}/../phantoms/{name}.toml",
+            env!("CARGO_MANIFEST_DIR")
+        ))
+        .expect("shipped phantom loads")
+    };
+    let (p0, p2) = (load("P0"), load("P2"));
+    let (b0, b2) = (optimum(&p0), optimum(&p2));
+    type Extra<'a> = (&'a str, &'a str, &'a Phantom, f64, f64, f64);
+    let extras: [Extra; 6] = [
+        (
+            "p1_distractor.png",
+            "P1, probe over the cyst-like distractor",
+            &p,
+            cyst.center_m[0],
+            cyst.center_m[1],
+            bf,
+        ),
+        (
+            "p1_shadow.png",
+            "P1, plane through the calcification: its shadow hides part of the bladder",
+            &p,
+            bx,
+            calc.center_m[1],
+            bf,
+        ),
+        (
+            "p1_no_contact.png",
+            "P1 at 3 N: contact lost",
+            &p,
+            bx,
+            by,
+            3.0,
+        ),
+        (
+            "p1_high_force.png",
+            "P1 at 20 N: bladder compressed",
+            &p,
+            bx,
+            by,
+            20.0,
+        ),
+        (
+            "p0_best.png",
+            "P0 at its optimum",
+            &p0,
+            b0.x_m,
+            b0.y_m,
+            b0.force_n,
+        ),
+        (
+            "p2_best.png",
+            "P2 at its optimum",
+            &p2,
+            b2.x_m,
+            b2.y_m,
+            b2.force_n,
+        ),
+    ];
+    writeln!(readme, "\nOther situations:\n").unwrap();
+    writeln!(readme, "| file | what | x (m) | y (m) | force (N) | q* |").unwrap();
+    writeln!(readme, "|---|---|---|---|---|---|").unwrap();
+    for (name, what, ph, x, y, f) in extras {
+        let q = q_star(ph, x, y, f);
+        renderer
+            .render(ph, Pose::new(x, y), f, 7)
+            .save_png(out.join(name))
+            .expect("write png");
+        writeln!(
+            readme,
+            "| {name} | {what} | {x:.4} | {y:.4} | {f:.2} | {q:.3} |"
+        )
+        .unwrap();
     }
     save_gray_png(
         out.join("montage.png"),

@@ -56,7 +56,7 @@ pub struct RenderConfig {
     pub width: usize,
     /// Output height, pixels (default 256).
     pub height: usize,
-    /// Beams across the aperture (default 128).
+    /// Beams across the aperture (default 160).
     pub beams: usize,
     /// Samples along each beam (default 256).
     pub samples: usize,
@@ -68,7 +68,7 @@ pub struct RenderConfig {
     pub gain_jitter_db: f64,
     /// Speckle correlation half-length along the beam, samples (default 1).
     pub speckle_axial: usize,
-    /// Speckle correlation half-width across beams (default 2).
+    /// Speckle correlation half-width across beams (default 1).
     pub speckle_lateral: usize,
 }
 
@@ -77,13 +77,13 @@ impl Default for RenderConfig {
         Self {
             width: 256,
             height: 256,
-            beams: 128,
+            beams: 160,
             samples: 256,
             dynamic_range_db: 50.0,
             white_level_db: 24.0,
             gain_jitter_db: 2.0,
             speckle_axial: 1,
-            speckle_lateral: 2,
+            speckle_lateral: 1,
         }
     }
 }
@@ -190,7 +190,7 @@ const CALCIFIED_ECHO: f64 = 2.5;
 /// Fluid attenuation relative to tissue.
 const FLUID_ATTENUATION: f64 = 0.1;
 /// One-way attenuation inside a calcified (shadowing) distractor, dB/cm.
-const CALCIFIED_ATTENUATION_DB_PER_CM: f64 = 60.0;
+const CALCIFIED_ATTENUATION_DB_PER_CM: f64 = 30.0;
 
 impl Renderer {
     /// A renderer for frames of this configuration (width, height, beams, samples at least 2).
@@ -364,12 +364,13 @@ impl Renderer {
         let line_sigma = 0.00035_f64.max(0.8 * ds);
         let c0 = scene.coupling[0];
         // Face ring-down and reverberation of a poorly coupled face.
-        let face_ring = 1.5 + 4.0 * (1.0 - c0);
+        let face_ring = 1.0 + 2.0 * (1.0 - c0);
         let bladder = scene.bladder;
         // Phase aberration through air pockets blurs boundaries; reverberation between poorly
         // coupled interfaces fills the image with clutter (anechoic regions turn grey).
         let aberration = 1.0 - scene.transmission;
-        let clutter_power = (0.5 * aberration).powi(2);
+        // (Sound must enter to reverberate: no clutter from a face in the air.)
+        let clutter_power = (0.5 * aberration * c0.sqrt()).powi(2);
         let blur = bladder.map_or(0.1, |b| {
             0.06 + 0.6 * (1.0 - b.rho).powi(2)
                 + 0.25 * scene.deform_excess.min(2.0)
@@ -380,6 +381,9 @@ impl Renderer {
         let wobble = 0.06 * scene.deform_excess.min(2.0);
         let phase = pose.x_m * 400.0 + pose.y_m * 300.0;
         let region_x = pose.x_m;
+        // Per-sample growth of the TGC-amplified noise power and decay of the clutter.
+        let noise_step = (4.0 * k_tissue).exp();
+        let clutter_step = (-ds / 0.04).exp();
         for j in 0..nb {
             let u = -1.0 + (2 * j + 1) as f64 / nb as f64;
             // Contact footprint: beams outside it are shadowed.
@@ -388,9 +392,17 @@ impl Renderer {
             let mut log_amp = face.max(1e-12).ln(); // accumulated two-way amplitude, ln
             let mut passed = 0usize; // interfaces below the face already passed
             let row = j * ns;
+            let (x0, z0, dx, dz) = beams.ray(u);
+            // A faint tissue texture fixed to the phantom: sin(700 x) cos(500 depth), stepped
+            // along the ray by rotation (x and depth are linear in the range).
+            let mut tex_x = Rotation::new(700.0 * (region_x + x0 + dx * 0.5 * ds), 700.0 * dx * ds);
+            let mut tex_z =
+                Rotation::new(500.0 * (z0 + dz * 0.5 * ds - gel_total), 500.0 * dz * ds);
+            let mut noise_gain = noise_power * (2.0 * k_tissue).exp();
+            let mut clutter = clutter_power * (-0.5 * ds / 0.04).exp();
             for k in 0..ns {
                 let s = (k as f64 + 0.5) * ds;
-                let (xi, z) = beams.point_of(u, s);
+                let (xi, z) = (x0 + dx * s, z0 + dz * s);
                 let zeta = z.max(0.0);
                 let mut echo;
                 let mut decay = k_tissue;
@@ -398,10 +410,10 @@ impl Renderer {
                     echo = GEL_ECHO;
                     decay = k_gel;
                 } else {
-                    // A faint, fixed tissue texture (moves with the phantom, not the frame).
-                    let wx = region_x + xi;
-                    echo = 1.0 + 0.15 * ((wx * 700.0).sin() * ((zeta - gel_total) * 500.0).cos());
+                    echo = 1.0 + 0.15 * tex_x.sin * tex_z.cos;
                 }
+                tex_x.step();
+                tex_z.step();
                 // Gel interfaces: a specular line; once passed, their two-way coupling.
                 for i in 1..=layers {
                     let zi = i as f64 * scene.gel_t;
@@ -427,10 +439,12 @@ impl Renderer {
                     }
                 }
                 // Face ring-down: bright lines in the first millimetres, longer when uncoupled.
-                if s < 0.012 {
+                // It never entered the phantom, so no coupling loss applies to it.
+                let mut ring_amp = 0.0;
+                if s < 0.015 {
                     let ring = (s / 0.002).fract();
-                    let reach = 0.0015 + 0.01 * (1.0 - c0);
-                    echo += face_ring * (-s / reach).exp() * (1.0 - 2.0 * (ring - 0.5).abs());
+                    let reach = 0.0015 + 0.006 * (1.0 - c0);
+                    ring_amp = face_ring * (-s / reach).exp() * (1.0 - 2.0 * (ring - 0.5).abs());
                 }
                 if let Some(b) = &bladder {
                     let r2 = norm_radius2(b, xi, z);
@@ -463,8 +477,10 @@ impl Renderer {
                         let inside = smoothstep(1.0 + dblur, 1.0 - dblur, r);
                         let wall = (-((r - 1.0) / (dblur + 0.06)).powi(2)).exp();
                         if d.shadowing {
+                            // Bright where the beam first meets it, dark (shadow) behind.
+                            let front = (-(z - d.sec.z) / (d.sec.h * r.max(1e-6))).max(0.0);
                             echo = echo * (1.0 - inside) + CALCIFIED_ECHO * inside;
-                            echo += 2.0 * wall * d.sec.rho;
+                            echo += 6.0 * wall * d.sec.rho * front;
                             decay = decay * (1.0 - inside) + k_calc * inside;
                         } else {
                             let fluid = CYST_FLUID_ECHO + 0.5 * (1.0 - d.sec.rho).powi(2);
@@ -474,21 +490,54 @@ impl Renderer {
                         }
                     }
                 }
-                // Two-way attenuation up to this sample, then the echo, speckle and noise.
-                log_amp -= 2.0 * decay;
+                // Two-way attenuation up to the middle of this sample, then the echo, speckle
+                // and noise; the rest of the sample's attenuation applies to what lies behind.
+                log_amp -= decay;
                 let tgc = 2.0 * k_tissue * (k as f64 + 0.5);
                 let amp = (log_amp + tgc).exp() * echo;
+                log_amp -= decay;
                 let idx = row + k;
                 let (re, im) = (self.re[idx] as f64, self.im[idx] as f64);
                 let speckle_power = 0.5 * (re * re + im * im);
-                let incoherent =
-                    noise_power * (2.0 * tgc).exp() + clutter_power * (-s / 0.04).exp();
+                let incoherent = noise_gain + clutter;
+                noise_gain *= noise_step;
+                clutter *= clutter_step;
                 let noise = -(1.0 - rng.random::<f64>()).ln() * incoherent;
-                let power = amp * amp * speckle_power + noise + 1e-12;
+                let coherent = amp * amp + ring_amp * ring_amp;
+                let power = coherent * speckle_power + noise + 1e-12;
                 let db = 10.0 * power.log10() + gain_db;
                 self.level[idx] = ((db - black_db) * scale).clamp(0.0, 255.0) as f32;
             }
         }
+    }
+}
+
+/// sin and cos of an angle advanced by a fixed step (a rotation), to avoid trigonometry in the
+/// per-sample loop.
+struct Rotation {
+    sin: f64,
+    cos: f64,
+    step_sin: f64,
+    step_cos: f64,
+}
+
+impl Rotation {
+    fn new(start: f64, step: f64) -> Self {
+        let (sin, cos) = start.sin_cos();
+        let (step_sin, step_cos) = step.sin_cos();
+        Self {
+            sin,
+            cos,
+            step_sin,
+            step_cos,
+        }
+    }
+
+    #[inline]
+    fn step(&mut self) {
+        let sin = self.sin * self.step_cos + self.cos * self.step_sin;
+        self.cos = self.cos * self.step_cos - self.sin * self.step_sin;
+        self.sin = sin;
     }
 }
 

@@ -90,8 +90,9 @@ impl Beams {
         }
     }
 
-    /// Beam coordinates (u, s) to the plane point (lateral, depth).
-    #[inline]
+    /// Beam coordinates (u, s) to the plane point (lateral, depth); the renderer walks rays
+    /// instead ([`Beams::ray`]), this is the reference they are tested against.
+    #[cfg(test)]
     pub(crate) fn point_of(&self, u: f64, s: f64) -> (f64, f64) {
         if self.convex {
             let phi = u * self.half_fan;
@@ -99,6 +100,17 @@ impl Beams {
             (r * phi.sin(), r * phi.cos() - self.radius)
         } else {
             (u * self.half_width, s)
+        }
+    }
+
+    /// The beam at `u` as a ray: the point at range s is `(x0 + dx s, z0 + dz s)`.
+    #[inline]
+    pub(crate) fn ray(&self, u: f64) -> (f64, f64, f64, f64) {
+        if self.convex {
+            let (sn, cs) = (u * self.half_fan).sin_cos();
+            (self.radius * sn, self.radius * cs - self.radius, sn, cs)
+        } else {
+            (u * self.half_width, 0.0, 0.0, 1.0)
         }
     }
 
@@ -322,6 +334,8 @@ mod tests {
             let (xi, z) = beams.point_of(u, s);
             let (u2, s2) = beams.beam_of(xi, z);
             assert!((u - u2).abs() < 1e-12 && (s - s2).abs() < 1e-12);
+            let (x0, z0, dx, dz) = beams.ray(u);
+            assert!((x0 + dx * s - xi).abs() < 1e-12 && (z0 + dz * s - z).abs() < 1e-12);
         }
     }
 }
