@@ -1,12 +1,33 @@
 //! Prints the ground-truth properties of the shipped phantoms (best force, area above 0.8,
 //! ratio at f* - 4 N, distractor local maxima): the numbers the truth tests check.
 //!
-//! `cargo run -p sono-phantom --release --example calibrate [PHANTOM.toml ...]`
+//! `cargo run -p sono-phantom --release --example calibrate [PHANTOM.toml ...]`;
+//! `... --example calibrate variants N` summarises the first N random variants instead.
 
 use sono_phantom::{Phantom, local_maximum, optimum, optimum_at_force, truth_map};
 
 fn main() {
     let mut paths: Vec<String> = std::env::args().skip(1).collect();
+    if paths.first().map(String::as_str) == Some("variants") {
+        let n: u64 = paths.get(1).and_then(|s| s.parse().ok()).unwrap_or(20);
+        for seed in 0..n {
+            let p = Phantom::random_variant(seed);
+            let best = optimum(&p);
+            let map = truth_map(&p, best.force_n, 31);
+            println!(
+                "{}: layers {}, depth {:.3} m, f* = {:.2} N, q* = {:.3}, area q*>0.8 = {:.1} %, \
+                 {} distractor(s)",
+                p.name,
+                p.gel_layers,
+                p.bladder.depth_m,
+                best.force_n,
+                best.q,
+                100.0 * map.fraction_above(0.8),
+                p.distractors.len()
+            );
+        }
+        return;
+    }
     if paths.is_empty() {
         let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../phantoms");
         paths = ["P0", "P1", "P2"]

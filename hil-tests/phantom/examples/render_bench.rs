@@ -1,7 +1,7 @@
 //! Measures the render time of 256 x 256 frames on one core: median and p99 over frames at
 //! random poses and forces on P1, with a reused [`Renderer`] and with the one-shot
 //! [`render`](sono_phantom::render()) (which also builds the scan-conversion table), plus the
-//! cost of one q* evaluation.
+//! cost of one q* evaluation and of `optimum()`.
 //!
 //! `cargo run -p sono-phantom --release --example render_bench [FRAMES]`
 
@@ -62,6 +62,10 @@ fn main() {
     black_box(acc);
     let q_ns = t0.elapsed().as_secs_f64() * 1e9 / n_q as f64;
 
+    let t0 = Instant::now();
+    black_box(sono_phantom::optimum(&p));
+    let optimum_ms = t0.elapsed().as_secs_f64() * 1e3;
+
     reused.sort_by(f64::total_cmp);
     one_shot.sort_by(f64::total_cmp);
     println!(
@@ -81,5 +85,5 @@ fn main() {
         percentile(&one_shot, 0.5),
         percentile(&one_shot, 0.99)
     );
-    println!("q_star: {q_ns:.0} ns per evaluation");
+    println!("q_star: {q_ns:.0} ns per evaluation; optimum(): {optimum_ms:.1} ms");
 }

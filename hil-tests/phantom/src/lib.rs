@@ -2,9 +2,11 @@
 //! ground-truth image quality q*, and B-mode-like ultrasound rendering.
 //!
 //! - [`phantom`]: the TOML format and its validation ([`Phantom`]).
-//! - [`scene`] (private): the shared physics of one probe pose, used by both of the next two.
+//! - [`scene`]: the shared physics of one probe pose (compression, coupling, deformation, the
+//!   cross-sections in the imaging plane), used by both of the next two; documentation only,
+//!   its types are internal.
 //! - [`truth`]: q*(x, y, f), ground-truth maps and the optimum.
-//! - [`render`]: B-mode frames from the pose, force and a seed, and a PNG helper.
+//! - [`mod@render`]: B-mode frames from the pose, force and a seed, and a PNG helper.
 //! - [`variant`]: randomised phantoms and balanced, labelled pose sets for training data.
 //!
 //! The library is pure: no clocks, no global state; randomness comes from the seeds passed in.
@@ -12,7 +14,7 @@
 pub mod error;
 pub mod phantom;
 pub mod render;
-mod scene;
+pub mod scene;
 pub mod truth;
 pub mod variant;
 

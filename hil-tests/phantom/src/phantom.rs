@@ -12,6 +12,10 @@
 //! **base phantom's** surface (the gel layers lie above it, so a probe on top of the stack sees a
 //! structure at `depth_m` plus the gel thickness, less any compression).
 //!
+//! The probe at (x, y) presses along -z with the contact force; its imaging plane is the x-z plane
+//! through (x, y): image columns run along +x (left to right), rows along depth (down), the probe
+//! face at the top.
+//!
 //! # Format
 //!
 //! ```toml

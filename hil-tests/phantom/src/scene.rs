@@ -1,6 +1,6 @@
 //! The loaded scene: what the probe at (x, y) pressing with force f does to the phantom, and what
 //! lies in its imaging plane. Both the ground truth ([`crate::truth`]) and the renderer
-//! ([`crate::render`]) start from the same [`Scene`], so what the image shows is what q* scores.
+//! ([`mod@crate::render`]) start from the same `Scene`, so what the image shows is what q* scores.
 //!
 //! The model (all of it here, in closed form, no allocation):
 //! - **Compression.** Each gel layer thins by `f / gel_stiffness` (at most half); the base tissue

@@ -67,7 +67,7 @@ pub struct QualityBreakdown {
 }
 
 /// True image quality q* in [0, 1] of a probe at region (x, y) m pressing with `force_n` N.
-/// Non-finite inputs score 0. Pure and allocation-free (about a microsecond).
+/// Non-finite inputs score 0. Pure and allocation-free (about 0.15 us on this project's VMs).
 pub fn q_star(phantom: &Phantom, x_m: f64, y_m: f64, force_n: f64) -> f64 {
     breakdown(phantom, x_m, y_m, force_n).q
 }
