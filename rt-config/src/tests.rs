@@ -247,8 +247,19 @@ fn required_set_up_fails_with_a_report_when_a_guarantee_is_missing() {
 
 #[test]
 fn the_real_arm_template_keeps_the_designs_safety_policy() {
-    let c = Config::from_toml("sono-real-arm.toml", include_str!("../../config/sono-real-arm.toml")).unwrap();
-    assert_eq!((c.safety.stale_hold_ticks, c.safety.stale_retract_ticks, c.safety.stale_quick_stop_ms), (3, 5, 20.0));
+    let c = Config::from_toml(
+        "sono-real-arm.toml",
+        include_str!("../../config/sono-real-arm.toml"),
+    )
+    .unwrap();
+    assert_eq!(
+        (
+            c.safety.stale_hold_ticks,
+            c.safety.stale_retract_ticks,
+            c.safety.stale_quick_stop_ms
+        ),
+        (3, 5, 20.0)
+    );
     assert_eq!((c.safety.force_max_n, c.safety.force_trip_n), (20.0, 25.0));
     assert_eq!(c.arm.bus, BusKind::Socketcan);
 }
