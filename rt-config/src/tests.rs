@@ -149,7 +149,7 @@ fn cross_section_rules_are_checked() {
             "unique",
         ),
         (
-            with("stale_retract_ticks = 5", "stale_retract_ticks = 2"),
+            with("stale_retract_ticks = 60", "stale_retract_ticks = 2"),
             "safety.stale_retract_ticks",
             "greater than safety.stale_hold_ticks = 3",
         ),
