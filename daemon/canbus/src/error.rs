@@ -3,7 +3,7 @@
 /// Why a send or receive failed. `Copy`, allocation-free, with structured fields.
 ///
 /// Two kinds: *reports* ([`Overrun`](BusError::Overrun), [`Invalid`](BusError::Invalid),
-/// [`TxFull`](BusError::TxFull)) say that something was lost or dropped; the bus keeps
+/// [`TxFull`](BusError::TxFull), [`Undelivered`](BusError::Undelivered)) say that something was lost or dropped; the bus keeps
 /// working and the next call continues. *Persistent* errors ([`Closed`](BusError::Closed),
 /// [`Io`](BusError::Io)) mean the bus is unusable until it is reopened. See
 /// [`BusError::is_report`].
@@ -19,9 +19,14 @@ pub enum BusError {
         /// How many frames were lost (as far as the bus can tell).
         lost: u64,
     },
-    /// The transmit queue is full; the frame was not sent.
+    /// The transmit queue is full (socket buffer, or no free shared-memory chunk); the frame
+    /// was not sent.
     #[error("transmit queue full: frame not sent")]
     TxFull,
+    /// The shared-memory bus could not deliver the frame to every endpoint (a broken or
+    /// corrupted connection, e.g. to a peer that died mid-write); others may have it.
+    #[error("frame not delivered to every endpoint")]
+    Undelivered,
     /// A malformed frame arrived (bad length, id above 0x7FF, wrong wire version, or a frame
     /// kind this bus does not carry: extended, remote, error, FD); it was counted and dropped.
     #[error("malformed CAN frame dropped")]
@@ -40,7 +45,7 @@ impl BusError {
     pub const fn is_report(&self) -> bool {
         matches!(
             self,
-            BusError::Overrun { .. } | BusError::TxFull | BusError::Invalid
+            BusError::Overrun { .. } | BusError::TxFull | BusError::Undelivered | BusError::Invalid
         )
     }
 }

@@ -2,8 +2,13 @@
 //!
 //! - [`CanBus`]: send one frame, receive the next one with a timeout. Everything that talks CAN
 //!   (the controller, the HIL drives, tools) codes against this trait only.
+//! - [`ShmBus`]: the user-space shared-memory bus over iceoryx2 (topic
+//!   [`CAN_BUS`](sono_ipc_types::topics::CAN_BUS)), for the HIL world: several processes, each
+//!   with endpoints that see every frame of every other endpoint. RT-safe after open.
+//! - [`SocketCanBus`]: a Linux SocketCAN raw socket (real hardware or vcan), 11-bit frames only.
 //! - [`MemoryHub`] / [`MemoryBus`]: an in-process bus for unit tests and in-process simulation
 //!   (uses a mutex; not for the real-time loop).
+//! - [`conformance`]: the one test suite every implementation passes (STYLE.md #6).
 //!
 //! All buses behave like a classic CAN bus seen from one controller: an endpoint receives the
 //! frames of every other endpoint, never its own, in send order per sender, and nothing that was
@@ -13,12 +18,17 @@
 
 use core::time::Duration;
 
+pub mod conformance;
 mod error;
 mod memory;
+mod shm;
+mod socket;
 mod stats;
 
 pub use error::BusError;
-pub use memory::{MemoryBus, MemoryHub};
+pub use memory::{DEFAULT_CAPACITY, MemoryBus, MemoryHub};
+pub use shm::{RX_QUEUE_FRAMES, ShmBus, TRACKED_SENDERS};
+pub use socket::{SocketCanBus, SocketCanOpenError};
 pub use sono_canopen::CanFrame;
 pub use stats::BusStats;
 

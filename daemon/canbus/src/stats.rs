@@ -15,6 +15,6 @@ pub struct BusStats {
     pub lost: u64,
     /// Overrun events reported (each `BusError::Overrun`).
     pub overruns: u64,
-    /// Sends refused because the transmit queue was full.
-    pub tx_full: u64,
+    /// Sends that failed (`TxFull` or `Undelivered`).
+    pub send_failed: u64,
 }

@@ -1,0 +1,356 @@
+//! The user-space shared-memory CAN bus over iceoryx2, for the HIL world.
+//!
+//! Every endpoint has one publisher and one subscriber on the namespace's
+//! [`CAN_BUS`](sono_ipc_types::topics::CAN_BUS) topic, so every endpoint receives what every
+//! other one sends. Each [`CanWireFrame`] carries the sender's `sender_id`; an endpoint skips its
+//! own frames, like a CAN controller that does not receive what it transmits.
+//!
+//! What it guarantees, and how it differs from a real bus:
+//! - Per-sender order is kept. There is no global order *across* senders: iceoryx2 keeps one
+//!   queue per publisher-subscriber pair and drains them connection by connection, where a real
+//!   bus serialises all frames by arbitration.
+//! - Each pair's queue holds [`RX_QUEUE_FRAMES`] unread frames. On overflow iceoryx2 ("safe
+//!   overflow") drops the *oldest* unread frame; the receiver sees the gap in the sender's
+//!   `header.seq` and reports [`BusError::Overrun`] with the number lost, then returns the frame
+//!   that revealed the gap. A loss before the first frame this endpoint ever read from a sender
+//!   cannot be seen (the first frame sets the baseline).
+//! - Senders are tracked in a fixed table of [`TRACKED_SENDERS`]; beyond that the least recently
+//!   heard one is forgotten (its next frame sets a new baseline).
+//! - At most `CAN_BUS.qos.max_publishers` (8) endpoints can be open at once on one namespace.
+//! - A killed endpoint process leaves its queues behind until the next [`Ipc::open`] in the
+//!   namespace cleans dead nodes; the others keep working meanwhile.
+//!
+//! Real-time: [`CanBus::send`] and a poll (`recv_timeout(Duration::ZERO)`) do no allocation, take
+//! no lock and make no system call in steady state (a loan, a copy, an atomic publish; the clock
+//! is the vDSO). iceoryx2 re-establishes connections inside send/receive when an endpoint joins
+//! or leaves, which maps shared memory: that happens when the topology changes, not per frame.
+
+use core::time::Duration;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Instant;
+
+use sono_ipc::{Ipc, IpcError, IpcSettings, PublishError, Publisher, Subscriber, now_ns};
+use sono_ipc_types::{CanWireFrame, Header, topics};
+
+use crate::{BusError, BusStats, CanBus, CanFrame};
+
+/// Unread frames each endpoint can hold per sender before the oldest is dropped.
+pub const RX_QUEUE_FRAMES: usize = topics::CAN_BUS.qos.subscriber_max_buffer_size;
+
+/// Senders whose sequence numbers an endpoint tracks to detect lost frames.
+pub const TRACKED_SENDERS: usize = 16;
+
+/// How long `recv_timeout` spins before it starts sleeping in small steps.
+const SPIN_FOR: Duration = Duration::from_micros(20);
+/// Sleep step of `recv_timeout` after the spin phase.
+const SLEEP_STEP: Duration = Duration::from_micros(50);
+
+static NEXT_ENDPOINT: AtomicU64 = AtomicU64::new(0);
+
+/// A process-unique, system-wide unique (while the process lives) endpoint id: pid << 16 |
+/// counter. Never 0, which marks "no sender" in the tracking table.
+fn new_sender_id() -> u64 {
+    let counter = NEXT_ENDPOINT.fetch_add(1, Ordering::Relaxed) & 0xFFFF;
+    (u64::from(std::process::id()) << 16) | counter
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+struct SenderSlot {
+    /// 0: free.
+    id: u64,
+    next_seq: u64,
+    last_heard: u64,
+}
+
+/// Per-sender expected sequence numbers, fixed size (no allocation on the receive path).
+#[derive(Debug)]
+struct SenderTable {
+    slots: [SenderSlot; TRACKED_SENDERS],
+    clock: u64,
+}
+
+impl SenderTable {
+    fn new() -> Self {
+        Self {
+            slots: [SenderSlot::default(); TRACKED_SENDERS],
+            clock: 0,
+        }
+    }
+
+    /// Records `seq` from `sender` and returns how many frames were skipped since the last one
+    /// (0 for the first frame heard from a sender, or for a sender that restarted its count).
+    fn track(&mut self, sender: u64, seq: u64) -> u64 {
+        if sender == 0 {
+            return 0;
+        }
+        self.clock += 1;
+        let clock = self.clock;
+        if let Some(slot) = self.slots.iter_mut().find(|s| s.id == sender) {
+            let lost = seq.saturating_sub(slot.next_seq);
+            slot.next_seq = seq.wrapping_add(1);
+            slot.last_heard = clock;
+            return lost;
+        }
+        // New sender: take a free slot or forget the least recently heard one.
+        let mut victim = 0;
+        for (i, s) in self.slots.iter().enumerate() {
+            if s.id == 0 {
+                victim = i;
+                break;
+            }
+            if s.last_heard < self.slots[victim].last_heard {
+                victim = i;
+            }
+        }
+        self.slots[victim] = SenderSlot {
+            id: sender,
+            next_seq: seq.wrapping_add(1),
+            last_heard: clock,
+        };
+        0
+    }
+}
+
+/// One endpoint of the shared-memory CAN bus of a namespace.
+///
+/// ```no_run
+/// use sono_canbus::{CanBus, CanFrame, ShmBus};
+/// use sono_ipc::{Ipc, IpcSettings};
+/// use sono_ipc_types::Namespace;
+/// # fn main() -> Result<(), Box<dyn std::error::Error>> {
+/// let ipc = Ipc::open(&IpcSettings::new(Namespace::new("rig")?), "controller")?;
+/// let mut bus = ShmBus::open(&ipc)?;
+/// bus.send(&CanFrame::new(0x080, &[])?)?; // SYNC
+/// while let Some(frame) = bus.recv_timeout(std::time::Duration::ZERO)? {
+///     println!("{frame:?}");
+/// }
+/// # Ok(()) }
+/// ```
+pub struct ShmBus {
+    // Ports first: fields drop in order, and an owned node must outlive its ports.
+    publisher: Publisher<CanWireFrame>,
+    subscriber: Subscriber<CanWireFrame>,
+    sender_id: u64,
+    next_seq: u64,
+    senders: SenderTable,
+    /// A valid frame whose arrival revealed an overrun; returned by the next receive.
+    pending: Option<CanFrame>,
+    stats: BusStats,
+    ipc: Option<Ipc>,
+}
+
+// SAFETY: the iceoryx2 ports inside are `!Send` only because their shared state is an `Rc`
+// (iceoryx2's `SingleThreaded` policy for `ipc::Service`). Every clone of those `Rc`s lives
+// inside this value: a loaned sample is sent (or dropped) before `send` returns and a received
+// sample is copied out and dropped before `recv_timeout` returns, so no clone escapes. Moving
+// the whole `ShmBus` to another thread therefore moves all owners of each `Rc` together, and
+// nothing touches them from two threads. The rest (port factories, the node state they share
+// with the `Ipc` through `Arc`, the owned `Ipc` itself) is `Send` already. `ShmBus` is not
+// `Sync`: `&ShmBus` must never be shared, which `CanBus`'s `&mut self` methods ensure.
+unsafe impl Send for ShmBus {}
+
+impl core::fmt::Debug for ShmBus {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("ShmBus")
+            .field("sender_id", &format_args!("{:#x}", self.sender_id))
+            .field("stats", &self.stats)
+            .finish()
+    }
+}
+
+impl ShmBus {
+    /// Opens an endpoint on `ipc`'s namespace. Not RT-safe (creates ports, maps memory): call
+    /// it at start-up. The node must stay open while the endpoint is used.
+    pub fn open(ipc: &Ipc) -> Result<Self, IpcError> {
+        // Subscriber first: a frame published by another endpoint from now on reaches it.
+        let subscriber = ipc.subscriber(topics::CAN_BUS)?;
+        let publisher = ipc.publisher(topics::CAN_BUS)?;
+        Ok(Self {
+            publisher,
+            subscriber,
+            sender_id: new_sender_id(),
+            next_seq: 0,
+            senders: SenderTable::new(),
+            pending: None,
+            stats: BusStats::default(),
+            ipc: None,
+        })
+    }
+
+    /// Opens a node named `node_name` in the settings' namespace (cleaning dead nodes first)
+    /// and an endpoint on it, which owns the node. Not RT-safe.
+    pub fn connect(settings: &IpcSettings, node_name: &str) -> Result<Self, IpcError> {
+        let ipc = Ipc::open(settings, node_name)?;
+        let mut bus = Self::open(&ipc)?;
+        bus.ipc = Some(ipc);
+        Ok(bus)
+    }
+
+    /// The node this endpoint owns, if it was made by [`ShmBus::connect`].
+    pub fn ipc(&self) -> Option<&Ipc> {
+        self.ipc.as_ref()
+    }
+
+    /// This endpoint's `sender_id` on the wire. RT-safe.
+    pub fn sender_id(&self) -> u64 {
+        self.sender_id
+    }
+
+    /// What this endpoint has done so far. RT-safe.
+    pub fn stats(&self) -> BusStats {
+        self.stats
+    }
+
+    /// Publishes a wire frame as it is, without any check: for tools and tests that play a
+    /// misbehaving peer. Not for normal use; [`CanBus::send`] fills the frame correctly.
+    pub fn publish_raw(&mut self, wire: &CanWireFrame) -> Result<(), BusError> {
+        self.publisher.publish(wire).map_err(|e| match e {
+            PublishError::Loan => BusError::TxFull,
+            PublishError::Send => BusError::Undelivered,
+        })
+    }
+
+    /// One pass over the subscriber: the next valid frame of another endpoint, if any.
+    fn poll(&mut self) -> Result<Option<CanFrame>, BusError> {
+        if let Some(frame) = self.pending.take() {
+            self.stats.received += 1;
+            return Ok(Some(frame));
+        }
+        loop {
+            let Some(sample) = self.subscriber.receive() else {
+                return Ok(None);
+            };
+            // Copy out and release the chunk at once (see the `Send` impl's safety argument).
+            let wire: CanWireFrame = *sample;
+            drop(sample);
+            if wire.sender_id == self.sender_id {
+                self.stats.own_skipped += 1;
+                continue;
+            }
+            let frame = match wire.validate() {
+                Ok(()) => CanFrame::from_raw(wire.can_id, wire.dlc, wire.data),
+                Err(_) => {
+                    self.stats.invalid += 1;
+                    return Err(BusError::Invalid);
+                }
+            };
+            let Ok(frame) = frame else {
+                self.stats.invalid += 1;
+                return Err(BusError::Invalid);
+            };
+            let lost = self.senders.track(wire.sender_id, wire.header.seq);
+            if lost > 0 {
+                self.pending = Some(frame);
+                self.stats.lost += lost;
+                self.stats.overruns += 1;
+                return Err(BusError::Overrun { lost });
+            }
+            self.stats.received += 1;
+            return Ok(Some(frame));
+        }
+    }
+}
+
+impl CanBus for ShmBus {
+    /// Publishes the frame to every other endpoint. RT-safe.
+    fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
+        let wire = CanWireFrame {
+            header: Header::new(self.next_seq, now_ns()),
+            sender_id: self.sender_id,
+            can_id: u32::from(frame.id()),
+            dlc: frame.dlc(),
+            reserved: [0; 3],
+            data: frame.padded(),
+        };
+        match self.publish_raw(&wire) {
+            Ok(()) => {
+                self.next_seq += 1;
+                self.stats.sent += 1;
+                Ok(())
+            }
+            Err(e) => {
+                // The sequence number is not consumed: receivers must not count a frame that
+                // never left as lost.
+                self.stats.send_failed += 1;
+                Err(e)
+            }
+        }
+    }
+
+    /// The next frame of another endpoint. With `Duration::ZERO` a single RT-safe poll; with a
+    /// timeout it spins briefly, then sleeps in steps of about 50 us until the deadline (for
+    /// tools and tests; the 1 kHz loop polls).
+    fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<CanFrame>, BusError> {
+        if let Some(frame) = self.poll()? {
+            return Ok(Some(frame));
+        }
+        if timeout.is_zero() {
+            return Ok(None);
+        }
+        let start = Instant::now();
+        loop {
+            if let Some(frame) = self.poll()? {
+                return Ok(Some(frame));
+            }
+            let waited = start.elapsed();
+            if waited >= timeout {
+                return Ok(None);
+            }
+            if waited < SPIN_FOR {
+                core::hint::spin_loop();
+            } else {
+                std::thread::sleep(SLEEP_STEP.min(timeout - waited));
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_first_frame_of_a_sender_sets_the_baseline() {
+        let mut t = SenderTable::new();
+        assert_eq!(t.track(7, 100), 0);
+        assert_eq!(t.track(7, 101), 0);
+        assert_eq!(t.track(7, 105), 3);
+        assert_eq!(t.track(7, 106), 0);
+    }
+
+    #[test]
+    fn a_sender_that_restarts_its_count_is_not_a_loss() {
+        let mut t = SenderTable::new();
+        t.track(7, 50);
+        assert_eq!(t.track(7, 0), 0);
+        assert_eq!(t.track(7, 2), 1);
+    }
+
+    #[test]
+    fn the_least_recently_heard_sender_is_forgotten_when_the_table_is_full() {
+        let mut t = SenderTable::new();
+        for id in 1..=TRACKED_SENDERS as u64 {
+            t.track(id, 0);
+        }
+        t.track(1, 1); // 1 is fresh now; 2 is the oldest
+        t.track(99, 0);
+        assert_eq!(t.track(1, 3), 1, "still tracked");
+        assert_eq!(t.track(2, 10), 0, "forgotten: new baseline");
+    }
+
+    #[test]
+    fn sender_zero_is_never_tracked() {
+        let mut t = SenderTable::new();
+        t.track(0, 0);
+        assert_eq!(t.track(0, 10), 0);
+    }
+
+    #[test]
+    fn sender_ids_are_unique_and_never_zero() {
+        let a = new_sender_id();
+        let b = new_sender_id();
+        assert_ne!(a, b);
+        assert_ne!(a, 0);
+        assert_eq!(a >> 16, u64::from(std::process::id()));
+    }
+}
