@@ -26,8 +26,8 @@ pub use frame::{CanWireFrame, FRAME_MAX_SIDE, FRAME_PIXEL_CAPACITY, FrameSource,
 pub use header::{Header, WIRE_VERSION};
 pub use quality::{QUALITY_CLASSES, QualityMethod, QualityScore};
 pub use robot_state::{
-    ContactPhase, ControlMode, LoopStats, MAX_JOINTS, Percentiles, REJECT_REASONS, RejectReason,
-    RobotState,
+    ContactPhase, ControlMode, FAULT_BITS, LoopStats, MAX_JOINTS, Percentiles, REJECT_REASONS,
+    RejectReason, RobotState,
 };
 pub use scan::{PriorKind, ScanCommand, ScanCommandKind, ScanState, ScanStatus, SearchVars};
 pub use topics::{Namespace, NamespaceError, Qos, Topic};

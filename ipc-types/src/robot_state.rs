@@ -66,6 +66,24 @@ wire_enum! {
 /// Number of [`RejectReason`]s, the length of `RobotState::rejected`.
 pub const REJECT_REASONS: usize = 8;
 
+/// The meaning of each bit of `RobotState::fault_bits` (bits 0..16 from the safety shaper of
+/// `sono-motion`, 16.. from the controller itself); `sono-control` tests that both agree.
+pub const FAULT_BITS: [(u32, &str); 13] = [
+    (1 << 0, "ForceTrip"),
+    (1 << 1, "FeedbackStale"),
+    (1 << 2, "HeartbeatLost"),
+    (1 << 3, "Emcy"),
+    (1 << 4, "EStop"),
+    (1 << 5, "IkFailure"),
+    (1 << 6, "JointLimit"),
+    (1 << 7, "ControlTimeout"),
+    (1 << 8, "NonFiniteCommand"),
+    (1 << 16, "StartupFailed"),
+    (1 << 17, "DriveFault"),
+    (1 << 18, "DriveRebooted"),
+    (1 << 19, "SensorFault"),
+];
+
 /// Median, 99th percentile and worst case of a duration, nanoseconds.
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
@@ -111,7 +129,7 @@ pub struct RobotState {
     pub mode: u32,
     /// [`ContactPhase`] code.
     pub phase: u32,
-    /// Latched fault bits (see `sono-motion`'s `FaultBits` for their meaning); 0 when healthy.
+    /// Latched fault bits (meaning in [`FAULT_BITS`]); 0 when healthy.
     pub fault_bits: u32,
     /// 1 when position and force have been within tolerance for the configured settle time.
     pub settled: u32,

@@ -1,13 +1,17 @@
-//! `sonoctl`: the thin operator client. It only talks to the daemons over IPC (and reads
-//! config files); it never drives the arm itself, so it cannot bypass the controller's limits.
+//! `sonoctl`: the thin operator client. It talks to the daemons only over IPC (and reads config
+//! files); it never drives the arm itself, so it cannot bypass the controller's limits, and it
+//! refuses moving commands, with a reason, when the controller is faulted or not enabled.
+
+mod control;
+mod exit;
+mod link;
 
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use sono_rt_config::Config;
 
-/// Exit codes: 0 success, 1 the command failed, 2 bad usage or bad input file.
-const EXIT_BAD_INPUT: u8 = 2;
+use crate::exit::Exit;
 
 #[derive(Parser)]
 #[command(
@@ -16,12 +20,57 @@ const EXIT_BAD_INPUT: u8 = 2;
     about = "Operate the sono autonomous robotic ultrasound system"
 )]
 struct Cli {
+    /// Deployment file (default: $SONO_CONFIG, else config/sono.toml).
+    #[arg(long, global = true)]
+    config: Option<std::path::PathBuf>,
+    /// Override the config's ipc.namespace.
+    #[arg(long, global = true)]
+    namespace: Option<String>,
+    /// Override the config's ipc.root_dir.
+    #[arg(long, global = true)]
+    ipc_root_dir: Option<String>,
     #[command(subcommand)]
     command: Command,
 }
 
 #[derive(Subcommand)]
 enum Command {
+    /// The controller's state: mode, pose, force, settled, faults, loop statistics.
+    Status {
+        /// One JSON object (with --watch: one per line).
+        #[arg(long)]
+        json: bool,
+        /// Keep printing, 5 times a second, until Ctrl-C.
+        #[arg(long)]
+        watch: bool,
+    },
+    /// Enable the drives (the controller must be Disabled and fault-free).
+    Enable,
+    /// Retract, then disable the drives.
+    Disable,
+    /// Emergency stop: quick stop now, latched until clear-fault.
+    Estop,
+    /// Clear latched faults and an EStop (the arm stays disabled until enable).
+    ClearFault,
+    /// Retract along the probe axis to the safe height.
+    Retract,
+    /// Hold the current position and force.
+    Hold,
+    /// Move the probe to region x, y (m) and press with FORCE (N).
+    Goto {
+        /// Region x, m.
+        x_m: f64,
+        /// Region y, m.
+        y_m: f64,
+        /// Contact force, N.
+        force_n: f64,
+        /// Wait until the controller reports settled.
+        #[arg(long)]
+        wait: bool,
+        /// Give up waiting after this many seconds.
+        #[arg(long, default_value_t = 30.0)]
+        timeout_s: f64,
+    },
     /// Deployment files.
     #[command(subcommand)]
     Config(ConfigCommand),
@@ -39,13 +88,31 @@ enum ConfigCommand {
     },
 }
 
+fn config_path(cli: &Cli) -> std::path::PathBuf {
+    cli.config
+        .clone()
+        .or_else(|| std::env::var_os("SONO_CONFIG").map(Into::into))
+        .unwrap_or_else(|| "config/sono.toml".into())
+}
+
 fn main() -> ExitCode {
-    match Cli::parse().command {
-        Command::Config(ConfigCommand::Check { file, json }) => config_check(&file, json),
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Config(ConfigCommand::Check { file, json }) => config_check(file, *json),
+        command => link::Link::open(
+            &config_path(&cli),
+            cli.namespace.as_deref(),
+            cli.ipc_root_dir.as_deref(),
+        )
+        .and_then(|link| control::run(&link, command)),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(exit) => exit.report(),
     }
 }
 
-fn config_check(file: &std::path::Path, json: bool) -> ExitCode {
+fn config_check(file: &std::path::Path, json: bool) -> Result<(), Exit> {
     let result = Config::load(file);
     if json {
         let problems: Vec<_> = match &result {
@@ -62,17 +129,12 @@ fn config_check(file: &std::path::Path, json: bool) -> ExitCode {
         );
     }
     match result {
-        Ok(_) => {
-            if !json {
-                println!("{}: ok", file.display());
-            }
-            ExitCode::SUCCESS
+        Ok(_) if !json => {
+            println!("{}: ok", file.display());
+            Ok(())
         }
-        Err(e) => {
-            if !json {
-                eprintln!("{e}");
-            }
-            ExitCode::from(EXIT_BAD_INPUT)
-        }
+        Ok(_) => Ok(()),
+        Err(_) if json => Err(Exit::Quiet(2)),
+        Err(e) => Err(Exit::BadInput(e.to_string())),
     }
 }

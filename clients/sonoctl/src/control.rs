@@ -1,0 +1,287 @@
+//! Controller commands: status, enable, disable, estop, clear-fault, retract, hold, goto.
+
+use std::time::{Duration, Instant};
+
+use sono_ipc::now_ns;
+use sono_ipc_types::{
+    CommandKind, ContactPhase, ControlCommand, ControlMode, FAULT_BITS, Header, RejectReason,
+    RobotState, WireEnum, topics,
+};
+
+use crate::Command;
+use crate::exit::Exit;
+use crate::link::Link;
+
+const STATE_TIMEOUT: Duration = Duration::from_secs(3);
+
+/// Runs one controller command.
+pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
+    let states = link.states()?;
+    match command {
+        Command::Status { json, watch } => status(link, &states, *json, *watch),
+        Command::Enable => {
+            let state = link.latest_state(&states, STATE_TIMEOUT)?;
+            match mode(&state) {
+                ControlMode::Disabled => {}
+                ControlMode::Enabled => return Ok(println!("already enabled")),
+                other => {
+                    return Err(Exit::Refused(format!(
+                        "cannot enable: the controller is {other:?}{}",
+                        faults_text(&state)
+                    )));
+                }
+            }
+            send(link, CommandKind::Enable, None)?;
+            wait_for(
+                link,
+                &states,
+                Duration::from_secs(10),
+                "the drives to enable",
+                |s| mode(s) == ControlMode::Enabled,
+            )
+        }
+        Command::Disable => {
+            send(link, CommandKind::Disable, None)?;
+            wait_for(
+                link,
+                &states,
+                Duration::from_secs(20),
+                "retract and disable",
+                |s| mode(s) != ControlMode::Enabled,
+            )
+        }
+        Command::Estop => {
+            // Always sent, whatever the state: stopping is always allowed.
+            send(link, CommandKind::EStop, None)?;
+            wait_for(
+                link,
+                &states,
+                Duration::from_secs(2),
+                "the quick stop",
+                |s| mode(s) == ControlMode::EStopped,
+            )
+        }
+        Command::ClearFault => {
+            send(link, CommandKind::ClearFault, None)?;
+            wait_for(
+                link,
+                &states,
+                Duration::from_secs(5),
+                "faults to clear",
+                |s| s.fault_bits == 0,
+            )
+        }
+        Command::Retract => {
+            require_enabled(link, &states, "retract")?;
+            send(link, CommandKind::Retract, None)?;
+            wait_for(link, &states, Duration::from_secs(20), "the retract", |s| {
+                s.phase == ContactPhase::Idle as u32
+            })
+        }
+        Command::Hold => {
+            require_enabled(link, &states, "hold")?;
+            send(link, CommandKind::Hold, None).map(|_| ())
+        }
+        Command::Goto {
+            x_m,
+            y_m,
+            force_n,
+            wait,
+            timeout_s,
+        } => {
+            let limits = link.config.target_limits();
+            limits
+                .check(*x_m, *y_m, *force_n, 0.0)
+                .map_err(|e| Exit::BadInput(format!("goto {x_m} {y_m} {force_n}: {e}")))?;
+            require_enabled(link, &states, "goto")?;
+            let seq = send(link, CommandKind::Goto, Some((*x_m, *y_m, *force_n)))?;
+            let accepted = wait_for(
+                link,
+                &states,
+                Duration::from_secs(2),
+                "the controller to accept the target",
+                |s| s.target_seq == seq,
+            );
+            if accepted.is_err() {
+                let state = link.latest_state(&states, STATE_TIMEOUT)?;
+                let reason = RejectReason::from_code(state.last_reject_reason)
+                    .map_or("unknown".to_owned(), |r| format!("{r:?}"));
+                return Err(Exit::Refused(format!(
+                    "the controller did not take the target (last rejection: {reason})"
+                )));
+            }
+            if *wait {
+                wait_for(
+                    link,
+                    &states,
+                    Duration::from_secs_f64(*timeout_s),
+                    "settled",
+                    |s| s.target_seq == seq && s.settled == 1,
+                )?;
+            }
+            Ok(())
+        }
+        Command::Config(_) => unreachable!("handled without IPC"),
+    }
+}
+
+fn mode(state: &RobotState) -> ControlMode {
+    state.mode().unwrap_or(ControlMode::Faulted)
+}
+
+fn faults_text(state: &RobotState) -> String {
+    if state.fault_bits == 0 {
+        String::new()
+    } else {
+        format!(
+            " (fault bits {:#x}; see `sonoctl status`, then `sonoctl clear-fault`)",
+            state.fault_bits
+        )
+    }
+}
+
+fn require_enabled(
+    link: &Link,
+    states: &sono_ipc::Subscriber<RobotState>,
+    what: &str,
+) -> Result<(), Exit> {
+    let state = link.latest_state(states, STATE_TIMEOUT)?;
+    match mode(&state) {
+        ControlMode::Enabled => Ok(()),
+        other => Err(Exit::Refused(format!(
+            "cannot {what}: the controller is {other:?}{}; run `sonoctl enable` first",
+            faults_text(&state)
+        ))),
+    }
+}
+
+fn send(link: &Link, kind: CommandKind, goto: Option<(f64, f64, f64)>) -> Result<u64, Exit> {
+    let publisher = link.ipc.publisher(topics::COMMAND)?;
+    // Unique enough across clients: the controller echoes it in RobotState::target_seq.
+    let seq = now_ns();
+    let header = Header::new(seq, now_ns());
+    let command = match goto {
+        Some((x, y, f)) => ControlCommand::goto(header, x, y, f),
+        None => ControlCommand::new(header, kind),
+    };
+    publisher
+        .publish(&command)
+        .map_err(|e| Exit::Failed(format!("sending {kind:?}: {e}")))?;
+    Ok(seq)
+}
+
+fn wait_for(
+    link: &Link,
+    states: &sono_ipc::Subscriber<RobotState>,
+    timeout: Duration,
+    what: &str,
+    done: impl Fn(&RobotState) -> bool,
+) -> Result<(), Exit> {
+    let start = Instant::now();
+    let mut last = None;
+    while start.elapsed() < timeout {
+        if let Some(state) = states.receive_latest() {
+            if done(&state) {
+                return Ok(());
+            }
+            last = Some(*state);
+        }
+        if !link.ipc.sleep(Duration::from_millis(5)) {
+            return Err(Exit::Failed("interrupted".into()));
+        }
+    }
+    let detail = last.map_or_else(
+        || "no state received".to_owned(),
+        |s| format!("controller is {:?}{}", mode(&s), faults_text(&s)),
+    );
+    Err(Exit::Timeout(format!(
+        "timed out after {timeout:?} waiting for {what}: {detail}"
+    )))
+}
+
+fn status(
+    link: &Link,
+    states: &sono_ipc::Subscriber<RobotState>,
+    json: bool,
+    watch: bool,
+) -> Result<(), Exit> {
+    loop {
+        let state = link.latest_state(states, STATE_TIMEOUT)?;
+        if json {
+            println!("{}", status_json(&state));
+        } else {
+            println!("{}", status_text(&state));
+        }
+        if !watch || !link.ipc.sleep(Duration::from_millis(200)) {
+            return Ok(());
+        }
+    }
+}
+
+fn fault_names(bits: u32) -> Vec<&'static str> {
+    FAULT_BITS
+        .iter()
+        .filter(|(bit, _)| bits & bit != 0)
+        .map(|(_, name)| *name)
+        .collect()
+}
+
+fn status_json(s: &RobotState) -> serde_json::Value {
+    let l = &s.loop_stats;
+    serde_json::json!({
+        "seq": s.header.seq,
+        "mode": format!("{:?}", mode(s)),
+        "phase": s.phase().map_or("?".to_owned(), |p| format!("{p:?}")),
+        "settled": s.settled == 1,
+        "region_pos_m": s.region_pos_m,
+        "contact_force_n": s.contact_force_n,
+        "target": { "seq": s.target_seq, "x_m": s.target_x_m, "y_m": s.target_y_m, "force_n": s.target_force_n },
+        "fault_bits": s.fault_bits,
+        "faults": fault_names(s.fault_bits),
+        "rejected": s.rejected,
+        "joint_pos_rad": &s.joint_pos_rad[..s.joint_count.min(8) as usize],
+        "loop": {
+            "ticks": l.ticks, "late_ticks": l.late_ticks, "longest_late_run": l.longest_late_run,
+            "worst_period_us": l.worst_period_ns as f64 / 1e3,
+            "wake_latency_us": { "p50": l.wake_latency.p50_ns as f64 / 1e3, "p99": l.wake_latency.p99_ns as f64 / 1e3, "max": l.wake_latency.max_ns as f64 / 1e3 },
+            "compute_us": { "p50": l.compute.p50_ns as f64 / 1e3, "p99": l.compute.p99_ns as f64 / 1e3, "max": l.compute.max_ns as f64 / 1e3 },
+        },
+    })
+}
+
+fn status_text(s: &RobotState) -> String {
+    let l = &s.loop_stats;
+    let faults = fault_names(s.fault_bits);
+    format!(
+        "mode {:?}, phase {}, {}\n  probe  x {:.4} m  y {:.4} m  z {:+.4} m   force {:.2} N\n  target x {:.4} m  y {:.4} m  force {:.2} N (seq {})\n  faults {}\n  loop   {} ticks, {} late (longest run {}), wake p50/p99/max {:.0}/{:.0}/{:.0} us, compute p50/p99/max {:.0}/{:.0}/{:.0} us",
+        mode(s),
+        s.phase().map_or("?".to_owned(), |p| format!("{p:?}")),
+        if s.settled == 1 {
+            "settled"
+        } else {
+            "not settled"
+        },
+        s.region_pos_m[0],
+        s.region_pos_m[1],
+        s.region_pos_m[2],
+        s.contact_force_n,
+        s.target_x_m,
+        s.target_y_m,
+        s.target_force_n,
+        s.target_seq,
+        if faults.is_empty() {
+            "none".to_owned()
+        } else {
+            faults.join(", ")
+        },
+        l.ticks,
+        l.late_ticks,
+        l.longest_late_run,
+        l.wake_latency.p50_ns as f64 / 1e3,
+        l.wake_latency.p99_ns as f64 / 1e3,
+        l.wake_latency.max_ns as f64 / 1e3,
+        l.compute.p50_ns as f64 / 1e3,
+        l.compute.p99_ns as f64 / 1e3,
+        l.compute.max_ns as f64 / 1e3,
+    )
+}
