@@ -23,7 +23,10 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
             let state = link.latest_state(&states, STATE_TIMEOUT)?;
             match mode(&state) {
                 ControlMode::Disabled => {}
-                ControlMode::Enabled => return Ok(println!("already enabled")),
+                ControlMode::Enabled => {
+                    println!("already enabled");
+                    return Ok(());
+                }
                 other => {
                     return Err(Exit::Refused(format!(
                         "cannot enable: the controller is {other:?}{}",
