@@ -17,6 +17,10 @@
 //! - Senders are tracked in a fixed table of [`TRACKED_SENDERS`]; beyond that the least recently
 //!   heard one is forgotten (its next frame sets a new baseline).
 //! - At most `CAN_BUS.qos.max_publishers` (8) endpoints can be open at once on one namespace.
+//! - A receiver connects to a new sender on its next poll. Frames of a sender that closes (or
+//!   dies) before a receiver polled even once since the sender opened are lost to that receiver:
+//!   the sender's shared memory goes with it. Receivers that were connected still get everything
+//!   it sent. Short-lived senders (tools) should stay open a moment after their last frame.
 //! - A killed endpoint process leaves its queues behind until the next [`Ipc::open`] in the
 //!   namespace cleans dead nodes; the others keep working meanwhile.
 //!

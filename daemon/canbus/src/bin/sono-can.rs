@@ -1,3 +1,363 @@
-//! `sono-can`: candump-like tool for the sono CAN buses (to come).
+//! `sono-can`: candump / cansend for the sono CAN buses, plus an echo peer for tests.
+//!
+//! ```text
+//! sono-can dump --namespace rig                 # every frame on the shared-memory bus of `rig`
+//! sono-can dump --iface vcan0 --count 10        # the same for a SocketCAN interface
+//! sono-can send --namespace rig 080# 601#4000100000000000
+//! sono-can echo --namespace rig                 # sends every frame it receives back
+//! ```
+//!
+//! Output of `dump` is candump's: `  <bus>  <ID>   [<len>]  <bytes>`; lines starting with `#`
+//! are comments (the start-up banner, overruns, dropped malformed frames).
 
-fn main() {}
+use std::io::Write;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use clap::{Args, Parser, Subcommand};
+use sono_canbus::{BusError, BusStats, CanBus, CanFrame, ShmBus, SocketCanBus};
+use sono_ipc::IpcSettings;
+use sono_ipc_types::Namespace;
+
+#[derive(Parser, Debug)]
+#[command(
+    version,
+    about = "candump/cansend for the sono CAN buses (shared memory or SocketCAN)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand, Debug)]
+enum Cmd {
+    /// Prints every frame other endpoints send, candump style.
+    Dump {
+        #[command(flatten)]
+        bus: BusArgs,
+        /// Exit after this many frames (exit status 1 if the timeout comes first).
+        #[arg(long)]
+        count: Option<u64>,
+        /// Stop after this many seconds.
+        #[arg(long)]
+        timeout_s: Option<f64>,
+        /// Prefix each frame with its CLOCK_MONOTONIC receive time in seconds.
+        #[arg(long, short = 't')]
+        timestamp: bool,
+    },
+    /// Sends frames given as cansend's `ID#DATA` (hex, 3-digit 11-bit id), in order.
+    Send {
+        #[command(flatten)]
+        bus: BusArgs,
+        /// Frames, e.g. `181#0102A0` or `080#`.
+        #[arg(required = true)]
+        frames: Vec<String>,
+        /// Send the whole list this many times.
+        #[arg(long, default_value_t = 1)]
+        repeat: u64,
+        /// Pause between frames, milliseconds.
+        #[arg(long, default_value_t = 0.0)]
+        interval_ms: f64,
+    },
+    /// Sends every frame it receives back unchanged (a test peer).
+    Echo {
+        #[command(flatten)]
+        bus: BusArgs,
+        /// Exit after echoing this many frames (exit status 1 if the timeout comes first).
+        #[arg(long)]
+        count: Option<u64>,
+        /// Stop after this many seconds.
+        #[arg(long)]
+        timeout_s: Option<f64>,
+    },
+}
+
+#[derive(Args, Debug)]
+struct BusArgs {
+    /// Shared-memory bus of this deployment namespace.
+    #[arg(long, conflicts_with = "iface", required_unless_present = "iface")]
+    namespace: Option<String>,
+    /// iceoryx2 root directory for the namespace (default /tmp/iceoryx2/).
+    #[arg(long, requires = "namespace")]
+    root_dir: Option<String>,
+    /// SocketCAN interface instead (e.g. vcan0).
+    #[arg(long)]
+    iface: Option<String>,
+    /// Keep the endpoint open this long after the last frame before exiting: on the
+    /// shared-memory bus, frames of an endpoint that closes are lost to receivers that have not
+    /// polled since it opened.
+    #[arg(long, default_value_t = 200)]
+    linger_ms: u64,
+}
+
+/// The bus a command runs on.
+enum AnyBus {
+    Shm(Box<ShmBus>),
+    Socket(SocketCanBus),
+}
+
+impl AnyBus {
+    fn bus(&mut self) -> &mut dyn CanBus {
+        match self {
+            AnyBus::Shm(b) => b.as_mut(),
+            AnyBus::Socket(b) => b,
+        }
+    }
+
+    /// SIGINT/SIGTERM seen. Polling it also arms iceoryx2's signal handling, without which
+    /// SIGTERM kills like SIGKILL and leaves files behind.
+    fn stop_requested(&self) -> bool {
+        match self {
+            AnyBus::Shm(b) => b.ipc().is_some_and(|ipc| ipc.shutdown_requested()),
+            AnyBus::Socket(_) => false,
+        }
+    }
+
+    fn stats(&self) -> BusStats {
+        match self {
+            AnyBus::Shm(b) => b.stats(),
+            AnyBus::Socket(b) => b.stats(),
+        }
+    }
+}
+
+/// An open bus and what to call it in the output.
+struct Opened {
+    bus: AnyBus,
+    name: String,
+    banner: String,
+    linger: Duration,
+}
+
+impl Drop for Opened {
+    fn drop(&mut self) {
+        if matches!(self.bus, AnyBus::Shm(_)) && !self.bus.stop_requested() {
+            std::thread::sleep(self.linger);
+        }
+    }
+}
+
+fn open(args: &BusArgs, role: &str) -> anyhow::Result<Opened> {
+    if let Some(iface) = &args.iface {
+        let bus = SocketCanBus::open(iface)?;
+        return Ok(Opened {
+            bus: AnyBus::Socket(bus),
+            name: iface.clone(),
+            banner: format!("SocketCAN {iface}"),
+            linger: Duration::ZERO,
+        });
+    }
+    let Some(ns) = &args.namespace else {
+        bail!("give --namespace or --iface");
+    };
+    let settings = IpcSettings {
+        namespace: Namespace::new(ns)?,
+        root_dir: args.root_dir.clone(),
+    };
+    let node = format!("sono-can-{role}-{}", std::process::id());
+    let bus = ShmBus::connect(&settings, &node).with_context(|| format!("namespace {ns}"))?;
+    let cleaned = bus.ipc().map_or(0, |ipc| ipc.cleanup_report().removed);
+    let banner = format!(
+        "{ns}/can (sender_id {:#x}, dead nodes cleaned: {cleaned})",
+        bus.sender_id()
+    );
+    Ok(Opened {
+        bus: AnyBus::Shm(Box::new(bus)),
+        name: format!("{ns}/can"),
+        banner,
+        linger: Duration::from_millis(args.linger_ms),
+    })
+}
+
+/// Parses cansend's `ID#DATA`: 1..=3 hex digits of id (<= 0x7FF), then 0..=8 hex byte pairs.
+fn parse_frame(text: &str) -> anyhow::Result<CanFrame> {
+    let Some((id, data)) = text.split_once('#') else {
+        bail!("{text:?}: expected ID#DATA, e.g. 181#0102");
+    };
+    let id = u32::from_str_radix(id, 16).with_context(|| format!("{text:?}: id {id:?}"))?;
+    let data = data.replace('.', "");
+    if data.len() % 2 != 0 {
+        bail!("{text:?}: data must be whole bytes (pairs of hex digits)");
+    }
+    let bytes = (0..data.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&data[i..i + 2], 16))
+        .collect::<Result<Vec<_>, _>>()
+        .with_context(|| format!("{text:?}: data"))?;
+    CanFrame::new(id, &bytes).map_err(|e| anyhow::anyhow!("{text:?}: {e}"))
+}
+
+fn candump_line(bus: &str, frame: &CanFrame, stamp: Option<f64>) -> String {
+    let mut line = String::new();
+    if let Some(s) = stamp {
+        line.push_str(&format!("({s:.6}) "));
+    }
+    line.push_str(&format!("  {bus}  {:03X}   [{}] ", frame.id(), frame.dlc()));
+    for b in frame.data() {
+        line.push_str(&format!(" {b:02X}"));
+    }
+    line
+}
+
+/// Reports (overrun, malformed frame) are printed as comments; anything else ends the run.
+fn report(out: &mut (impl Write + ?Sized), e: BusError) -> anyhow::Result<()> {
+    if e.is_report() {
+        writeln!(out, "# {e}")?;
+        Ok(())
+    } else {
+        bail!("bus error: {e}")
+    }
+}
+
+/// Receives until `count` frames, the timeout or a stop signal, calling `each` per frame;
+/// `Ok(true)` when the count was reached (or none was asked), `Ok(false)` when it was not.
+fn receive_loop(
+    opened: &mut Opened,
+    count: Option<u64>,
+    timeout_s: Option<f64>,
+    out: &mut impl Write,
+    mut each: impl FnMut(&mut dyn CanBus, &CanFrame, &mut dyn Write) -> anyhow::Result<()>,
+) -> anyhow::Result<bool> {
+    let start = Instant::now();
+    let limit = timeout_s.map(Duration::from_secs_f64);
+    let mut seen = 0u64;
+    loop {
+        if count.is_some_and(|n| seen >= n) {
+            return Ok(true);
+        }
+        if limit.is_some_and(|l| start.elapsed() >= l) || opened.bus.stop_requested() {
+            return Ok(count.is_none());
+        }
+        match opened.bus.bus().recv_timeout(Duration::from_millis(10)) {
+            Ok(Some(frame)) => {
+                seen += 1;
+                each(opened.bus.bus(), &frame, out)?;
+            }
+            Ok(None) => {}
+            Err(e) => report(out, e)?,
+        }
+    }
+}
+
+fn print_stats(opened: &Opened) {
+    let s = opened.bus.stats();
+    eprintln!(
+        "# {}: received {}, sent {}, invalid {}, lost {} in {} overrun(s), own skipped {}, send failures {}",
+        opened.name,
+        s.received,
+        s.sent,
+        s.invalid,
+        s.lost,
+        s.overruns,
+        s.own_skipped,
+        s.send_failed
+    );
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    let ok = run(cli.command, &mut out)?;
+    out.flush()?;
+    if !ok {
+        std::process::exit(1);
+    }
+    Ok(())
+}
+
+/// Runs one command; `Ok(false)` when a requested count was not reached.
+fn run(cmd: Cmd, out: &mut impl Write) -> anyhow::Result<bool> {
+    match cmd {
+        Cmd::Dump {
+            bus,
+            count,
+            timeout_s,
+            timestamp,
+        } => {
+            let mut opened = open(&bus, "dump")?;
+            writeln!(out, "# sono-can dump on {}", opened.banner)?;
+            out.flush()?;
+            let name = opened.name.clone();
+            let ok = receive_loop(&mut opened, count, timeout_s, out, |_, frame, out| {
+                let stamp = timestamp.then(|| sono_ipc::now_ns() as f64 * 1e-9);
+                writeln!(out, "{}", candump_line(&name, frame, stamp))?;
+                out.flush()?;
+                Ok(())
+            })?;
+            print_stats(&opened);
+            Ok(ok)
+        }
+        Cmd::Send {
+            bus,
+            frames,
+            repeat,
+            interval_ms,
+        } => {
+            let frames = frames
+                .iter()
+                .map(|f| parse_frame(f))
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            let mut opened = open(&bus, "send")?;
+            let pause = Duration::from_secs_f64(interval_ms.max(0.0) / 1000.0);
+            for _ in 0..repeat {
+                for frame in &frames {
+                    opened
+                        .bus
+                        .bus()
+                        .send(frame)
+                        .map_err(|e| anyhow::anyhow!("sending {frame:?}: {e}"))?;
+                    if !pause.is_zero() {
+                        std::thread::sleep(pause);
+                    }
+                }
+            }
+            Ok(true)
+        }
+        Cmd::Echo {
+            bus,
+            count,
+            timeout_s,
+        } => {
+            let mut opened = open(&bus, "echo")?;
+            writeln!(out, "# sono-can echo on {}", opened.banner)?;
+            out.flush()?;
+            let ok = receive_loop(&mut opened, count, timeout_s, out, |bus, frame, out| {
+                if let Err(e) = bus.send(frame) {
+                    report(out, e)?;
+                }
+                Ok(())
+            })?;
+            print_stats(&opened);
+            Ok(ok)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_cansend_frames() {
+        let f = parse_frame("181#0102A0").unwrap();
+        assert_eq!((f.id(), f.data()), (0x181, &[1, 2, 0xA0][..]));
+        assert_eq!(parse_frame("080#").unwrap().dlc(), 0);
+        assert_eq!(parse_frame("7FF#01.02").unwrap().data(), &[1, 2]);
+        assert!(parse_frame("800#").is_err());
+        assert!(parse_frame("181#010").is_err());
+        assert!(parse_frame("181#010203040506070809").is_err());
+        assert!(parse_frame("181").is_err());
+    }
+
+    #[test]
+    fn prints_frames_like_candump() {
+        let f = CanFrame::new(0x181, &[1, 0xAB]).unwrap();
+        assert_eq!(
+            candump_line("rig/can", &f, None),
+            "  rig/can  181   [2]  01 AB"
+        );
+        let empty = CanFrame::new(0x80, &[]).unwrap();
+        assert_eq!(candump_line("vcan0", &empty, None), "  vcan0  080   [0] ");
+    }
+}

@@ -1,0 +1,251 @@
+//! The shared-memory bus beyond the conformance suite: real processes (the `sono-can` tool)
+//! on the bus, malformed wire frames, and a killed peer. Each test has a private namespace and
+//! root directory and checks that nothing is left in /dev/shm afterwards.
+
+mod common;
+
+use std::io::{BufRead, BufReader};
+use std::process::{Child, ChildStdout, Command, Stdio};
+use std::time::Duration;
+
+use common::ShmRig;
+use sono_canbus::conformance::{BusFactory, expect_empty, expect_frame, pattern_frame};
+use sono_canbus::{BusError, CanBus, CanFrame, ShmBus};
+use sono_ipc_types::{CanWireFrame, Header, WIRE_VERSION};
+
+/// A `sono-can` child process on the rig's bus, with its stdout.
+struct Tool {
+    child: Child,
+    out: BufReader<ChildStdout>,
+    banner: String,
+}
+
+impl Tool {
+    /// Starts `sono-can <cmd> --namespace NS --root-dir DIR <extra>` and waits for its banner
+    /// (printed once its endpoint is open).
+    fn start(rig: &ShmRig, cmd: &str, extra: &[&str]) -> Self {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_sono-can"))
+            .arg(cmd)
+            .args(["--namespace", rig.settings.namespace.as_str()])
+            .arg("--root-dir")
+            .arg(&rig.dir)
+            .args(["--timeout-s", "30"])
+            .args(extra)
+            .stdout(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut out = BufReader::new(child.stdout.take().unwrap());
+        let mut banner = String::new();
+        out.read_line(&mut banner).unwrap();
+        assert!(
+            banner.starts_with(&format!("# sono-can {cmd} on ")),
+            "{banner:?}"
+        );
+        Self { child, out, banner }
+    }
+
+    fn line(&mut self) -> String {
+        let mut line = String::new();
+        self.out.read_line(&mut line).unwrap();
+        line.trim_end().to_owned()
+    }
+
+    fn finishes_ok(mut self) {
+        assert!(self.child.wait().unwrap().success());
+    }
+}
+
+fn run_tool(rig: &ShmRig, cmd: &str, extra: &[&str]) {
+    let status = Command::new(env!("CARGO_BIN_EXE_sono-can"))
+        .arg(cmd)
+        .args(["--namespace", rig.settings.namespace.as_str()])
+        .arg("--root-dir")
+        .arg(&rig.dir)
+        .args(extra)
+        .status()
+        .unwrap();
+    assert!(status.success(), "sono-can {cmd} {extra:?}: {status}");
+}
+
+#[test]
+fn two_processes_exchange_frames_over_the_shared_memory_bus() {
+    let mut rig = ShmRig::new("echo");
+    let mut me = rig.endpoint();
+    let echo = Tool::start(&rig, "echo", &["--count", "2048"]);
+    for batch in (0..=0x7FFu16).collect::<Vec<_>>().chunks(128) {
+        for &id in batch {
+            me.send(&pattern_frame(id)).unwrap();
+        }
+        for &id in batch {
+            assert_eq!(expect_frame(&mut me, "echo"), pattern_frame(id));
+        }
+    }
+    echo.finishes_ok();
+    expect_empty(&mut me, "after the echo exited");
+    assert_eq!(me.stats().received, 2048);
+    assert_eq!(me.stats().own_skipped, 2048);
+}
+
+#[test]
+fn dump_prints_frames_from_another_process_like_candump() {
+    let rig = ShmRig::new("dump");
+    let mut dump = Tool::start(&rig, "dump", &["--count", "3"]);
+    // A third process: `sono-can send` opens, sends and exits before the dump reads.
+    run_tool(
+        &rig,
+        "send",
+        &["181#010203040506", "080#", "7FF#FFFFFFFFFFFFFFFF"],
+    );
+    let ns = rig.settings.namespace.as_str().to_owned();
+    assert_eq!(
+        dump.line(),
+        format!("  {ns}/can  181   [6]  01 02 03 04 05 06")
+    );
+    assert_eq!(dump.line(), format!("  {ns}/can  080   [0]"));
+    assert_eq!(
+        dump.line(),
+        format!("  {ns}/can  7FF   [8]  FF FF FF FF FF FF FF FF")
+    );
+    dump.finishes_ok();
+}
+
+fn wire(sender_id: u64, seq: u64) -> CanWireFrame {
+    CanWireFrame {
+        header: Header::new(seq, sono_ipc::now_ns()),
+        sender_id,
+        can_id: 0x181,
+        dlc: 2,
+        reserved: [0; 3],
+        data: [1, 2, 0, 0, 0, 0, 0, 0],
+    }
+}
+
+#[test]
+fn malformed_wire_frames_are_counted_and_skipped() {
+    let mut rig = ShmRig::new("malformed");
+    let mut rogue = rig.endpoint();
+    let mut me = rig.endpoint();
+    let id = 0xBAD_0000;
+    let good = wire(id, 0);
+    let bad = [
+        CanWireFrame { dlc: 9, ..good },
+        CanWireFrame { dlc: 255, ..good },
+        CanWireFrame {
+            can_id: 0x800,
+            ..good
+        },
+        CanWireFrame {
+            can_id: u32::MAX,
+            ..good
+        },
+        CanWireFrame {
+            header: Header {
+                wire_version: WIRE_VERSION + 1,
+                ..good.header
+            },
+            ..good
+        },
+    ];
+    for frame in &bad {
+        rogue.publish_raw(frame).unwrap();
+    }
+    rogue.publish_raw(&wire(id, 1)).unwrap();
+    rogue.send(&CanFrame::new(0x123, &[9]).unwrap()).unwrap();
+    for _ in &bad {
+        assert_eq!(
+            me.recv_timeout(Duration::from_secs(5)),
+            Err(BusError::Invalid)
+        );
+    }
+    let frame = expect_frame(&mut me, "the valid raw frame after the bad ones");
+    assert_eq!((frame.id(), frame.data()), (0x181, &[1, 2][..]));
+    let frame = expect_frame(&mut me, "a frame sent normally");
+    assert_eq!((frame.id(), frame.data()), (0x123, &[9][..]));
+    expect_empty(&mut me, "after the frames");
+    let stats = me.stats();
+    assert_eq!((stats.invalid, stats.received), (bad.len() as u64, 2));
+}
+
+#[test]
+fn a_gap_in_a_senders_sequence_is_reported_as_an_overrun_and_the_frame_still_arrives() {
+    let mut rig = ShmRig::new("gap");
+    let mut peer = rig.endpoint();
+    let mut me = rig.endpoint();
+    peer.publish_raw(&wire(77, 10)).unwrap();
+    peer.publish_raw(&wire(77, 14)).unwrap();
+    assert_eq!(expect_frame(&mut me, "first").id(), 0x181);
+    assert_eq!(
+        me.recv_timeout(Duration::ZERO),
+        Err(BusError::Overrun { lost: 3 })
+    );
+    assert_eq!(expect_frame(&mut me, "the frame after the gap").id(), 0x181);
+    expect_empty(&mut me, "after the frames");
+    assert_eq!(
+        (me.stats().lost, me.stats().overruns, me.stats().received),
+        (3, 1, 2)
+    );
+}
+
+#[test]
+fn a_killed_peer_process_does_not_break_the_bus() {
+    let mut rig = ShmRig::new("killed");
+    let mut a = rig.endpoint();
+    let mut b = rig.endpoint();
+    let mut doomed = Tool::start(&rig, "echo", &[]);
+    a.send(&pattern_frame(0x181)).unwrap();
+    assert_eq!(expect_frame(&mut b, "B hears A"), pattern_frame(0x181));
+    assert_eq!(
+        expect_frame(&mut a, "A hears the echo"),
+        pattern_frame(0x181)
+    );
+    assert_eq!(
+        expect_frame(&mut b, "B hears the echo"),
+        pattern_frame(0x181)
+    );
+    doomed.child.kill().unwrap(); // SIGKILL: no clean-up of its own
+    doomed.child.wait().unwrap();
+
+    // More than the dead endpoint's receive queue holds: its queue overflows, nobody cares.
+    for round in 0..4u16 {
+        for i in 0..200u16 {
+            a.send(&pattern_frame(round * 200 + i)).unwrap();
+        }
+        for i in 0..200u16 {
+            assert_eq!(expect_frame(&mut b, "B"), pattern_frame(round * 200 + i));
+        }
+    }
+
+    let restarted = Tool::start(&rig, "echo", &["--count", "1"]);
+    assert!(
+        restarted.banner.contains("dead nodes cleaned: 1"),
+        "the killed node is cleaned when the next one opens: {}",
+        restarted.banner
+    );
+    a.send(&pattern_frame(0x7FF)).unwrap();
+    assert_eq!(
+        expect_frame(&mut a, "A hears the new echo"),
+        pattern_frame(0x7FF)
+    );
+    // B polls while the echo is still open (see `ShmBus`: a closed sender's unread frames are
+    // lost to receivers that never polled while it was open).
+    assert_eq!(expect_frame(&mut b, "B hears A"), pattern_frame(0x7FF));
+    assert_eq!(
+        expect_frame(&mut b, "B hears the echo"),
+        pattern_frame(0x7FF)
+    );
+    restarted.finishes_ok();
+    assert_eq!(a.stats().send_failed, 0);
+}
+
+#[test]
+fn an_endpoint_opened_on_an_existing_node_works_like_one_that_owns_its_node() {
+    let rig = ShmRig::new("shared-node");
+    let ipc = sono_ipc::Ipc::open(&rig.settings, "two-endpoints").unwrap();
+    let mut a = ShmBus::open(&ipc).unwrap();
+    let mut b = ShmBus::open(&ipc).unwrap();
+    assert_ne!(a.sender_id(), b.sender_id());
+    a.send(&pattern_frame(0x601)).unwrap();
+    assert_eq!(expect_frame(&mut b, "B"), pattern_frame(0x601));
+    expect_empty(&mut a, "A");
+    drop((a, b, ipc));
+}
