@@ -1,0 +1,820 @@
+//! The controller's per-tick logic, without I/O: frames in ([`Controller::on_frame`]), targets
+//! and commands in ([`Controller::on_target`], [`Controller::on_command`]), then one
+//! [`Controller::step`] that runs estimate -> law -> safety shaping -> IK -> set-points and
+//! returns the frames to send (RPDOs, then SYNC) and the [`RobotState`] to publish.
+//!
+//! Everything here is RT-safe after [`Controller::new`]: fixed-size state, no allocation, no
+//! lock, no clock (time is passed in), no logging (events go out through [`Controller::events`]).
+
+use nalgebra::{Isometry3, Translation3, Vector3};
+use sono_canopen::cia402::{DriveMaster, DriveState, Goal};
+use sono_canopen::frame::NodeId;
+use sono_canopen::ft_sensor::FtReceiver;
+use sono_canopen::heartbeat::{HeartbeatConsumer, HeartbeatProducer};
+use sono_canopen::message::{BusEvent, NodeRoles};
+use sono_canopen::nmt::{NmtState, Sync};
+use sono_canopen::sdo::{SdoClient, SdoEvent};
+use sono_canopen::startup::{StartupDriver, StartupStatus};
+use sono_canopen::{CanFrame, Message};
+use sono_ipc_types::{
+    CommandKind, ContactPhase, ControlCommand, ControlMode, Header, MAX_JOINTS, ProbeTarget,
+    REJECT_REASONS, RejectReason, RobotState,
+};
+use sono_motion::kinematics::{JOINTS, JointVector, pose_error};
+use sono_motion::law::{LawInput, LawTarget, Phase};
+use sono_motion::safety::{SafetyAction, SafetyEvents, ShaperInput, TargetRequest};
+use sono_motion::{FaultBits, HybridController, LawCommand, SafetyShaper};
+
+use crate::events::{Event, EventSink};
+use crate::settings::{CONTROLLER_NODE_ID, Settings};
+
+/// Controller-level fault bits, above the 16 bits `sono-motion`'s `FaultBits` may use.
+pub mod faults {
+    /// A drive failed its SDO start-up configuration.
+    pub const STARTUP_FAILED: u32 = 1 << 16;
+    /// A drive reports the CiA 402 Fault state.
+    pub const DRIVE_FAULT: u32 = 1 << 17;
+    /// A drive rebooted (boot-up heartbeat) while in use.
+    pub const DRIVE_REBOOTED: u32 = 1 << 18;
+    /// The force/torque sensor reports a fault or saturation.
+    pub const SENSOR_FAULT: u32 = 1 << 19;
+}
+
+/// Ticks a drive start-up may take before it counts as failed (10 s at 1 kHz).
+const STARTUP_TIMEOUT_TICKS: u64 = 10_000;
+/// Ticks a shutdown may take to retract and disable before giving up (5 s at 1 kHz).
+const SHUTDOWN_TIMEOUT_TICKS: u64 = 5_000;
+/// Index and sub-index of the force/torque sensor's tare object (see `sono-canopen`).
+const TARE_OBJECT: (u16, u8) = (0x2100, 1);
+
+/// Frames to send after a tick: at most one per drive, the sensor, start-up traffic, heartbeat
+/// and SYNC.
+#[derive(Debug, Clone, Copy)]
+pub struct Outbox {
+    frames: [Option<CanFrame>; 32],
+    len: usize,
+}
+
+impl Outbox {
+    const fn new() -> Self {
+        Self {
+            frames: [None; 32],
+            len: 0,
+        }
+    }
+
+    fn push(&mut self, frame: CanFrame) {
+        if let Some(slot) = self.frames.get_mut(self.len) {
+            *slot = Some(frame);
+            self.len += 1;
+        }
+    }
+
+    /// The frames, in send order.
+    pub fn iter(&self) -> impl Iterator<Item = &CanFrame> {
+        self.frames[..self.len].iter().flatten()
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Lifecycle {
+    /// SDO start-up of the drives.
+    Starting,
+    /// Configured; drives follow the goal in `drive_goal`.
+    Running,
+    /// Shutting down: retract, then disable, then done.
+    ShuttingDown,
+    /// Shut down: drives disabled (or the timeout passed).
+    Finished,
+}
+
+/// The controller state machine for one arm.
+pub struct Controller {
+    s: Settings,
+    roles: NodeRoles<JOINTS>,
+    startup: [StartupDriver; JOINTS],
+    masters: [DriveMaster; JOINTS],
+    heartbeats: HeartbeatConsumer<8>,
+    producer: HeartbeatProducer,
+    ft: FtReceiver,
+    sensor_sdo: SdoClient<8>,
+    law: HybridController,
+    shaper: SafetyShaper,
+    lifecycle: Lifecycle,
+    lifecycle_ticks: u64,
+    // Feedback of the current tick.
+    q_meas: JointVector,
+    qd_meas: JointVector,
+    joint_fresh: [bool; JOINTS],
+    joint_seen: [bool; JOINTS],
+    force_n: [f64; 3],
+    torque_nm: [f64; 3],
+    wrench_fresh: bool,
+    wrench_seen: bool,
+    // Events of the current tick.
+    emcy: bool,
+    heartbeat_lost: bool,
+    estop: bool,
+    // Commanding.
+    enable_requested: bool,
+    disable_after_retract: bool,
+    pending_law: Option<LawCommand>,
+    target: Option<(LawTarget, u64)>,
+    q_cmd: JointVector,
+    q_cmd_valid: bool,
+    controller_faults: u32,
+    reject_base: [u32; REJECT_REASONS],
+    rejected: [u32; REJECT_REASONS],
+    last_reject: u32,
+    held: bool,
+    /// Frames produced while taking in frames (SDO answers), sent with the next tick's.
+    pending_out: Outbox,
+    // Output.
+    state: RobotState,
+    sync_counter: u8,
+    events: EventSink,
+}
+
+fn region_to_base(s: &Settings, pos_region_m: &Vector3<f64>) -> Vector3<f64> {
+    pos_region_m + s.region_origin_m
+}
+
+impl Controller {
+    /// A controller for `settings`, configuring the drives from its first ticks on. Allocates
+    /// nothing afterwards.
+    pub fn new(settings: Settings, events: EventSink) -> Self {
+        let startup = settings.drive_configs.map(|cfg| StartupDriver::new(&cfg));
+        let home_region = settings
+            .arm
+            .forward(&settings.home_q_rad)
+            .translation
+            .vector
+            - settings.region_origin_m;
+        let controller_node = NodeId::new(CONTROLLER_NODE_ID).expect("constant node id is valid");
+        Self {
+            roles: NodeRoles {
+                drives: settings.drives,
+                ft_sensor: settings.ft_sensor,
+            },
+            startup,
+            masters: core::array::from_fn(|_| DriveMaster::new()),
+            heartbeats: HeartbeatConsumer::new(),
+            producer: HeartbeatProducer::new(controller_node, settings.heartbeat_producer_ms),
+            ft: FtReceiver::new(settings.ft_sensor),
+            sensor_sdo: SdoClient::new(
+                settings.ft_sensor,
+                settings.drive_configs[0].sdo_timeout_us,
+            ),
+            law: HybridController::new(settings.law),
+            shaper: SafetyShaper::new(settings.safety, home_region),
+            lifecycle: Lifecycle::Starting,
+            lifecycle_ticks: 0,
+            q_meas: settings.home_q_rad,
+            qd_meas: JointVector::zeros(),
+            joint_fresh: [false; JOINTS],
+            joint_seen: [false; JOINTS],
+            force_n: [0.0; 3],
+            torque_nm: [0.0; 3],
+            wrench_fresh: false,
+            wrench_seen: false,
+            emcy: false,
+            heartbeat_lost: false,
+            estop: false,
+            enable_requested: false,
+            disable_after_retract: false,
+            pending_law: None,
+            target: None,
+            q_cmd: settings.home_q_rad,
+            q_cmd_valid: false,
+            controller_faults: 0,
+            reject_base: [0; REJECT_REASONS],
+            rejected: [0; REJECT_REASONS],
+            last_reject: u32::MAX,
+            held: false,
+            pending_out: Outbox::new(),
+            state: RobotState::new(Header::new(0, 0)),
+            sync_counter: 0,
+            s: settings,
+            events,
+        }
+    }
+
+    /// Where this controller's log events go (drained by a non-real-time thread).
+    pub fn events(&self) -> &EventSink {
+        &self.events
+    }
+
+    /// True once a requested shutdown has retracted and disabled the drives (or timed out).
+    pub fn finished(&self) -> bool {
+        self.lifecycle == Lifecycle::Finished
+    }
+
+    /// Starts a clean shutdown: retract, then disable the drives. RT-safe.
+    pub fn request_shutdown(&mut self) {
+        if matches!(self.lifecycle, Lifecycle::Running | Lifecycle::Starting) {
+            self.lifecycle = Lifecycle::ShuttingDown;
+            self.lifecycle_ticks = 0;
+            self.pending_law = Some(LawCommand::Retract);
+            self.events.push(Event::ShutdownRequested);
+        }
+    }
+
+    /// Takes in one received frame. RT-safe.
+    pub fn on_frame(&mut self, frame: &CanFrame, now_ns: u64) {
+        let now_us = now_ns / 1000;
+        if self.lifecycle == Lifecycle::Starting {
+            for driver in &mut self.startup {
+                if let Some(reply) = driver.on_frame(frame, now_us) {
+                    self.pending_out.push(reply);
+                }
+            }
+        }
+        if let Some(event) = self.sensor_sdo.on_frame(frame, now_us) {
+            match event {
+                SdoEvent::Send(f) => self.pending_out.push(f),
+                SdoEvent::Downloaded { .. } => self.events.push(Event::SensorTared),
+                SdoEvent::Failed { .. } => self.events.push(Event::SensorTareFailed),
+                SdoEvent::Uploaded { .. } => {}
+            }
+        }
+        if let Some(result) = self.ft.on_frame(frame) {
+            match result {
+                Ok(w) => {
+                    self.force_n = w.force_n;
+                    self.torque_nm = w.torque_nm;
+                    self.wrench_fresh =
+                        w.status.0 & 0x80 == 0 && w.force_n.iter().all(|f| f.is_finite());
+                    self.wrench_seen = true;
+                    if w.status.0 & 0x80 != 0 {
+                        self.controller_faults |= faults::SENSOR_FAULT;
+                    }
+                }
+                Err(_) => self.events.push(Event::BadFrame { can_id: frame.id() }),
+            }
+            return;
+        }
+        if let Some(hb) = self.heartbeats.on_frame(frame, now_us) {
+            if matches!(hb, sono_canopen::heartbeat::HeartbeatEvent::BootUp { .. })
+                && self.lifecycle == Lifecycle::Running
+            {
+                self.controller_faults |= faults::DRIVE_REBOOTED;
+                self.events
+                    .push(Event::DriveRebooted { can_id: frame.id() });
+            }
+            return;
+        }
+        match self.roles.decode(frame) {
+            Ok(BusEvent::DriveStatus { joint, tpdo1 }) => {
+                self.q_meas[joint] = self.s.scale.to_rad(tpdo1.position_actual);
+                self.joint_fresh[joint] = true;
+                self.joint_seen[joint] = true;
+                match self.masters[joint].on_statusword(tpdo1.statusword) {
+                    Ok(DriveState::Fault | DriveState::FaultReactionActive) => {
+                        if self.controller_faults & faults::DRIVE_FAULT == 0 {
+                            self.events.push(Event::DriveFault { joint: joint as u8 });
+                        }
+                        self.controller_faults |= faults::DRIVE_FAULT;
+                    }
+                    Ok(_) => {}
+                    Err(_) => self.events.push(Event::BadFrame { can_id: frame.id() }),
+                }
+            }
+            Ok(BusEvent::DriveVelocity { joint, tpdo2 }) => {
+                self.qd_meas[joint] = self.s.scale.to_rad_per_s(tpdo2.velocity_actual);
+            }
+            Ok(BusEvent::Other(Message::Emcy { node, emcy })) if emcy.error_code != 0 => {
+                self.emcy = true;
+                self.events.push(Event::Emcy {
+                    node: node.get(),
+                    code: emcy.error_code,
+                });
+            }
+            Ok(_) => {}
+            Err(_) => self.events.push(Event::BadFrame { can_id: frame.id() }),
+        }
+    }
+
+    fn reject(&mut self, reason: RejectReason) {
+        self.rejected[reason as usize] += 1;
+        self.last_reject = reason as u32;
+        self.events.push(Event::Rejected {
+            reason: reason as u8,
+        });
+    }
+
+    fn reject_validation(&mut self, error: &sono_ipc_types::ValidationError) {
+        use sono_ipc_types::ValidationError as V;
+        let reason = match error {
+            V::WrongVersion { .. } => RejectReason::WrongVersion,
+            V::NonFinite { .. } => RejectReason::NonFinite,
+            V::OutOfRange {
+                field: "x_m" | "y_m",
+                ..
+            } => RejectReason::OutsideWorkspace,
+            V::OutOfRange {
+                field: "force_n", ..
+            } => RejectReason::ForceOutOfRange,
+            V::Stale { .. } => RejectReason::Stale,
+            V::UnknownCode { .. } => RejectReason::UnknownCode,
+            _ => RejectReason::OtherInvalid,
+        };
+        self.reject(reason);
+    }
+
+    /// Takes in a target from IPC: validated, then followed (only while enabled). RT-safe.
+    pub fn on_target(&mut self, target: &ProbeTarget, now_ns: u64) {
+        if let Err(e) = target
+            .validate(&self.s.target_limits)
+            .and_then(|()| target.header.check_age(now_ns, self.s.target_max_age_ns))
+        {
+            return self.reject_validation(&e);
+        }
+        self.accept_target(
+            target.x_m,
+            target.y_m,
+            target.force_n,
+            target.header.seq,
+            target.header.stamp_ns,
+            now_ns,
+        );
+    }
+
+    fn accept_target(
+        &mut self,
+        x_m: f64,
+        y_m: f64,
+        force_n: f64,
+        seq: u64,
+        stamp_ns: u64,
+        now_ns: u64,
+    ) {
+        if self.mode() != ControlMode::Enabled {
+            return self.reject(RejectReason::NotEnabled);
+        }
+        let request = TargetRequest {
+            x_m,
+            y_m,
+            force_n,
+            stamp_ns,
+        };
+        match self.shaper.validate_target(&request, now_ns) {
+            Ok(law_target) => {
+                self.target = Some((law_target, seq));
+                // A new target starts the approach from Idle and resumes a held law.
+                if matches!(self.law.phase(), Phase::Idle) || self.held {
+                    self.pending_law = Some(LawCommand::Enable);
+                }
+            }
+            // The shaper counted it already.
+            Err(reason) => {
+                self.last_reject = map_reason(reason) as u32;
+                self.events.push(Event::Rejected {
+                    reason: reason as u8,
+                });
+            }
+        }
+    }
+
+    /// Takes in a command from IPC. RT-safe.
+    pub fn on_command(&mut self, command: &ControlCommand, now_ns: u64) {
+        let kind = match command.validate(&self.s.target_limits).and_then(|kind| {
+            command
+                .header
+                .check_age(now_ns, self.s.command_max_age_ns)
+                .map(|()| kind)
+        }) {
+            Ok(kind) => kind,
+            // An EStop is obeyed even when it is malformed or stale: stopping is always safe.
+            Err(_) if command.kind == CommandKind::EStop as u32 => CommandKind::EStop,
+            Err(e) => return self.reject_validation(&e),
+        };
+        self.events.push(Event::Command { kind: kind as u8 });
+        match kind {
+            CommandKind::EStop => self.estop = true,
+            CommandKind::Enable => {
+                if self.mode() == ControlMode::Disabled {
+                    self.enable_requested = true;
+                    self.disable_after_retract = false;
+                } else if self.mode() != ControlMode::Enabled {
+                    self.reject(RejectReason::NotEnabled);
+                }
+            }
+            CommandKind::Disable => {
+                self.disable_after_retract = true;
+                self.pending_law = Some(LawCommand::Retract);
+            }
+            CommandKind::Hold => self.pending_law = Some(LawCommand::Hold),
+            CommandKind::Retract => self.pending_law = Some(LawCommand::Retract),
+            CommandKind::ClearFault => self.clear_faults(),
+            CommandKind::Goto => self.accept_target(
+                command.x_m,
+                command.y_m,
+                command.force_n,
+                command.header.seq,
+                command.header.stamp_ns,
+                now_ns,
+            ),
+            CommandKind::TareForceSensor => {
+                let out_of_contact = matches!(self.law.phase(), Phase::Idle)
+                    && self.state.contact_force_n.abs() < self.s.law.phases.contact_force_n;
+                match self.sensor_sdo.start_download(
+                    TARE_OBJECT.0,
+                    TARE_OBJECT.1,
+                    &[1],
+                    now_ns / 1000,
+                ) {
+                    Ok(frame) if out_of_contact => self.pending_out.push(frame),
+                    _ => self.reject(RejectReason::OtherInvalid),
+                }
+            }
+            CommandKind::HandGuide => self.reject(RejectReason::OtherInvalid),
+        }
+    }
+
+    fn clear_faults(&mut self) {
+        self.shaper.clear_faults();
+        self.controller_faults &= faults::STARTUP_FAILED;
+        self.enable_requested = false;
+        self.target = None;
+        for master in &mut self.masters {
+            master.set_goal(Goal::FaultReset);
+        }
+        self.events.push(Event::FaultsCleared);
+    }
+
+    /// The mode as published.
+    pub fn mode(&self) -> ControlMode {
+        let latched = self.shaper.latched();
+        if latched.contains(FaultBits::ESTOP) {
+            ControlMode::EStopped
+        } else if !latched.is_empty() || self.controller_faults != 0 {
+            ControlMode::Faulted
+        } else if self.lifecycle == Lifecycle::Starting {
+            ControlMode::Starting
+        } else if self.enable_requested
+            && self
+                .masters
+                .iter()
+                .all(|m| m.state() == Some(DriveState::OperationEnabled))
+        {
+            ControlMode::Enabled
+        } else {
+            ControlMode::Disabled
+        }
+    }
+
+    fn feedback_valid(&self) -> bool {
+        self.joint_fresh.iter().all(|f| *f) && self.wrench_fresh
+    }
+
+    /// One tick: estimate, law, shaping, IK, set-points. Returns the frames to send in order and
+    /// the state to publish. RT-safe.
+    pub fn step(&mut self, now_ns: u64, seq: u64) -> (Outbox, &RobotState) {
+        let now_us = now_ns / 1000;
+        let mut out = Outbox::new();
+        self.lifecycle_ticks += 1;
+        for frame in self.pending_out.iter() {
+            out.push(*frame);
+        }
+        self.pending_out = Outbox::new();
+        if let Some(SdoEvent::Failed { abort, .. }) = self.sensor_sdo.poll(now_us) {
+            self.events.push(Event::SensorTareFailed);
+            if let Some(f) = abort {
+                out.push(f);
+            }
+        }
+        if let Some(hb) = self.producer.poll(now_us, NmtState::Operational) {
+            out.push(hb);
+        }
+        if self.lifecycle == Lifecycle::Starting {
+            self.step_startup(now_us, &mut out);
+        } else {
+            while let Some(lost) = self.heartbeats.poll(now_us) {
+                self.heartbeat_lost = true;
+                self.events.push(Event::HeartbeatLost {
+                    node: lost.node.get(),
+                });
+            }
+        }
+
+        let feedback_valid = self.feedback_valid();
+        let tool = self.s.arm.forward(&self.q_meas);
+        let region_pos = tool.translation.vector - self.s.region_origin_m;
+        let contact_force = self.force_n[2];
+        let mode_before = self.mode();
+
+        // The law and the shaper run on every tick once configured, so staleness, trips and
+        // events are judged whatever the mode. Until the drives are enabled the law holds and
+        // the commanded joints track the measured ones.
+        let active = mode_before == ControlMode::Enabled
+            || (mode_before == ControlMode::Faulted && self.q_cmd_valid);
+        if !active {
+            self.reset_motion(&region_pos);
+        }
+        let target = self.target.map_or(
+            LawTarget {
+                x_m: region_pos.x,
+                y_m: region_pos.y,
+                force_n: self.s.safety.force.force_min_n,
+            },
+            |(t, _)| t,
+        );
+        let command = self.pending_law.take();
+        let law_out = self.law.step(
+            &LawInput {
+                measured_pos_m: region_pos,
+                measured_force_n: contact_force,
+                last_setpoint_m: self.shaper.last_setpoint_m(),
+                target,
+                command,
+            },
+            self.s.period_s,
+        );
+        self.held = law_out.held;
+        let shaped = self.shaper.shape(
+            &ShaperInput {
+                feedback_valid: feedback_valid || self.lifecycle == Lifecycle::Starting,
+                measured_force_n: if contact_force.is_finite() {
+                    contact_force
+                } else {
+                    f64::NAN
+                },
+                setpoint_m: law_out.setpoint_m,
+                force_setpoint_n: law_out.force_setpoint_n,
+                events: SafetyEvents {
+                    estop: core::mem::take(&mut self.estop),
+                    heartbeat_lost: core::mem::take(&mut self.heartbeat_lost),
+                    emcy: core::mem::take(&mut self.emcy),
+                },
+            },
+            self.s.period_s,
+        );
+        let quick_stop = shaped.action == SafetyAction::QuickStop
+            || self.controller_faults & (faults::DRIVE_FAULT | faults::DRIVE_REBOOTED) != 0;
+        match shaped.action {
+            SafetyAction::Retract => self.pending_law = Some(LawCommand::Retract),
+            SafetyAction::QuickStop => self.law.stop(),
+            SafetyAction::Pass | SafetyAction::Hold => {}
+        }
+        if shaped.faults.bits() != 0 && self.state.fault_bits == 0 {
+            self.events.push(Event::FaultLatched {
+                bits: shaped.faults.bits() | self.controller_faults,
+            });
+        }
+
+        // Differential IK from the commanded joints toward the shaped set-point.
+        if active && !quick_stop {
+            let desired = Isometry3::from_parts(
+                Translation3::from(region_to_base(&self.s, &shaped.setpoint_m)),
+                law_out.orientation,
+            );
+            let current = self.s.arm.forward(&self.q_cmd);
+            let twist = pose_error(&desired, &current);
+            match self.s.arm.dls_step(&self.q_cmd, &twist, self.s.ik.damping) {
+                Ok(step) if step.clamped.any() => {
+                    self.shaper.reject_last(FaultBits::JOINT_LIMIT);
+                }
+                Ok(step) if (step.q_rad - self.q_cmd).amax() > self.s.ik.max_step_rad => {
+                    self.shaper.reject_last(FaultBits::IK_FAILURE);
+                }
+                Ok(step) => self.q_cmd = step.q_rad,
+                Err(_) => {
+                    self.shaper.reject_last(FaultBits::IK_FAILURE);
+                }
+            }
+        }
+
+        // Drive goals and set-points.
+        if self.lifecycle != Lifecycle::Starting {
+            let goal = self.drive_goal(quick_stop);
+            for (joint, master) in self.masters.iter_mut().enumerate() {
+                // A fault reset runs until the drive has left Fault; then the normal goal applies.
+                if master.goal() != Goal::FaultReset || master.goal_reached() {
+                    master.set_goal(goal);
+                }
+                let hold = self.s.scale.to_counts(self.q_meas[joint]).unwrap_or(0);
+                let cmd = if active && !quick_stop {
+                    self.s.scale.to_counts(self.q_cmd[joint]).unwrap_or(hold)
+                } else {
+                    hold
+                };
+                out.push(master.command(cmd, hold).encode(self.s.drives[joint]));
+            }
+            self.sync_counter = self.sync_counter.wrapping_add(1);
+            out.push(Sync { counter: None }.encode());
+        } else {
+            out.push(Sync { counter: None }.encode());
+        }
+        self.step_lifecycle();
+
+        self.publish_state(
+            now_ns,
+            seq,
+            &region_pos,
+            &tool,
+            contact_force,
+            law_out.phase,
+            law_out.settled,
+            &shaped.faults,
+        );
+        self.joint_fresh = [false; JOINTS];
+        self.wrench_fresh = false;
+        (out, &self.state)
+    }
+
+    fn drive_goal(&self, quick_stop: bool) -> Goal {
+        // While shutting down, `enable_requested` stays set until the retract is done.
+        if quick_stop {
+            Goal::QuickStop
+        } else if self.enable_requested
+            && matches!(self.lifecycle, Lifecycle::Running | Lifecycle::ShuttingDown)
+        {
+            Goal::Enabled
+        } else {
+            Goal::Disabled
+        }
+    }
+
+    fn reset_motion(&mut self, region_pos: &Vector3<f64>) {
+        self.q_cmd = self.q_meas;
+        self.q_cmd_valid = self.joint_seen.iter().all(|s| *s);
+        if self.q_cmd_valid
+            && self.shaper.last_setpoint_m() != *region_pos
+            && self.shaper.latched().is_empty()
+        {
+            // Re-anchor law and shaper at the measured pose so that enabling never jumps.
+            for (base, count) in self
+                .reject_base
+                .iter_mut()
+                .zip(self.shaper.rejects().counts)
+            {
+                *base += count;
+            }
+            self.shaper = SafetyShaper::new(self.s.safety, *region_pos);
+            self.law = HybridController::new(self.s.law);
+        }
+    }
+
+    fn step_startup(&mut self, now_us: u64, out: &mut Outbox) {
+        let mut done = 0;
+        for driver in &mut self.startup {
+            if let Some(frame) = driver.poll(now_us) {
+                out.push(frame);
+            }
+            match driver.status() {
+                StartupStatus::Done => done += 1,
+                StartupStatus::Failed(e) => {
+                    if self.controller_faults & faults::STARTUP_FAILED == 0 {
+                        self.events.push(Event::StartupFailed {
+                            node: e.node.get(),
+                            index: e.index,
+                            sub: e.sub,
+                        });
+                    }
+                    self.controller_faults |= faults::STARTUP_FAILED;
+                }
+                _ => {}
+            }
+        }
+        if done == JOINTS {
+            for node in self
+                .s
+                .drives
+                .iter()
+                .chain(core::iter::once(&self.s.ft_sensor))
+            {
+                let _ = self
+                    .heartbeats
+                    .watch(*node, self.s.heartbeat_timeout_ms, now_us);
+            }
+            self.lifecycle = Lifecycle::Running;
+            self.lifecycle_ticks = 0;
+            self.events.push(Event::DrivesConfigured);
+        } else if self.lifecycle_ticks > STARTUP_TIMEOUT_TICKS
+            && self.controller_faults & faults::STARTUP_FAILED == 0
+        {
+            self.controller_faults |= faults::STARTUP_FAILED;
+            self.events.push(Event::StartupTimedOut);
+        }
+    }
+
+    fn step_lifecycle(&mut self) {
+        if self.disable_after_retract && matches!(self.law.phase(), Phase::Idle) {
+            self.disable_after_retract = false;
+            self.enable_requested = false;
+            self.target = None;
+        }
+        if self.lifecycle == Lifecycle::ShuttingDown {
+            let retracted = !matches!(
+                self.law.phase(),
+                Phase::Retract | Phase::Approach | Phase::ForceRamp | Phase::Hold
+            );
+            if retracted {
+                self.enable_requested = false;
+            }
+            let disabled = self
+                .masters
+                .iter()
+                .all(|m| !matches!(m.state(), Some(DriveState::OperationEnabled)));
+            if (retracted && disabled) || self.lifecycle_ticks > SHUTDOWN_TIMEOUT_TICKS {
+                self.lifecycle = Lifecycle::Finished;
+                self.events.push(Event::ShutdownComplete);
+            }
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn publish_state(
+        &mut self,
+        now_ns: u64,
+        seq: u64,
+        region_pos: &Vector3<f64>,
+        tool: &Isometry3<f64>,
+        contact_force: f64,
+        phase: Phase,
+        settled: bool,
+        shaped_faults: &FaultBits,
+    ) {
+        let mode = self.mode_code();
+        let fault_bits =
+            shaped_faults.bits() | self.shaper.latched().bits() | self.controller_faults;
+        let shaper_counts = self.shaper.rejects().counts;
+        let last_reject = self
+            .shaper
+            .rejects()
+            .last
+            .map_or(self.last_reject, |r| r as u32);
+        let settled = settled && self.target.is_some();
+        let st = &mut self.state;
+        st.header = Header::new(seq, now_ns);
+        st.mode = mode;
+        st.phase = match phase {
+            Phase::Idle => ContactPhase::Idle,
+            Phase::Approach => ContactPhase::Approach,
+            Phase::ForceRamp => ContactPhase::ForceRamp,
+            Phase::Hold => ContactPhase::Hold,
+            Phase::Retract => ContactPhase::Retract,
+        } as u32;
+        st.fault_bits = fault_bits;
+        st.settled = u32::from(settled);
+        st.joint_count = JOINTS as u32;
+        st.tool_pos_m = tool.translation.vector.into();
+        let q = tool.rotation.quaternion();
+        st.tool_quat_wxyz = [q.w, q.i, q.j, q.k];
+        st.region_pos_m = (*region_pos).into();
+        st.force_n = self.force_n;
+        st.torque_nm = self.torque_nm;
+        st.contact_force_n = if contact_force.is_finite() {
+            contact_force
+        } else {
+            0.0
+        };
+        let (target, target_seq) = self.target.map_or((None, 0), |(t, seq)| (Some(t), seq));
+        st.target_seq = target_seq;
+        st.target_x_m = target.map_or(0.0, |t| t.x_m);
+        st.target_y_m = target.map_or(0.0, |t| t.y_m);
+        st.target_force_n = target.map_or(0.0, |t| t.force_n);
+        for j in 0..MAX_JOINTS {
+            st.joint_pos_rad[j] = if j < JOINTS { self.q_meas[j] } else { 0.0 };
+            st.joint_vel_rad_s[j] = if j < JOINTS { self.qd_meas[j] } else { 0.0 };
+        }
+        for (i, slot) in st.rejected.iter_mut().enumerate() {
+            *slot = self.reject_base[i] + shaper_counts[i] + self.rejected[i];
+        }
+        st.last_reject_reason = last_reject;
+    }
+
+    fn mode_code(&self) -> u32 {
+        self.mode() as u32
+    }
+
+    /// The state of the last tick (loop statistics are filled in by the loop).
+    pub fn state_mut(&mut self) -> &mut RobotState {
+        &mut self.state
+    }
+}
+
+fn map_reason(reason: sono_motion::RejectReason) -> RejectReason {
+    // sono-motion mirrors the wire codes one to one.
+    sono_ipc_types::WireEnum::from_code(reason as u32).unwrap_or(RejectReason::OtherInvalid)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fault_bits_on_the_wire_mean_what_the_shaper_and_controller_mean() {
+        let mut expected: Vec<(u32, &str)> = FaultBits::NAMED
+            .iter()
+            .map(|(bit, name)| (bit.bits(), *name))
+            .collect();
+        expected.extend([
+            (faults::STARTUP_FAILED, "StartupFailed"),
+            (faults::DRIVE_FAULT, "DriveFault"),
+            (faults::DRIVE_REBOOTED, "DriveRebooted"),
+            (faults::SENSOR_FAULT, "SensorFault"),
+        ]);
+        assert_eq!(expected, sono_ipc_types::FAULT_BITS.to_vec());
+    }
+}

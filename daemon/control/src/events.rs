@@ -1,0 +1,118 @@
+//! Log events of the real-time thread: small `Copy` values pushed into a lock-free bounded
+//! queue and written out by a non-real-time thread, so the loop never formats or writes a log
+//! line itself.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use crossbeam_queue::ArrayQueue;
+
+/// Something worth a log line, as plain numbers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Event {
+    /// All drives took their SDO start-up configuration and were started.
+    DrivesConfigured,
+    /// A drive's SDO start-up failed.
+    StartupFailed {
+        /// Node id.
+        node: u8,
+        /// Object index of the failed write.
+        index: u16,
+        /// Sub-index.
+        sub: u8,
+    },
+    /// The drives did not finish start-up in time.
+    StartupTimedOut,
+    /// A drive's heartbeat consumer timeout expired.
+    HeartbeatLost {
+        /// Node id.
+        node: u8,
+    },
+    /// An EMCY message with a non-zero error code.
+    Emcy {
+        /// Node id.
+        node: u8,
+        /// CiA 301 error code.
+        code: u16,
+    },
+    /// A drive reports the Fault state.
+    DriveFault {
+        /// Joint index.
+        joint: u8,
+    },
+    /// A drive sent a boot-up message while in use.
+    DriveRebooted {
+        /// COB-ID of its heartbeat.
+        can_id: u16,
+    },
+    /// A frame that could not be decoded for its role.
+    BadFrame {
+        /// Its COB-ID.
+        can_id: u16,
+    },
+    /// A command was accepted.
+    Command {
+        /// `CommandKind` code.
+        kind: u8,
+    },
+    /// A target or command was rejected.
+    Rejected {
+        /// `RejectReason` code.
+        reason: u8,
+    },
+    /// A fault was latched (bits as in `RobotState::fault_bits`).
+    FaultLatched {
+        /// Fault bits.
+        bits: u32,
+    },
+    /// Faults were cleared.
+    FaultsCleared,
+    /// The force/torque sensor confirmed a tare.
+    SensorTared,
+    /// The tare SDO failed.
+    SensorTareFailed,
+    /// SIGTERM/SIGINT: retracting and disabling.
+    ShutdownRequested,
+    /// Shutdown finished.
+    ShutdownComplete,
+    /// A tick finished after the next deadline.
+    LateTick {
+        /// How late, µs.
+        late_us: u32,
+    },
+}
+
+/// The producer side of the event queue (cheap to clone). Pushing never blocks: when the queue
+/// is full the event is counted as dropped.
+#[derive(Clone, Debug)]
+pub struct EventSink {
+    queue: Arc<ArrayQueue<Event>>,
+    dropped: Arc<AtomicU64>,
+}
+
+impl EventSink {
+    /// A queue for `capacity` events.
+    pub fn new(capacity: usize) -> Self {
+        Self {
+            queue: Arc::new(ArrayQueue::new(capacity)),
+            dropped: Arc::new(AtomicU64::new(0)),
+        }
+    }
+
+    /// Queues an event. RT-safe (lock-free, no allocation).
+    pub fn push(&self, event: Event) {
+        if self.queue.push(event).is_err() {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    /// Takes the oldest queued event (the non-real-time side).
+    pub fn pop(&self) -> Option<Event> {
+        self.queue.pop()
+    }
+
+    /// Events lost to a full queue so far.
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+}

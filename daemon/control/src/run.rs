@@ -1,0 +1,284 @@
+//! The process: a real-time loop thread that owns the bus and the controller, and the main
+//! thread as supervisor (log output, fault reports, systemd readiness and watchdog).
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::Duration;
+
+use anyhow::Context;
+use sono_canbus::CanBus;
+use sono_ipc::{Ipc, IpcSettings, now_ns};
+use sono_ipc_types::topics;
+use sono_rt_config::rt::{RtPolicy, setup_current_thread};
+use sono_rt_config::{BusKind, Config};
+
+use crate::controller::Controller;
+use crate::events::{Event, EventSink};
+use crate::fault_report::{Handoff, Ring};
+use crate::settings::Settings;
+use crate::signals;
+use crate::stats::LoopTimer;
+
+/// How the process runs.
+#[derive(Clone, Debug)]
+pub struct Options {
+    /// Run without SCHED_FIFO / mlockall / affinity when they cannot be had (development only).
+    pub no_rt: bool,
+    /// Overrides `ipc.namespace` (tests run many deployments side by side).
+    pub namespace: Option<String>,
+    /// Overrides `ipc.root_dir`.
+    pub ipc_root_dir: Option<String>,
+}
+
+/// What the loop shares with the supervisor.
+struct Shared {
+    ticks: AtomicU64,
+    configured: AtomicBool,
+    finished: AtomicBool,
+    handoff: Handoff,
+    fault_reason: AtomicU64,
+}
+
+/// Runs the controller until SIGTERM/SIGINT (then retracts and disables the drives) or a fatal
+/// error.
+pub fn run(config: &Config, options: &Options) -> anyhow::Result<()> {
+    let settings = Settings::from_config(config)?;
+    let mut ipc_settings = IpcSettings {
+        namespace: config.namespace(),
+        root_dir: config.ipc.root_dir.clone(),
+    };
+    if let Some(ns) = &options.namespace {
+        ipc_settings.namespace = sono_ipc_types::Namespace::new(ns)?;
+    }
+    if let Some(root) = &options.ipc_root_dir {
+        ipc_settings.root_dir = Some(root.clone());
+    }
+    signals::install().context("installing SIGTERM/SIGINT handlers")?;
+    let events = EventSink::new(4096);
+    let shared = Arc::new(Shared {
+        ticks: AtomicU64::new(0),
+        configured: AtomicBool::new(false),
+        finished: AtomicBool::new(false),
+        handoff: Handoff::new(),
+        fault_reason: AtomicU64::new(0),
+    });
+    let policy = if options.no_rt {
+        RtPolicy::BestEffort
+    } else {
+        RtPolicy::Required
+    };
+    let rt = config.control.realtime.clone();
+    let bus_kind = config.arm.bus;
+    let interface = config.arm.interface.clone();
+    let loop_events = events.clone();
+    let loop_shared = shared.clone();
+    let stack = rt.prefault_stack_bytes + (1 << 20);
+    let rt_thread = std::thread::Builder::new()
+        .name("sono-rt".into())
+        .stack_size(stack)
+        .spawn(move || {
+            let result = rt_loop(
+                settings,
+                ipc_settings,
+                bus_kind,
+                interface,
+                &rt,
+                policy,
+                loop_events,
+                &loop_shared,
+            );
+            loop_shared.finished.store(true, Ordering::SeqCst);
+            result
+        })?;
+    supervise(config, &events, &shared);
+    rt_thread
+        .join()
+        .map_err(|_| anyhow::anyhow!("the real-time thread panicked"))?
+}
+
+fn open_bus(ipc: &Ipc, kind: BusKind, interface: Option<&str>) -> anyhow::Result<Box<dyn CanBus>> {
+    Ok(match kind {
+        BusKind::Shm => Box::new(
+            sono_canbus::ShmBus::open(ipc)
+                .map_err(|e| anyhow::anyhow!("shared-memory CAN bus: {e}"))?,
+        ),
+        BusKind::Socketcan => {
+            let iface =
+                interface.context("arm.interface is required for arm.bus = \"socketcan\"")?;
+            Box::new(
+                sono_canbus::SocketCanBus::open(iface)
+                    .map_err(|e| anyhow::anyhow!("SocketCAN interface {iface:?}: {e}"))?,
+            )
+        }
+    })
+}
+
+#[allow(clippy::too_many_arguments)]
+fn rt_loop(
+    settings: Settings,
+    ipc_settings: IpcSettings,
+    bus_kind: BusKind,
+    interface: Option<String>,
+    rt: &sono_rt_config::Realtime,
+    policy: RtPolicy,
+    events: EventSink,
+    shared: &Shared,
+) -> anyhow::Result<()> {
+    // Start-up: everything that may allocate, block or fail happens before the first tick.
+    let report = setup_current_thread(rt, policy)?;
+    eprintln!("sono-control: real-time set-up: {report}");
+    let ipc = Ipc::open(&ipc_settings, "sono-control")?;
+    let state_pub = ipc.publisher(topics::STATE)?;
+    let targets = ipc.subscriber(topics::TARGET)?;
+    let commands = ipc.subscriber(topics::COMMAND)?;
+    let mut bus = open_bus(&ipc, bus_kind, interface.as_deref())?;
+    let period_ns = settings.period_ns;
+    let mut controller = Controller::new(settings, events.clone());
+    let mut timer = LoopTimer::new(period_ns);
+    let mut ring = Ring::new();
+    let mut faulted = false;
+    let mut deadline = now_ns() + period_ns;
+    let mut seq = 0u64;
+
+    // The 1 kHz loop: no allocation, lock, blocking call or log line from here on.
+    loop {
+        sleep_until(deadline);
+        let woke = now_ns();
+        seq += 1;
+        for _ in 0..256 {
+            match bus.recv_timeout(Duration::ZERO) {
+                Ok(Some(frame)) => controller.on_frame(&frame, woke),
+                Ok(None) => break,
+                Err(_) => continue,
+            }
+        }
+        while let Some(command) = commands.receive() {
+            controller.on_command(&command, woke);
+        }
+        while let Some(target) = targets.receive() {
+            controller.on_target(&target, woke);
+        }
+        if signals::shutdown_requested() {
+            controller.request_shutdown();
+        }
+        let (out, _) = controller.step(woke, seq);
+        for frame in out.iter() {
+            let _ = bus.send(frame);
+        }
+        let state = controller.state_mut();
+        state.loop_stats = timer.stats();
+        let _ = state_pub.publish(state);
+        ring.push(state);
+        let fault_now = state.fault_bits != 0;
+        if fault_now && !faulted {
+            shared
+                .fault_reason
+                .store(u64::from(state.fault_bits), Ordering::Relaxed);
+            // The report holds the ticks up to the fault; later ticks follow in the next one.
+            shared.handoff.offer(&ring);
+        }
+        faulted = fault_now;
+        if state.mode != sono_ipc_types::ControlMode::Starting as u32 {
+            shared.configured.store(true, Ordering::Relaxed);
+        }
+        let done = now_ns();
+        if timer.record(deadline, woke, done) {
+            events.push(Event::LateTick {
+                late_us: ((done - deadline - period_ns) / 1000).min(u64::from(u32::MAX)) as u32,
+            });
+        }
+        if seq.is_multiple_of(250) {
+            timer.refresh_percentiles();
+        }
+        shared.ticks.store(seq, Ordering::Relaxed);
+        if controller.finished() {
+            break;
+        }
+        // Absolute deadlines on the period grid: a late tick never shifts the grid; ticks
+        // missed entirely are skipped, not bunched.
+        deadline += period_ns;
+        let now = now_ns();
+        if now > deadline + period_ns {
+            deadline += (now - deadline) / period_ns * period_ns;
+        }
+    }
+    Ok(())
+}
+
+/// Sleeps until `deadline_ns` on CLOCK_MONOTONIC (absolute, so the loop never drifts). RT-safe.
+fn sleep_until(deadline_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: valid timespec; EINTR simply returns early and the loop carries on.
+    unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            core::ptr::null_mut(),
+        )
+    };
+}
+
+/// The main thread: prints the loop's events, writes fault reports, tells systemd.
+fn supervise(config: &Config, events: &EventSink, shared: &Shared) {
+    let report_dir = PathBuf::from(&config.logging.fault_report_dir);
+    let watchdog = sd_notify_watchdog_period();
+    let mut ready_sent = false;
+    let mut last_ticks = 0;
+    let mut last_ping = std::time::Instant::now();
+    loop {
+        while let Some(event) = events.pop() {
+            log_event(&event);
+        }
+        let reason = format!(
+            "fault bits {:#x}",
+            shared.fault_reason.load(Ordering::Relaxed)
+        );
+        match shared.handoff.write_pending(&report_dir, &reason) {
+            Ok(Some(path)) => eprintln!("sono-control: fault report written to {}", path.display()),
+            Ok(None) => {}
+            Err(e) => eprintln!(
+                "sono-control: cannot write the fault report in {}: {e}",
+                report_dir.display()
+            ),
+        }
+        if !ready_sent && shared.configured.load(Ordering::Relaxed) {
+            ready_sent = true;
+            let _ = sd_notify::notify(&[sd_notify::NotifyState::Ready]);
+            eprintln!("sono-control: ready");
+        }
+        // The watchdog is fed only while the loop makes progress.
+        let ticks = shared.ticks.load(Ordering::Relaxed);
+        if let Some(period) = watchdog
+            && ticks != last_ticks
+            && last_ping.elapsed() >= period / 2
+        {
+            let _ = sd_notify::notify(&[sd_notify::NotifyState::Watchdog]);
+            last_ping = std::time::Instant::now();
+        }
+        last_ticks = ticks;
+        if shared.finished.load(Ordering::SeqCst) {
+            while let Some(event) = events.pop() {
+                log_event(&event);
+            }
+            let _ = sd_notify::notify(&[sd_notify::NotifyState::Stopping]);
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn sd_notify_watchdog_period() -> Option<Duration> {
+    sd_notify::watchdog_enabled()
+}
+
+fn log_event(event: &Event) {
+    match event {
+        Event::LateTick { late_us } if *late_us < 1000 => {}
+        other => eprintln!("sono-control: {other:?}"),
+    }
+}
