@@ -1,0 +1,38 @@
+//! `sono-hil`: the HIL world's command-line tool. One subcommand per module (`cmd_*.rs`), each
+//! with its own clap `Args` and `run`; this file only lists them and dispatches.
+//!
+//! To add a subcommand: write `src/cmd_<name>.rs` with `pub struct Args` (clap) and
+//! `pub fn run(args: Args) -> anyhow::Result<()>`, then add one variant and one match arm below.
+
+mod cmd_dataset;
+mod cmd_render;
+mod cmd_truth;
+mod util;
+
+use clap::{Parser, Subcommand};
+
+/// The HIL world's tool: ground truth, frames and training data from phantom files.
+#[derive(Debug, Parser)]
+#[command(name = "sono-hil", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// The optimum pose and the 31 x 31 ground-truth map q*(x, y, f*) of a phantom.
+    Truth(cmd_truth::Args),
+    /// Render one B-mode frame of a phantom at a pose and force to a PNG.
+    Render(cmd_render::Args),
+    /// Render a label-balanced training set over random phantom variants (PNG + labels.csv).
+    Dataset(cmd_dataset::Args),
+}
+
+fn main() -> std::process::ExitCode {
+    util::exit(match Cli::parse().command {
+        Command::Truth(args) => cmd_truth::run(args),
+        Command::Render(args) => cmd_render::run(args),
+        Command::Dataset(args) => cmd_dataset::run(args),
+    })
+}
