@@ -1,0 +1,3 @@
+//! `sono-fake-arm`: the fake arm process (being written).
+
+fn main() {}
