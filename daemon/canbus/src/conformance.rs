@@ -1,7 +1,7 @@
 //! The one conformance suite every [`CanBus`] implementation passes (STYLE.md #6).
 //!
 //! Test support, not for production code: the cases panic on failure. Each case takes a
-//! [`BusFactory`] that makes endpoints on one fresh bus; [`conformance_suite!`] turns the whole
+//! [`BusFactory`] that makes endpoints on one fresh bus; [`conformance_suite!`](crate::conformance_suite) turns the whole
 //! list into `#[test]` functions for one implementation:
 //!
 //! ```ignore

@@ -4,7 +4,8 @@
 //!   (the controller, the HIL drives, tools) codes against this trait only.
 //! - [`ShmBus`]: the user-space shared-memory bus over iceoryx2 (topic
 //!   [`CAN_BUS`](sono_ipc_types::topics::CAN_BUS)), for the HIL world: several processes, each
-//!   with endpoints that see every frame of every other endpoint. RT-safe after open.
+//!   with endpoints that see every frame of every other endpoint. Polls are RT-safe after open;
+//!   sends too, except for one small allocation per frame inside iceoryx2 0.10 (see [`ShmBus`]).
 //! - [`SocketCanBus`]: a Linux SocketCAN raw socket (real hardware or vcan), 11-bit frames only.
 //! - [`MemoryHub`] / [`MemoryBus`]: an in-process bus for unit tests and in-process simulation
 //!   (uses a mutex; not for the real-time loop).
@@ -21,7 +22,7 @@ use core::time::Duration;
 pub mod conformance;
 mod error;
 mod memory;
-mod shm;
+pub mod shm;
 mod socket;
 mod stats;
 

@@ -24,10 +24,12 @@
 //! - A killed endpoint process leaves its queues behind until the next [`Ipc::open`] in the
 //!   namespace cleans dead nodes; the others keep working meanwhile.
 //!
-//! Real-time: [`CanBus::send`] and a poll (`recv_timeout(Duration::ZERO)`) do no allocation, take
-//! no lock and make no system call in steady state (a loan, a copy, an atomic publish; the clock
-//! is the vDSO). iceoryx2 re-establishes connections inside send/receive when an endpoint joins
-//! or leaves, which maps shared memory: that happens when the topology changes, not per frame.
+//! Real-time: a poll (`recv_timeout(Duration::ZERO)`) allocates nothing, takes no lock and makes
+//! no system call in steady state. [`CanBus::send`] takes no lock and makes no system call (a
+//! loan, a copy, an atomic publish; the clock is the vDSO), but iceoryx2 0.10 heap-allocates one
+//! small `Rc` per loaned sample (freed at send): a malloc fast path, not allocation-free
+//! (`tests/rt_alloc.rs` pins it). iceoryx2 re-establishes connections inside send/receive when
+//! an endpoint joins or leaves, which maps shared memory: on topology changes, not per frame.
 
 use core::time::Duration;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -115,7 +117,8 @@ impl SenderTable {
     }
 }
 
-/// One endpoint of the shared-memory CAN bus of a namespace.
+/// One endpoint of the shared-memory CAN bus of a namespace (see the [module docs](crate::shm) for
+/// ordering, overrun and real-time behaviour).
 ///
 /// ```no_run
 /// use sono_canbus::{CanBus, CanFrame, ShmBus};
@@ -256,7 +259,8 @@ impl ShmBus {
 }
 
 impl CanBus for ShmBus {
-    /// Publishes the frame to every other endpoint. RT-safe.
+    /// Publishes the frame to every other endpoint. RT-safe but for one small heap allocation
+    /// inside iceoryx2 0.10's loan (see the module docs); no lock, no system call.
     fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
         let wire = CanWireFrame {
             header: Header::new(self.next_seq, now_ns()),
