@@ -60,7 +60,7 @@ fn port_error(port: &'static str, ipc: &Ipc, topic: &str, e: impl core::fmt::Deb
     }
 }
 
-/// Why a publish failed. `Copy` and allocation-free: the 1 kHz loop publishes too.
+/// Why a publish failed. `Copy`, so reporting it allocates nothing: the 1 kHz loop publishes too.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum PublishError {
     /// No shared-memory chunk was available (all loaned or held by slow subscribers).
@@ -115,7 +115,9 @@ impl<T: Message> Publisher<T> {
 
     /// Sends a copy of a small message, then wakes waiting subscribers.
     ///
-    /// RT-safe for polled topics (no notifier): a loan, a copy, a send; no allocation.
+    /// For polled topics (no notifier): a loan, a copy, a send; lock-free and without system
+    /// calls, but iceoryx2 0.10 allocates one small reference-counted block per loaned sample
+    /// (`ChunkMutSharedState`), so it is not allocation-free.
     pub fn publish(&self, value: &T) -> Result<(), PublishError>
     where
         T: Copy,
