@@ -15,6 +15,7 @@
 //! | [`arm`] | [`FakeArm`]: the nodes + kinematics + contact, and the [`WorldView`] |
 //! | [`faults`] | [`FaultSwitches`]: run-time fault injection on what the arm sends |
 //! | [`ipc`] | the `<ns>/hil/fault` and `<ns>/hil/world` messages of the process |
+//! | [`process`] | the process's loop, [`process::run`] |
 
 pub mod arm;
 pub mod contact;
@@ -24,6 +25,7 @@ pub mod faults;
 pub mod ft;
 pub mod ipc;
 pub mod od;
+pub mod process;
 
 pub use arm::{ArmParams, BuildError, FakeArm, SENSOR_SLOT, StepReport, WorldView};
 pub use contact::{Contact, FlatSpring};
