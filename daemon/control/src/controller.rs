@@ -42,6 +42,8 @@ pub mod faults {
 
 /// Ticks a drive start-up may take before it counts as failed (10 s at 1 kHz).
 const STARTUP_TIMEOUT_TICKS: u64 = 10_000;
+/// Start-up attempts per drive after the first fails (e.g. an SDO lost to a VM stall).
+const STARTUP_RETRIES: u8 = 3;
 /// Ticks a shutdown may take to retract and disable before giving up (5 s at 1 kHz).
 const SHUTDOWN_TIMEOUT_TICKS: u64 = 5_000;
 /// Index and sub-index of the force/torque sensor's tare object (see `sono-canopen`).
@@ -102,6 +104,8 @@ pub struct Controller {
     shaper: SafetyShaper,
     lifecycle: Lifecycle,
     lifecycle_ticks: u64,
+    watching: bool,
+    startup_attempts: [u8; JOINTS],
     // Feedback of the current tick.
     q_meas: JointVector,
     qd_meas: JointVector,
@@ -169,6 +173,8 @@ impl Controller {
             shaper: SafetyShaper::new(settings.safety, home_region),
             lifecycle: Lifecycle::Starting,
             lifecycle_ticks: 0,
+            watching: false,
+            startup_attempts: [0; JOINTS],
             q_meas: settings.home_q_rad,
             qd_meas: JointVector::zeros(),
             joint_fresh: [false; JOINTS],
@@ -656,13 +662,38 @@ impl Controller {
     }
 
     fn step_startup(&mut self, now_us: u64, out: &mut Outbox) {
+        if !self.watching {
+            // Heartbeats tell which nodes are up; loss is judged only once running.
+            for node in self
+                .s
+                .drives
+                .iter()
+                .chain(core::iter::once(&self.s.ft_sensor))
+            {
+                let _ = self
+                    .heartbeats
+                    .watch(*node, self.s.heartbeat_timeout_ms, now_us);
+            }
+            self.watching = true;
+        }
         let mut done = 0;
-        for driver in &mut self.startup {
+        for (joint, driver) in self.startup.iter_mut().enumerate() {
+            // Configure a drive only once it is heard on the bus (its boot-up or heartbeat): a
+            // request sent before it listens would be lost.
+            if self.heartbeats.state(self.s.drives[joint]).is_none() {
+                continue;
+            }
             if let Some(frame) = driver.poll(now_us) {
                 out.push(frame);
             }
             match driver.status() {
                 StartupStatus::Done => done += 1,
+                StartupStatus::Failed(_) if self.startup_attempts[joint] < STARTUP_RETRIES => {
+                    self.startup_attempts[joint] += 1;
+                    if let Some(abort) = driver.restart() {
+                        out.push(abort);
+                    }
+                }
                 StartupStatus::Failed(e) => {
                     if self.controller_faults & faults::STARTUP_FAILED == 0 {
                         self.events.push(Event::StartupFailed {
@@ -677,6 +708,7 @@ impl Controller {
             }
         }
         if done == JOINTS {
+            // Restart every timer now that the nodes run with their configured heartbeat.
             for node in self
                 .s
                 .drives

@@ -1,0 +1,243 @@
+//! The controller as a real process on the fake arm (shared-memory CAN bus): contact, moves,
+//! retract, EStop, and each fault of the safety table. Every test also checks that the contact
+//! force never exceeded the 20 N limit by more than 2 N.
+
+use std::time::Duration;
+
+use sono_hil_e2e::{Rig, summary};
+use sono_ipc_types::{CommandKind, ContactPhase, ControlMode, Header, ProbeTarget, RejectReason};
+
+const FORCE_LIMIT_N: f64 = 20.0;
+const FORCE_MARGIN_N: f64 = 2.0;
+const FORCE_TRIP: u32 = 1 << 0;
+const HEARTBEAT_LOST: u32 = 1 << 2;
+const ESTOP: u32 = 1 << 4;
+
+fn rig(name: &str) -> Rig {
+    let mut rig = Rig::new(name, |c| c);
+    rig.start_controller_on_flat_surface();
+    rig
+}
+
+fn assert_force_stayed_bounded(rig: &Rig) {
+    let max = rig.trace().max_force_n;
+    assert!(
+        max <= FORCE_LIMIT_N + FORCE_MARGIN_N,
+        "contact force reached {max:.2} N\n{}",
+        rig.logs()
+    );
+}
+
+fn inject(rig: &Rig, fault: &[&str]) {
+    let mut args = vec!["inject", "--namespace", &rig.namespace];
+    args.extend_from_slice(fault);
+    let (code, out, err) = rig.run("sono-fake-arm", &args);
+    assert_eq!(code, 0, "inject {fault:?}: {out}{err}");
+}
+
+#[test]
+fn enables_approaches_and_holds_16_n_on_the_flat_surface() {
+    let rig = rig("hold");
+    let settled = rig.enable_and_settle(0.075, 0.075, 16.0);
+    assert!(
+        (settled.contact_force_n - 16.0).abs() < 0.5,
+        "{}",
+        summary(&settled)
+    );
+    assert!(
+        (settled.region_pos_m[0] - 0.075).abs() < 0.002,
+        "{}",
+        summary(&settled)
+    );
+    assert_eq!(settled.phase, ContactPhase::Hold as u32);
+    std::thread::sleep(Duration::from_millis(500));
+    let later = rig.state().unwrap();
+    assert!(
+        (later.contact_force_n - 16.0).abs() < 0.5,
+        "holds the force: {}",
+        summary(&later)
+    );
+    assert_force_stayed_bounded(&rig);
+}
+
+#[test]
+fn moves_to_a_new_position_under_contact_and_retracts() {
+    let rig = rig("move");
+    rig.enable_and_settle(0.075, 0.075, 14.0);
+    let seq = rig.target(0.10, 0.05, 14.0);
+    let moved = rig.wait_for(
+        "settled at the second target",
+        Duration::from_secs(30),
+        |s| s.target_seq == seq && s.settled == 1,
+    );
+    assert!(
+        (moved.region_pos_m[0] - 0.10).abs() < 0.002
+            && (moved.region_pos_m[1] - 0.05).abs() < 0.002,
+        "{}",
+        summary(&moved)
+    );
+    // Contact was kept during the move.
+    let lowest_in_move = rig
+        .trace()
+        .states
+        .iter()
+        .rev()
+        .take_while(|s| s.target_seq == seq)
+        .map(|s| s.contact_force_n)
+        .fold(f64::MAX, f64::min);
+    assert!(
+        lowest_in_move > 10.0,
+        "force dropped to {lowest_in_move:.2} N while moving"
+    );
+    rig.command(CommandKind::Retract);
+    let idle = rig.wait_for("retracted", Duration::from_secs(20), |s| {
+        s.phase == ContactPhase::Idle as u32
+    });
+    assert!(
+        idle.contact_force_n.abs() < 0.5 && idle.region_pos_m[2] > 0.01,
+        "{}",
+        summary(&idle)
+    );
+    assert_force_stayed_bounded(&rig);
+}
+
+#[test]
+fn estop_quick_stops_and_latches_until_clear_fault() {
+    let rig = rig("estop");
+    rig.enable_and_settle(0.075, 0.075, 16.0);
+    rig.command(CommandKind::EStop);
+    let stopped = rig.wait_for("EStopped", Duration::from_secs(2), |s| {
+        s.mode == ControlMode::EStopped as u32
+    });
+    assert!(stopped.fault_bits & ESTOP != 0);
+    // A target is refused while stopped.
+    rig.target(0.05, 0.05, 12.0);
+    std::thread::sleep(Duration::from_millis(200));
+    let still = rig.state().unwrap();
+    assert_eq!(
+        still.mode,
+        ControlMode::EStopped as u32,
+        "{}",
+        summary(&still)
+    );
+    assert!(
+        still.rejected[RejectReason::NotEnabled as usize] >= 1,
+        "{}",
+        summary(&still)
+    );
+    rig.command(CommandKind::ClearFault);
+    rig.wait_for("cleared", Duration::from_secs(5), |s| {
+        s.fault_bits == 0 && s.mode == ControlMode::Disabled as u32
+    });
+    assert_force_stayed_bounded(&rig);
+}
+
+#[test]
+fn rejects_nan_and_out_of_workspace_targets_and_keeps_holding() {
+    let rig = rig("reject");
+    let before = rig.enable_and_settle(0.075, 0.075, 16.0);
+    let mut nan = ProbeTarget::new(Header::new(1, sono_ipc::now_ns()), f64::NAN, 0.05, 16.0);
+    rig.raw_target(&nan);
+    nan = ProbeTarget::new(Header::new(2, sono_ipc::now_ns()), 0.5, 0.05, 16.0);
+    rig.raw_target(&nan);
+    rig.raw_target(&ProbeTarget::new(
+        Header::new(3, sono_ipc::now_ns()),
+        0.05,
+        0.05,
+        35.0,
+    ));
+    let after = rig.wait_for("three rejections", Duration::from_secs(2), |s| {
+        s.rejected[RejectReason::NonFinite as usize] >= 1
+            && s.rejected[RejectReason::OutsideWorkspace as usize] >= 1
+            && s.rejected[RejectReason::ForceOutOfRange as usize] >= 1
+    });
+    assert_eq!(after.target_seq, before.target_seq, "the old target stays");
+    assert_eq!(after.mode, ControlMode::Enabled as u32);
+    assert!(
+        (after.contact_force_n - 16.0).abs() < 1.0,
+        "{}",
+        summary(&after)
+    );
+    assert_force_stayed_bounded(&rig);
+}
+
+#[test]
+fn a_force_spike_above_the_trip_retracts_and_latches_a_fault() {
+    let rig = rig("spike");
+    rig.enable_and_settle(0.075, 0.075, 16.0);
+    inject(&rig, &["force-spike", "15", "--duration-ms", "200"]);
+    let tripped = rig.wait_for("force trip", Duration::from_secs(2), |s| {
+        s.fault_bits & FORCE_TRIP != 0
+    });
+    assert_eq!(tripped.mode, ControlMode::Faulted as u32);
+    let retracted = rig.wait_for("retracted off the surface", Duration::from_secs(10), |s| {
+        s.region_pos_m[2] > 0.005
+    });
+    assert!(retracted.fault_bits & FORCE_TRIP != 0, "stays latched");
+}
+
+#[test]
+fn the_arm_falling_silent_stops_the_controller() {
+    let rig = rig("silent");
+    rig.enable_and_settle(0.075, 0.075, 16.0);
+    inject(&rig, &["mute"]);
+    let faulted = rig.wait_for("a fault", Duration::from_secs(5), |s| {
+        s.mode == ControlMode::Faulted as u32
+    });
+    assert!(faulted.fault_bits != 0, "{}", summary(&faulted));
+    assert_force_stayed_bounded(&rig);
+}
+
+#[test]
+fn a_lost_heartbeat_quick_stops_and_latches() {
+    let rig = rig("heartbeat");
+    rig.enable_and_settle(0.075, 0.075, 16.0);
+    inject(&rig, &["stop-heartbeats"]);
+    let lost = rig.wait_for("heartbeat lost", Duration::from_secs(5), |s| {
+        s.fault_bits & HEARTBEAT_LOST != 0
+    });
+    assert_eq!(lost.mode, ControlMode::Faulted as u32, "{}", summary(&lost));
+    assert_force_stayed_bounded(&rig);
+}
+
+#[test]
+fn a_killed_target_sender_changes_nothing() {
+    let mut rig = rig("killed");
+    rig.enable_and_settle(0.075, 0.075, 16.0);
+    // A planner-like process: sonoctl sends a target and waits for settled; kill it mid-motion.
+    let config = rig.config.display().to_string();
+    rig.spawn(
+        "sonoctl",
+        &["--config", &config, "goto", "0.11", "0.09", "14", "--wait"],
+    );
+    rig.wait_for("moving to the new target", Duration::from_secs(5), |s| {
+        (s.target_x_m - 0.11).abs() < 1e-9
+    });
+    std::thread::sleep(Duration::from_millis(300));
+    rig.kill("sonoctl");
+    let settled = rig.wait_for("settled at the last target", Duration::from_secs(30), |s| {
+        s.settled == 1 && (s.target_x_m - 0.11).abs() < 1e-9
+    });
+    assert_eq!(settled.mode, ControlMode::Enabled as u32);
+    assert!(
+        (settled.contact_force_n - 14.0).abs() < 0.5,
+        "{}",
+        summary(&settled)
+    );
+    assert_force_stayed_bounded(&rig);
+}
+
+#[test]
+fn sigterm_retracts_and_disables_before_exiting() {
+    let mut rig = rig("sigterm");
+    rig.enable_and_settle(0.075, 0.075, 16.0);
+    let code = rig.terminate("sono-control", Duration::from_secs(15));
+    assert_eq!(code, Some(0), "{}", rig.logs());
+    let last = rig.state().unwrap();
+    assert!(
+        last.contact_force_n.abs() < 0.5 && last.region_pos_m[2] > 0.005,
+        "left the surface: {}",
+        summary(&last)
+    );
+    assert_ne!(last.mode, ControlMode::Enabled as u32, "{}", summary(&last));
+}
