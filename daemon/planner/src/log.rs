@@ -1,0 +1,348 @@
+//! The scan log: one JSON-lines file per scan, `<scan_log_dir>/scan-<id>.jsonl`.
+//!
+//! Every line is one JSON object with one key naming its kind:
+//!
+//! - `{"header": ...}` first: scan id, the request (prior, vars, budget, fixed force, demos
+//!   file), the optimiser's whole configuration, `E(theta)`, the demonstrations themselves (text
+//!   and FNV-1a hash), K and the seed: everything needed to rebuild the optimiser bit for bit.
+//! - `{"observation": ...}` per evaluation ([`Evaluation`]: index, pose, median quality, the K
+//!   scores, the measured pose, the target's sequence number), written and fsync'ed before the
+//!   optimiser sees it.
+//! - At most one final line: `{"done": ...}` (termination and result: top poses, the 31 x 31
+//!   estimated quality map, evaluations, theta), `{"stopped": ...}` (the user stopped it) or
+//!   `{"abandoned": ...}` (a Start with another request replaced it). A log without a final line is
+//!   unfinished and can be resumed.
+//!
+//! The file and, on creation, its directory are fsync'ed. A last line without its newline or
+//! that does not parse (the planner was killed mid-write) is ignored with a warning and cut off
+//! before the next append; a bad line anywhere else is an error, never a panic.
+
+use std::fs::{File, OpenOptions};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use sono_bo::{BoConfig, BoResult, Observation, Termination, ThetaPrior};
+
+use crate::machine::Evaluation;
+use crate::setup::ScanRequest;
+
+/// Version of the log format.
+pub const LOG_VERSION: u32 = 1;
+
+/// The demonstrations a scan's expert prior was fitted to.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DemosSnapshot {
+    /// The file, as given.
+    pub path: String,
+    /// FNV-1a 64 of its content, hex.
+    pub fnv1a64: String,
+    /// Its content.
+    pub text: String,
+}
+
+/// The first line of a log.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Header {
+    /// [`LOG_VERSION`].
+    pub version: u32,
+    /// The scan id (also in the file name).
+    pub scan_id: u64,
+    /// When the scan started, CLOCK_REALTIME seconds since the Unix epoch (for people).
+    pub started_unix_s: u64,
+    /// What was asked for.
+    pub request: ScanRequest,
+    /// The optimiser's configuration (search space, xi, budget, thresholds, kernel, seed).
+    pub bo_config: BoConfig,
+    /// `E(theta)` of the expert prior.
+    pub theta_prior: ThetaPrior,
+    /// The demonstrations (expert prior only).
+    pub demos: Option<DemosSnapshot>,
+    /// K: scores per evaluation.
+    pub samples_per_eval: usize,
+}
+
+/// The final line of a finished scan.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Done {
+    /// Why the optimiser stopped.
+    pub termination: Termination,
+    /// Top poses, the quality map, evaluations, theta and hyperparameters.
+    pub result: BoResult,
+}
+
+/// The final line of a scan that was stopped or replaced.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ended {
+    /// Why.
+    pub reason: String,
+    /// Observations it had.
+    pub evaluations: usize,
+}
+
+/// One line of a log.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum Line {
+    /// The first line.
+    Header(Box<Header>),
+    /// One evaluation.
+    Observation(Evaluation),
+    /// Finished.
+    Done(Box<Done>),
+    /// Stopped by the user.
+    Stopped(Ended),
+    /// Replaced by a scan with another request.
+    Abandoned(Ended),
+}
+
+/// Errors of the scan log.
+#[derive(Debug, thiserror::Error)]
+pub enum LogError {
+    /// A file operation failed.
+    #[error("scan log {path}: {source}")]
+    Io {
+        /// The file or directory.
+        path: String,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// A line other than the last does not parse, or the lines are out of order.
+    #[error("scan log {path} line {line}: {reason}")]
+    Corrupt {
+        /// The file.
+        path: String,
+        /// 1-based line.
+        line: usize,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> LogError + '_ {
+    move |source| LogError::Io {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+/// A log read back.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Contents {
+    /// The header.
+    pub header: Header,
+    /// The evaluations, in order (indices 0, 1, ...).
+    pub evaluations: Vec<Evaluation>,
+    /// The final line, when the scan finished.
+    pub end: Option<Line>,
+    /// Byte length of the valid lines (where the next line goes).
+    pub valid_len: u64,
+    /// A warning about a truncated last line that was ignored.
+    pub warning: Option<String>,
+}
+
+impl Contents {
+    /// The observations for [`sono_bo::Optimizer::restore`].
+    pub fn observations(&self) -> Vec<Observation> {
+        self.evaluations
+            .iter()
+            .map(Evaluation::observation)
+            .collect()
+    }
+}
+
+/// The path of scan `id` in `dir`.
+pub fn path_of(dir: &Path, id: u64) -> PathBuf {
+    dir.join(format!("scan-{id}.jsonl"))
+}
+
+/// The scan ids in `dir`, ascending (an absent directory has none).
+pub fn scan_ids(dir: &Path) -> Result<Vec<u64>, LogError> {
+    let mut ids = Vec::new();
+    let entries = match std::fs::read_dir(dir) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(ids),
+        Err(e) => return Err(io(dir)(e)),
+    };
+    for entry in entries {
+        let name = entry.map_err(io(dir))?.file_name();
+        if let Some(id) = name
+            .to_str()
+            .and_then(|n| n.strip_prefix("scan-"))
+            .and_then(|n| n.strip_suffix(".jsonl"))
+            .and_then(|n| n.parse::<u64>().ok())
+        {
+            ids.push(id);
+        }
+    }
+    ids.sort_unstable();
+    Ok(ids)
+}
+
+/// Parses a log's text (`path` names it in errors).
+pub fn parse(path: &str, text: &str) -> Result<Contents, LogError> {
+    let corrupt = |line: usize, reason: String| LogError::Corrupt {
+        path: path.to_string(),
+        line,
+        reason,
+    };
+    let mut header = None;
+    let mut evaluations: Vec<Evaluation> = Vec::new();
+    let mut end = None;
+    let mut valid_len = 0u64;
+    let mut warning = None;
+    let mut offset = 0usize;
+    let mut number = 0usize;
+    while offset < text.len() {
+        number += 1;
+        let rest = &text[offset..];
+        let (line, complete) = match rest.find('\n') {
+            Some(i) => (&rest[..i], true),
+            None => (rest, false),
+        };
+        let next = offset + line.len() + usize::from(complete);
+        let is_last = next >= text.len();
+        let parsed = serde_json::from_str::<Line>(line);
+        let parsed = match (parsed, complete) {
+            (Ok(l), true) => l,
+            (result, _) if is_last => {
+                let why = match result {
+                    Ok(_) => "no newline".to_string(),
+                    Err(e) => e.to_string(),
+                };
+                warning = Some(format!(
+                    "scan log {path} line {number}: truncated last line ignored ({why})"
+                ));
+                break;
+            }
+            (Err(e), _) => return Err(corrupt(number, e.to_string())),
+            (Ok(_), false) => unreachable!("only the last line lacks a newline"),
+        };
+        if end.is_some() {
+            return Err(corrupt(number, "line after the final line".to_string()));
+        }
+        match parsed {
+            Line::Header(h) if header.is_none() => header = Some(*h),
+            Line::Header(_) => return Err(corrupt(number, "second header".to_string())),
+            _ if header.is_none() => {
+                return Err(corrupt(
+                    number,
+                    "the first line is not a header".to_string(),
+                ));
+            }
+            Line::Observation(e) => {
+                if e.index != evaluations.len() {
+                    return Err(corrupt(
+                        number,
+                        format!(
+                            "observation index {}, expected {}",
+                            e.index,
+                            evaluations.len()
+                        ),
+                    ));
+                }
+                evaluations.push(e);
+            }
+            l => end = Some(l),
+        }
+        offset = next;
+        valid_len = next as u64;
+    }
+    let header = header.ok_or_else(|| corrupt(1, "no header".to_string()))?;
+    Ok(Contents {
+        header,
+        evaluations,
+        end,
+        valid_len,
+        warning,
+    })
+}
+
+/// Reads and parses a log file.
+pub fn read(path: &Path) -> Result<Contents, LogError> {
+    let text = std::fs::read_to_string(path).map_err(io(path))?;
+    parse(&path.display().to_string(), &text)
+}
+
+/// The newest log in `dir` when it is unfinished (older unfinished logs were superseded).
+pub fn newest_unfinished(dir: &Path) -> Result<Option<(PathBuf, Contents)>, LogError> {
+    let Some(&id) = scan_ids(dir)?.last() else {
+        return Ok(None);
+    };
+    let path = path_of(dir, id);
+    let c = read(&path)?;
+    Ok(c.end.is_none().then_some((path, c)))
+}
+
+/// An open log, appending.
+#[derive(Debug)]
+pub struct ScanLog {
+    path: PathBuf,
+    file: File,
+}
+
+fn fsync_dir(dir: &Path) -> Result<(), LogError> {
+    File::open(dir).and_then(|d| d.sync_all()).map_err(io(dir))
+}
+
+impl ScanLog {
+    /// Creates `scan-<header.scan_id>.jsonl` in `dir` (and `dir` itself if needed), writes the
+    /// header, fsyncs the file and the directory.
+    pub fn create(dir: &Path, header: &Header) -> Result<Self, LogError> {
+        if !dir.exists() {
+            std::fs::create_dir_all(dir).map_err(io(dir))?;
+            if let Some(parent) = dir.parent().filter(|p| !p.as_os_str().is_empty()) {
+                fsync_dir(parent)?;
+            }
+        }
+        let path = path_of(dir, header.scan_id);
+        let file = OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&path)
+            .map_err(io(&path))?;
+        let mut log = Self { path, file };
+        log.append(&Line::Header(Box::new(header.clone())))?;
+        fsync_dir(dir)?;
+        Ok(log)
+    }
+
+    /// Opens an unfinished log to append to it, cutting off an ignored truncated last line.
+    pub fn reopen(path: &Path, contents: &Contents) -> Result<Self, LogError> {
+        let file = OpenOptions::new()
+            .write(true)
+            .open(path)
+            .map_err(io(path))?;
+        file.set_len(contents.valid_len).map_err(io(path))?;
+        file.sync_all().map_err(io(path))?;
+        let mut log = Self {
+            path: path.to_path_buf(),
+            file,
+        };
+        use std::io::Seek;
+        log.file.seek(std::io::SeekFrom::End(0)).map_err(io(path))?;
+        Ok(log)
+    }
+
+    /// The file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Appends one line and fsyncs the file: when this returns, the line survives a crash.
+    pub fn append(&mut self, line: &Line) -> Result<(), LogError> {
+        let mut text = serde_json::to_string(line).map_err(|e| LogError::Io {
+            path: self.path.display().to_string(),
+            source: std::io::Error::other(e),
+        })?;
+        text.push('\n');
+        self.file
+            .write_all(text.as_bytes())
+            .and_then(|()| self.file.sync_data())
+            .map_err(io(&self.path))
+    }
+}

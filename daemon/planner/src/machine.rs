@@ -1,0 +1,565 @@
+//! The scan state machine: one evaluation after another, as a pure object (no I/O, time passed
+//! in), so every path (settling, the median of K, timeouts, faults, the final move) can be tested
+//! with plain numbers.
+//!
+//! One evaluation: [`Action::MoveTo`] a target -> wait for a controller state that echoes the
+//! target's sequence number with `settled` set (at most `settle_timeout`) -> collect K scores of
+//! frames captured after that state's stamp and flagged settled at capture (at most
+//! `score_timeout` from settling) -> [`Action::Record`] the median. The driver appends the
+//! record to the scan log (fsync'ed) and only then calls [`ScanMachine::commit`], which feeds the
+//! optimiser and decides the next step. When the optimiser stops, [`Action::Finish`] asks the
+//! driver to log the result and move to the best pose; the scan is Done once the controller has
+//! settled there.
+//!
+//! A timeout is retried once (same pose, new target sequence number); a second timeout, a
+//! controller fault, or a controller that is not enabled aborts the scan with [`Action::Hold`]:
+//! the planner never moves the probe on an error.
+
+use serde::{Deserialize, Serialize};
+use sono_bo::{BoError, Observation, Optimizer, Pose, Step, Termination};
+use sono_ipc_types::{ControlMode, FAULT_BITS, ScanState};
+
+/// Timing and sampling of one evaluation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Timing {
+    /// Time allowed from publishing a target to a settled state echoing it, ns.
+    pub settle_timeout_ns: u64,
+    /// Time allowed from settling to the K-th score, ns.
+    pub score_timeout_ns: u64,
+    /// K: scores per evaluation (at least 1).
+    pub samples_per_eval: usize,
+}
+
+/// The parts of a controller state the machine looks at.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StateSample {
+    /// The state's stamp (`header.stamp_ns`), CLOCK_MONOTONIC ns.
+    pub stamp_ns: u64,
+    /// The controller's mode.
+    pub mode: ControlMode,
+    /// Latched fault bits (0 when healthy).
+    pub fault_bits: u32,
+    /// Position and force within tolerance for the settle time.
+    pub settled: bool,
+    /// Sequence number of the target being tracked.
+    pub target_seq: u64,
+}
+
+/// The parts of a quality score the machine looks at.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScoreSample {
+    /// Quality in [0, 1].
+    pub q: f64,
+    /// Capture stamp of the scored frame, CLOCK_MONOTONIC ns.
+    pub frame_stamp_ns: u64,
+    /// The frame's `settled` flag at capture.
+    pub settled_at_capture: bool,
+    /// Probe tip at capture, region frame, m.
+    pub region_pos_m: [f64; 3],
+    /// Contact force at capture, N.
+    pub contact_force_n: f64,
+}
+
+/// One finished evaluation, as the scan log records it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Evaluation {
+    /// 0-based index of the evaluation in the scan.
+    pub index: usize,
+    /// The pose probed (the target the optimiser asked for).
+    pub pose: Pose,
+    /// The observation: the median of `scores`.
+    pub quality: f64,
+    /// The K quality scores, in arrival order.
+    pub scores: Vec<f64>,
+    /// Median measured probe position (region x, y, m) and contact force (N) of the K frames.
+    pub measured: [f64; 3],
+    /// Sequence number of the target that was settled on.
+    pub target_seq: u64,
+}
+
+impl Evaluation {
+    /// The observation the optimiser receives.
+    pub fn observation(&self) -> Observation {
+        Observation {
+            pose: self.pose,
+            quality: self.quality,
+        }
+    }
+}
+
+/// What the driver must do after an event.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Action {
+    /// Publish a target with this sequence number.
+    MoveTo {
+        /// `header.seq` of the target.
+        seq: u64,
+        /// Where to go.
+        pose: Pose,
+    },
+    /// Append this evaluation to the scan log (fsync'ed), then call [`ScanMachine::commit`].
+    Record(Evaluation),
+    /// The optimiser stopped: log the result, then publish the target to the best pose.
+    Finish {
+        /// Why it stopped.
+        termination: Termination,
+        /// `header.seq` of the target.
+        seq: u64,
+        /// The best observed pose.
+        pose: Pose,
+    },
+    /// Send `ControlCommand::Hold`: the scan aborted.
+    Hold {
+        /// Why.
+        reason: String,
+    },
+}
+
+/// Errors the driver can make in using the machine.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MachineError {
+    /// [`ScanMachine::commit`] without a pending [`Action::Record`], or with another one.
+    #[error("commit of evaluation {index} without a matching pending record")]
+    NothingToCommit {
+        /// The index given.
+        index: usize,
+    },
+    /// The optimiser refused the observation.
+    #[error("optimiser: {0}")]
+    Optimiser(#[from] BoError),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Goal {
+    /// Evaluation number `index`.
+    Probe,
+    /// The final move to the best pose.
+    Best(Termination),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Target {
+    seq: u64,
+    pose: Pose,
+    goal: Goal,
+    /// 0 for the first try, 1 for the retry.
+    attempt: u8,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Phase {
+    /// Created or restored; [`ScanMachine::start`] not called yet.
+    Ready,
+    /// Waiting for a settled state that echoes the target.
+    Moving { target: Target, since_ns: u64 },
+    /// Settled (the state stamped `settled_stamp_ns`, seen at `since_ns`); collecting scores.
+    Scoring {
+        target: Target,
+        settled_stamp_ns: u64,
+        since_ns: u64,
+        scores: Vec<ScoreSample>,
+    },
+    /// Waiting for the driver to log the evaluation and commit it.
+    Recording {
+        target: Target,
+        evaluation: Evaluation,
+    },
+    /// Holding the best pose.
+    Done(Termination),
+    /// Stopped on an error or by the user; the controller holds.
+    Aborted,
+}
+
+/// What the scan looks like from outside (for `ScanStatus`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StatusView {
+    /// Running, Done or Aborted.
+    pub state: ScanState,
+    /// Observations so far.
+    pub iteration: usize,
+    /// The best observation so far.
+    pub best: Option<Observation>,
+    /// The pose being acquired or moved to.
+    pub current_target: Option<Pose>,
+    /// What it is doing or why it ended.
+    pub reason: String,
+}
+
+/// One scan: the optimiser and the evaluation in progress.
+#[derive(Debug)]
+pub struct ScanMachine {
+    optimizer: Optimizer,
+    timing: Timing,
+    next_seq: u64,
+    phase: Phase,
+    reason: String,
+}
+
+/// The median (mean of the two middle values for an even count); `None` when empty.
+pub fn median(values: &[f64]) -> Option<f64> {
+    if values.is_empty() {
+        return None;
+    }
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    })
+}
+
+/// Names of the set fault bits, e.g. `ForceTrip|EStop`.
+pub fn fault_names(bits: u32) -> String {
+    let names: Vec<&str> = FAULT_BITS
+        .iter()
+        .filter(|(b, _)| bits & b != 0)
+        .map(|(_, n)| *n)
+        .collect();
+    let known = FAULT_BITS.iter().fold(0, |a, (b, _)| a | b);
+    let mut s = names.join("|");
+    if bits & !known != 0 {
+        if !s.is_empty() {
+            s.push('|');
+        }
+        s.push_str(&format!("0x{:x}", bits & !known));
+    }
+    s
+}
+
+fn termination_text(t: &Termination) -> String {
+    match t {
+        Termination::MaxEvaluations { evaluations } => {
+            format!("budget of {evaluations} evaluations used")
+        }
+        Termination::QualityReached { quality } => format!("quality {quality:.3} reached"),
+        Termination::NegligibleImprovement {
+            expected_improvement,
+        } => format!("expected improvement {expected_improvement:.1e} negligible"),
+    }
+}
+
+impl ScanMachine {
+    /// A scan over `optimizer` (new, or restored from a log); target sequence numbers start at
+    /// `first_seq` (use something unique across restarts, such as the monotonic clock, so that a
+    /// stale echo of an earlier planner's target is never mistaken for ours).
+    pub fn new(optimizer: Optimizer, timing: Timing, first_seq: u64) -> Self {
+        Self {
+            optimizer,
+            timing: Timing {
+                samples_per_eval: timing.samples_per_eval.max(1),
+                ..timing
+            },
+            next_seq: first_seq.max(1),
+            phase: Phase::Ready,
+            reason: String::new(),
+        }
+    }
+
+    /// The optimiser (observations so far, result).
+    pub fn optimizer(&self) -> &Optimizer {
+        &self.optimizer
+    }
+
+    /// True while the scan is moving, scoring or recording (not Ready, Done or Aborted).
+    pub fn is_active(&self) -> bool {
+        matches!(
+            self.phase,
+            Phase::Moving { .. } | Phase::Scoring { .. } | Phase::Recording { .. }
+        )
+    }
+
+    /// True once Done or Aborted.
+    pub fn is_finished(&self) -> bool {
+        matches!(self.phase, Phase::Done(_) | Phase::Aborted)
+    }
+
+    /// Starts (or resumes) the scan at `now_ns`: the next step of the optimiser.
+    pub fn start(&mut self, now_ns: u64) -> Option<Action> {
+        if self.phase != Phase::Ready {
+            return None;
+        }
+        Some(self.next_step(now_ns))
+    }
+
+    fn seq(&mut self) -> u64 {
+        let s = self.next_seq;
+        self.next_seq += 1;
+        s
+    }
+
+    fn next_step(&mut self, now_ns: u64) -> Action {
+        match self.optimizer.step() {
+            Step::Probe(s) => {
+                let target = Target {
+                    seq: self.seq(),
+                    pose: s.pose,
+                    goal: Goal::Probe,
+                    attempt: 0,
+                };
+                self.reason = format!(
+                    "evaluation {}: moving to target",
+                    self.optimizer.observations().len() + 1
+                );
+                self.move_to(target, now_ns)
+            }
+            Step::Stop(termination) => {
+                let best = self
+                    .optimizer
+                    .best()
+                    .expect("the optimiser stops only after observing");
+                let target = Target {
+                    seq: self.seq(),
+                    pose: best.pose,
+                    goal: Goal::Best(termination),
+                    attempt: 0,
+                };
+                self.reason = format!("{}; moving to best pose", termination_text(&termination));
+                self.phase = Phase::Moving {
+                    target,
+                    since_ns: now_ns,
+                };
+                Action::Finish {
+                    termination,
+                    seq: target.seq,
+                    pose: target.pose,
+                }
+            }
+        }
+    }
+
+    fn move_to(&mut self, target: Target, now_ns: u64) -> Action {
+        self.phase = Phase::Moving {
+            target,
+            since_ns: now_ns,
+        };
+        Action::MoveTo {
+            seq: target.seq,
+            pose: target.pose,
+        }
+    }
+
+    fn abort(&mut self, reason: String) -> Action {
+        self.phase = Phase::Aborted;
+        self.reason = reason.clone();
+        Action::Hold { reason }
+    }
+
+    /// A timeout: retry once with a new sequence number, then abort.
+    fn fail(&mut self, target: Target, what: String, now_ns: u64) -> Action {
+        let what_for = match target.goal {
+            Goal::Probe => format!("evaluation {}", self.optimizer.observations().len() + 1),
+            Goal::Best(_) => "final move to best pose".to_string(),
+        };
+        if target.attempt == 0 {
+            let retry = Target {
+                seq: self.seq(),
+                attempt: 1,
+                ..target
+            };
+            self.reason = format!("{what_for}: {what}; retrying");
+            self.move_to(retry, now_ns)
+        } else {
+            self.abort(format!("aborted, holding: {what_for}: {what} twice"))
+        }
+    }
+
+    fn target(&self) -> Option<Target> {
+        match &self.phase {
+            Phase::Moving { target, .. }
+            | Phase::Scoring { target, .. }
+            | Phase::Recording { target, .. } => Some(*target),
+            _ => None,
+        }
+    }
+
+    /// A controller state arrived.
+    pub fn on_state(&mut self, now_ns: u64, s: &StateSample) -> Option<Action> {
+        let target = self.target()?;
+        if matches!(self.phase, Phase::Recording { .. }) {
+            // The evaluation is complete; a fault now is seen at the next move.
+            return None;
+        }
+        if s.fault_bits != 0 || matches!(s.mode, ControlMode::Faulted | ControlMode::EStopped) {
+            return Some(self.abort(format!(
+                "aborted, holding: controller {:?}, faults {}",
+                s.mode,
+                if s.fault_bits == 0 {
+                    "none".to_string()
+                } else {
+                    fault_names(s.fault_bits)
+                }
+            )));
+        }
+        if s.mode == ControlMode::Disabled {
+            return Some(self.abort(
+                "aborted, holding: controller Disabled (enable it, then Start)".to_string(),
+            ));
+        }
+        match &mut self.phase {
+            Phase::Moving { .. } if s.target_seq == target.seq && s.settled => {
+                match target.goal {
+                    Goal::Probe => {
+                        self.reason = format!(
+                            "evaluation {}: settled, scoring",
+                            self.optimizer.observations().len() + 1
+                        );
+                        self.phase = Phase::Scoring {
+                            target,
+                            settled_stamp_ns: s.stamp_ns,
+                            since_ns: now_ns,
+                            scores: Vec::with_capacity(self.timing.samples_per_eval),
+                        };
+                    }
+                    Goal::Best(t) => {
+                        self.reason = format!(
+                            "{} after {} evaluations; holding best pose",
+                            termination_text(&t),
+                            self.optimizer.observations().len()
+                        );
+                        self.phase = Phase::Done(t);
+                    }
+                }
+                None
+            }
+            Phase::Scoring { .. } if s.target_seq != target.seq => Some(self.abort(format!(
+                "aborted, holding: controller switched to target {} (another client?)",
+                s.target_seq
+            ))),
+            _ => None,
+        }
+    }
+
+    /// A quality score arrived.
+    pub fn on_score(&mut self, _now_ns: u64, score: &ScoreSample) -> Option<Action> {
+        let k = self.timing.samples_per_eval;
+        let n_obs = self.optimizer.observations().len();
+        let Phase::Scoring {
+            target,
+            settled_stamp_ns,
+            scores,
+            ..
+        } = &mut self.phase
+        else {
+            return None;
+        };
+        if !score.settled_at_capture
+            || score.frame_stamp_ns <= *settled_stamp_ns
+            || !score.q.is_finite()
+        {
+            return None;
+        }
+        scores.push(*score);
+        if scores.len() < k {
+            self.reason = format!("evaluation {}: scoring ({}/{k})", n_obs + 1, scores.len());
+            return None;
+        }
+        let qs: Vec<f64> = scores.iter().map(|s| s.q).collect();
+        let col = |f: &dyn Fn(&ScoreSample) -> f64| {
+            median(&scores.iter().map(f).collect::<Vec<_>>()).unwrap_or(f64::NAN)
+        };
+        let evaluation = Evaluation {
+            index: n_obs,
+            pose: target.pose,
+            quality: median(&qs).unwrap_or(0.0),
+            measured: [
+                col(&|s| s.region_pos_m[0]),
+                col(&|s| s.region_pos_m[1]),
+                col(&|s| s.contact_force_n),
+            ],
+            scores: qs,
+            target_seq: target.seq,
+        };
+        let target = *target;
+        self.reason = format!("evaluation {}: recording", n_obs + 1);
+        self.phase = Phase::Recording {
+            target,
+            evaluation: evaluation.clone(),
+        };
+        Some(Action::Record(evaluation))
+    }
+
+    /// Time passed: checks the timeouts.
+    pub fn on_tick(&mut self, now_ns: u64) -> Option<Action> {
+        match &self.phase {
+            Phase::Moving { target, since_ns }
+                if now_ns.saturating_sub(*since_ns) > self.timing.settle_timeout_ns =>
+            {
+                let what = format!(
+                    "not settled within {:.1} s (target {})",
+                    self.timing.settle_timeout_ns as f64 * 1e-9,
+                    target.seq
+                );
+                Some(self.fail(*target, what, now_ns))
+            }
+            Phase::Scoring {
+                target,
+                since_ns,
+                scores,
+                ..
+            } if now_ns.saturating_sub(*since_ns) > self.timing.score_timeout_ns => {
+                let what = format!(
+                    "{} of {} settled scores within {:.1} s",
+                    scores.len(),
+                    self.timing.samples_per_eval,
+                    self.timing.score_timeout_ns as f64 * 1e-9
+                );
+                Some(self.fail(*target, what, now_ns))
+            }
+            _ => None,
+        }
+    }
+
+    /// The driver logged `evaluation` (fsync'ed): feed it to the optimiser and take the next step.
+    pub fn commit(&mut self, now_ns: u64, evaluation: &Evaluation) -> Result<Action, MachineError> {
+        match &self.phase {
+            Phase::Recording { evaluation: e, .. } if e == evaluation => {}
+            _ => {
+                return Err(MachineError::NothingToCommit {
+                    index: evaluation.index,
+                });
+            }
+        }
+        if let Err(e) = self.optimizer.observe(evaluation.pose, evaluation.quality) {
+            self.abort(format!(
+                "aborted, holding: optimiser refused observation: {e}"
+            ));
+            return Err(e.into());
+        }
+        Ok(self.next_step(now_ns))
+    }
+
+    /// The user stopped the scan (or the planner shuts down): abort, hold.
+    pub fn stop(&mut self, reason: &str) -> Action {
+        self.abort(reason.to_string())
+    }
+
+    /// What the scan looks like from outside.
+    pub fn status(&self) -> StatusView {
+        let state = match self.phase {
+            Phase::Done(_) => ScanState::Done,
+            Phase::Aborted => ScanState::Aborted,
+            _ => ScanState::Running,
+        };
+        StatusView {
+            state,
+            iteration: self.optimizer.observations().len(),
+            best: self.optimizer.best(),
+            current_target: self.target().map(|t| t.pose).or(match self.phase {
+                Phase::Done(_) => self.optimizer.best().map(|b| b.pose),
+                _ => None,
+            }),
+            reason: self.reason.clone(),
+        }
+    }
+
+    /// Why the scan stopped, once Done.
+    pub fn termination(&self) -> Option<Termination> {
+        match self.phase {
+            Phase::Done(t) => Some(t),
+            _ => None,
+        }
+    }
+}
