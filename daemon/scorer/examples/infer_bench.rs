@@ -1,0 +1,183 @@
+//! Inference time per frame of an ONNX model with tract, single thread and all cores; and, with
+//! `--profile`, where the time goes (per optimised node and per op kind).
+//!
+//! ```text
+//! CARGO_TARGET_DIR=/work/target-scorer cargo run --release -p sono-scorer --example infer_bench -- \
+//!     [--model models/usqnet.onnx] [--reference models/usqnet-reference.json] [--iters 300] [--profile]
+//! ```
+//!
+//! Inputs are the reference file's preprocessed inputs (the same ones `bench/ort_bench.py`
+//! feeds onnxruntime), cycled. Prints one line per configuration: median, p90, p99, mean.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use sono_phantom::{Phantom, Pose, RenderConfig, Renderer};
+use sono_scorer::Model;
+use tract_onnx::prelude::*;
+
+struct Args {
+    model: PathBuf,
+    reference: PathBuf,
+    iters: usize,
+    profile: bool,
+}
+
+fn args() -> Args {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let mut a = Args {
+        model: root.join("models/usqnet.onnx"),
+        reference: root.join("models/usqnet-reference.json"),
+        iters: 300,
+        profile: false,
+    };
+    let mut it = std::env::args().skip(1);
+    while let Some(arg) = it.next() {
+        match arg.as_str() {
+            "--model" => a.model = it.next().expect("--model FILE").into(),
+            "--reference" => a.reference = it.next().expect("--reference FILE").into(),
+            "--iters" => a.iters = it.next().expect("--iters N").parse().expect("a count"),
+            "--profile" => a.profile = true,
+            other => panic!("unknown argument {other}"),
+        }
+    }
+    a
+}
+
+fn summary(label: &str, mut t: Vec<Duration>) {
+    t.sort_unstable();
+    let q = |p: f64| t[((p * t.len() as f64).ceil() as usize).clamp(1, t.len()) - 1];
+    let mean = t.iter().sum::<Duration>() / t.len() as u32;
+    let ms = |d: Duration| d.as_secs_f64() * 1e3;
+    println!(
+        "{label:<38} median {:7.3} ms  p90 {:7.3} ms  p99 {:7.3} ms  mean {:7.3} ms  ({} runs)",
+        ms(q(0.5)),
+        ms(q(0.9)),
+        ms(q(0.99)),
+        ms(mean),
+        t.len()
+    );
+}
+
+fn reference_inputs(path: &PathBuf, n: usize) -> Vec<Vec<f32>> {
+    #[derive(serde::Deserialize)]
+    struct Reference {
+        inputs: Vec<Vec<f32>>,
+    }
+    match std::fs::read_to_string(path) {
+        Ok(text) => {
+            serde_json::from_str::<Reference>(&text)
+                .expect("reference JSON")
+                .inputs
+        }
+        Err(_) => {
+            eprintln!("{} not readable: using constant inputs", path.display());
+            (0..4).map(|i| vec![0.1 * i as f32; n]).collect()
+        }
+    }
+}
+
+fn main() -> TractResult<()> {
+    let a = args();
+    let threads_all = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut model = Model::load(&a.model, 1)?;
+    let (w, h) = model.input_size();
+    let inputs = reference_inputs(&a.reference, w * h);
+    println!(
+        "model {} ({}), input {w}x{h}, {} reference inputs, {threads_all} cores",
+        a.model.display(),
+        model.sidecar().name,
+        inputs.len()
+    );
+    for threads in [1, threads_all] {
+        let mut model = Model::load(&a.model, threads)?;
+        for input in inputs.iter().cycle().take(20) {
+            model.logits_of_input(input)?;
+        }
+        let mut times = Vec::with_capacity(a.iters);
+        for input in inputs.iter().cycle().take(a.iters) {
+            let t0 = Instant::now();
+            std::hint::black_box(model.logits_of_input(input)?);
+            times.push(t0.elapsed());
+        }
+        summary(&format!("tract inference, {threads} thread(s)"), times);
+    }
+    // The whole per-frame cost in the scorer: area resize + normalisation + inference + softmax.
+    let phantom = Phantom::random_variant(1234);
+    let frame =
+        Renderer::new(RenderConfig::default()).render(&phantom, Pose::new(0.075, 0.075), 14.0, 1);
+    let mut times = Vec::with_capacity(a.iters);
+    for _ in 0..a.iters {
+        let t0 = Instant::now();
+        std::hint::black_box(model.score_pixels(&frame.pixels, frame.width, frame.height)?);
+        times.push(t0.elapsed());
+    }
+    summary("tract score_pixels 256x256, 1 thread", times);
+    if a.profile {
+        profile(&a, w, h, &inputs)?;
+    }
+    Ok(())
+}
+
+/// Times every node of the optimised plan over the runs and prints the biggest ones and the
+/// totals per op kind.
+fn profile(a: &Args, w: usize, h: usize, inputs: &[Vec<f32>]) -> TractResult<()> {
+    let typed = tract_onnx::onnx()
+        .model_for_path(&a.model)?
+        .with_input_fact(0, f32::fact([1, 1, h, w]).into())?
+        .into_optimized()?;
+    let plan = typed.clone().into_runnable()?;
+    let mut state = plan.spawn()?;
+    let mut per_node: BTreeMap<usize, Duration> = BTreeMap::new();
+    let runs = a.iters.min(100);
+    for input in inputs.iter().cycle().take(runs) {
+        let tensor = Tensor::from_shape(&[1, 1, h, w], input)?;
+        state.run_plan_with_eval(tvec!(tensor.into_tvalue()), |ctx, op_state, node, input| {
+            let t0 = Instant::now();
+            let r = tract_onnx::tract_core::plan::eval(ctx, op_state, node, input);
+            *per_node.entry(node.id).or_default() += t0.elapsed();
+            r
+        })?;
+    }
+    let total: Duration = per_node.values().sum();
+    let per_run = |d: Duration| d.as_secs_f64() * 1e3 / runs as f64;
+    println!(
+        "\nprofile: {} nodes in the optimised plan, {:.3} ms per run in node evaluation",
+        typed.nodes().len(),
+        per_run(total)
+    );
+    let mut kinds: BTreeMap<String, (Duration, usize)> = BTreeMap::new();
+    for (&id, &d) in &per_node {
+        let e = kinds
+            .entry(typed.node(id).op().name().to_string())
+            .or_default();
+        e.0 += d;
+        e.1 += 1;
+    }
+    let mut kinds: Vec<_> = kinds.into_iter().collect();
+    kinds.sort_by_key(|k| std::cmp::Reverse(k.1.0));
+    println!("by op kind:");
+    for (kind, (d, n)) in &kinds {
+        println!(
+            "  {kind:<24} {:7.3} ms  {:5.1} %  ({n} nodes)",
+            per_run(*d),
+            100.0 * d.as_secs_f64() / total.as_secs_f64()
+        );
+    }
+    let mut nodes: Vec<_> = per_node.into_iter().collect();
+    nodes.sort_by_key(|n| std::cmp::Reverse(n.1));
+    println!("top nodes:");
+    for (id, d) in nodes.iter().take(20) {
+        let node = typed.node(*id);
+        let out = typed.outlet_fact(OutletId::new(*id, 0))?;
+        println!(
+            "  {:7.3} ms {:5.1} %  #{id} {} [{}] -> {out:?}",
+            per_run(*d),
+            100.0 * d.as_secs_f64() / total.as_secs_f64(),
+            node.name,
+            node.op().name()
+        );
+    }
+    Ok(())
+}
