@@ -18,8 +18,12 @@ const PER_SUBJECT: usize = 2;
 const FIRST_SEED: u64 = 7001;
 
 fn main() {
-    println!("# Expert demonstrations for the simulated rig: {SUBJECTS} subjects x {PER_SUBJECT} poses.");
-    println!("# Generated, do not edit: CARGO_TARGET_DIR=/work/target-planner cargo run --release \\");
+    println!(
+        "# Expert demonstrations for the simulated rig: {SUBJECTS} subjects x {PER_SUBJECT} poses."
+    );
+    println!(
+        "# Generated, do not edit: CARGO_TARGET_DIR=/work/target-planner cargo run --release \\"
+    );
     println!("#   -p sono-planner --example make_demos > config/demos.csv");
     println!("# Subjects are sono-phantom random variants (seed in the label), never P0/P1/P2.");
     println!("{}", sono_bo::prior::DEMONSTRATIONS_HEADER);

@@ -1,0 +1,319 @@
+//! The scan state machine with plain numbers: settling, the median of K, scores before settling,
+//! timeouts (retried once, then Hold), faults, termination and the final move to the best pose.
+
+use sono_bo::{BoConfig, Optimizer, Pose, Prior, SearchSpace, Termination};
+use sono_ipc_types::{ControlMode, ScanState};
+use sono_planner::machine::{MachineError, median};
+use sono_planner::{Action, ScanMachine, ScoreSample, StateSample, Timing};
+
+const TIMING: Timing = Timing {
+    settle_timeout_ns: 10_000,
+    score_timeout_ns: 5_000,
+    samples_per_eval: 3,
+};
+const FIRST_SEQ: u64 = 100;
+
+fn optimizer(max_evaluations: usize, quality_threshold: Option<f64>) -> Optimizer {
+    let space = SearchSpace::xy_at_force(SearchSpace::paper_region(), 14.0).unwrap();
+    let mut c = BoConfig::paper(space);
+    c.max_evaluations = max_evaluations;
+    c.quality_threshold = quality_threshold;
+    c.ei_tolerance = 0.0;
+    Optimizer::new(c, Prior::Zero).unwrap()
+}
+
+fn machine(max_evaluations: usize) -> ScanMachine {
+    ScanMachine::new(optimizer(max_evaluations, None), TIMING, FIRST_SEQ)
+}
+
+fn state(stamp_ns: u64, target_seq: u64, settled: bool) -> StateSample {
+    StateSample {
+        stamp_ns,
+        mode: ControlMode::Enabled,
+        fault_bits: 0,
+        settled,
+        target_seq,
+    }
+}
+
+fn score(q: f64, frame_stamp_ns: u64, settled_at_capture: bool) -> ScoreSample {
+    ScoreSample {
+        q,
+        frame_stamp_ns,
+        settled_at_capture,
+        region_pos_m: [0.07, 0.08, 0.0],
+        contact_force_n: 14.0,
+    }
+}
+
+fn move_to(a: Option<Action>) -> (u64, Pose) {
+    match a {
+        Some(Action::MoveTo { seq, pose }) => (seq, pose),
+        other => panic!("expected MoveTo, got {other:?}"),
+    }
+}
+
+/// Settles on `seq` at `t`, sends K scores of quality `q` after it, and returns the record.
+fn evaluate(m: &mut ScanMachine, t: u64, seq: u64, q: f64) -> sono_planner::Evaluation {
+    assert_eq!(m.on_state(t, &state(t, seq, true)), None);
+    assert_eq!(m.on_score(t + 1, &score(q, t + 1, true)), None);
+    assert_eq!(m.on_score(t + 2, &score(q, t + 2, true)), None);
+    match m.on_score(t + 3, &score(q, t + 3, true)) {
+        Some(Action::Record(e)) => e,
+        other => panic!("expected Record, got {other:?}"),
+    }
+}
+
+#[test]
+fn waits_for_a_settled_state_that_echoes_its_target_before_scoring() {
+    let mut m = machine(5);
+    let (seq, pose) = move_to(m.start(0));
+    assert_eq!(seq, FIRST_SEQ);
+    // The previous target settled, ours not yet accepted, ours accepted but moving: keep waiting,
+    // and scores meanwhile count for nothing.
+    assert_eq!(m.on_state(1, &state(1, seq - 1, true)), None);
+    assert_eq!(m.on_state(2, &state(2, seq, false)), None);
+    assert_eq!(m.on_score(3, &score(0.9, 3, true)), None);
+    assert_eq!(m.status().reason, "evaluation 1: moving to target");
+    let e = evaluate(&mut m, 10, seq, 0.4);
+    assert_eq!((e.index, e.pose, e.target_seq), (0, pose, seq));
+    assert_eq!(e.scores, vec![0.4; 3]);
+    assert_eq!(m.status().state, ScanState::Running);
+}
+
+#[test]
+fn observes_the_median_of_the_k_scores() {
+    let mut m = machine(5);
+    let (seq, _) = move_to(m.start(0));
+    m.on_state(10, &state(10, seq, true));
+    m.on_score(11, &score(0.2, 11, true));
+    m.on_score(12, &score(0.9, 12, true));
+    let Some(Action::Record(e)) = m.on_score(13, &score(0.5, 13, true)) else {
+        panic!("expected a record");
+    };
+    assert_eq!(e.quality, 0.5);
+    assert_eq!(e.scores, vec![0.2, 0.9, 0.5]);
+    assert_eq!(median(&[0.1, 0.4, 0.2, 0.9]), Some(0.30000000000000004));
+    assert_eq!(median(&[]), None);
+}
+
+#[test]
+fn ignores_scores_captured_before_settling_or_while_not_settled() {
+    let mut m = machine(5);
+    let (seq, _) = move_to(m.start(0));
+    assert_eq!(m.on_state(1000, &state(1000, seq, true)), None);
+    // Captured before the settled state (in flight when it arrived), at its very stamp, or
+    // flagged unsettled at capture: all ignored.
+    assert_eq!(m.on_score(1001, &score(0.0, 900, true)), None);
+    assert_eq!(m.on_score(1001, &score(0.0, 1000, true)), None);
+    assert_eq!(m.on_score(1002, &score(0.0, 1100, false)), None);
+    m.on_score(1003, &score(0.7, 1101, true));
+    m.on_score(1004, &score(0.7, 1102, true));
+    let Some(Action::Record(e)) = m.on_score(1005, &score(0.7, 1103, true)) else {
+        panic!("expected a record");
+    };
+    assert_eq!(e.scores, vec![0.7; 3]);
+}
+
+#[test]
+fn logs_before_the_optimiser_sees_an_observation() {
+    let mut m = machine(5);
+    let (seq, _) = move_to(m.start(0));
+    let e = evaluate(&mut m, 10, seq, 0.3);
+    // Recorded but not committed: the optimiser has nothing yet, and more scores change nothing.
+    assert!(m.optimizer().observations().is_empty());
+    assert_eq!(m.on_score(20, &score(0.9, 20, true)), None);
+    let mut other = e.clone();
+    other.quality = 0.99;
+    assert!(matches!(
+        m.commit(21, &other),
+        Err(MachineError::NothingToCommit { index: 0 })
+    ));
+    let (next, _) = move_to(Some(m.commit(22, &e).unwrap()));
+    assert_eq!(next, seq + 1);
+    assert_eq!(m.optimizer().observations().len(), 1);
+    assert!(m.commit(23, &e).is_err(), "a record is committed once");
+}
+
+#[test]
+fn a_settle_timeout_is_retried_once_then_the_scan_aborts_with_hold() {
+    let mut m = machine(5);
+    let (seq, pose) = move_to(m.start(0));
+    assert_eq!(m.on_tick(TIMING.settle_timeout_ns), None, "not yet");
+    let (retry, retry_pose) = move_to(m.on_tick(TIMING.settle_timeout_ns + 1));
+    assert_eq!(
+        (retry, retry_pose),
+        (seq + 1, pose),
+        "same pose, new sequence number"
+    );
+    assert!(
+        m.status().reason.contains("retrying"),
+        "{}",
+        m.status().reason
+    );
+    // A late echo of the first try does not count.
+    assert_eq!(m.on_state(10_002, &state(10_002, seq, true)), None);
+    let t = 2 * TIMING.settle_timeout_ns + 2;
+    match m.on_tick(t) {
+        Some(Action::Hold { reason }) => {
+            assert!(
+                reason.contains("not settled") && reason.contains("twice"),
+                "{reason}"
+            );
+        }
+        other => panic!("expected Hold, got {other:?}"),
+    }
+    let s = m.status();
+    assert_eq!(s.state, ScanState::Aborted);
+    assert!(s.reason.starts_with("aborted, holding"), "{}", s.reason);
+    assert_eq!(
+        m.on_tick(t + 1_000_000),
+        None,
+        "an aborted scan does nothing more"
+    );
+}
+
+#[test]
+fn a_score_timeout_is_retried_then_aborts_and_a_success_on_retry_goes_on() {
+    let mut m = machine(5);
+    let (seq, _) = move_to(m.start(0));
+    m.on_state(100, &state(100, seq, true));
+    m.on_score(101, &score(0.5, 101, true));
+    let (retry, _) = move_to(m.on_tick(100 + TIMING.score_timeout_ns + 1));
+    assert!(
+        m.status().reason.contains("1 of 3 settled scores"),
+        "{}",
+        m.status().reason
+    );
+    // The retry succeeds: one observation, from the retry's scores only.
+    let e = evaluate(&mut m, 6_000, retry, 0.8);
+    assert_eq!((e.target_seq, e.scores.clone()), (retry, vec![0.8; 3]));
+    let (next, _) = move_to(Some(m.commit(6_010, &e).unwrap()));
+    // The next evaluation has a retry of its own, and fails twice.
+    m.on_state(6_020, &state(6_020, next, true));
+    move_to(m.on_tick(6_020 + TIMING.score_timeout_ns + 1));
+    let t = 6_020 + TIMING.score_timeout_ns + 1;
+    m.on_state(t + 1, &state(t + 1, next + 1, true));
+    assert!(matches!(
+        m.on_tick(t + 1 + TIMING.score_timeout_ns + 1),
+        Some(Action::Hold { .. })
+    ));
+    assert_eq!(m.status().state, ScanState::Aborted);
+    assert_eq!(m.status().iteration, 1);
+}
+
+#[test]
+fn a_controller_fault_estop_or_disable_aborts_at_once_with_hold() {
+    let cases = [
+        (ControlMode::Faulted, 1, "ForceTrip"),
+        (ControlMode::EStopped, 1 << 4, "EStop"),
+        (ControlMode::Disabled, 0, "Disabled"),
+        (ControlMode::Enabled, 1 << 17, "DriveFault"),
+    ];
+    for (mode, fault_bits, needle) in cases {
+        let mut m = machine(5);
+        let (seq, _) = move_to(m.start(0));
+        let s = StateSample {
+            mode,
+            fault_bits,
+            ..state(5, seq, false)
+        };
+        match m.on_state(5, &s) {
+            Some(Action::Hold { reason }) => assert!(reason.contains(needle), "{reason}"),
+            other => panic!("{mode:?}: expected Hold, got {other:?}"),
+        }
+        assert_eq!(m.status().state, ScanState::Aborted);
+    }
+}
+
+#[test]
+fn another_target_taking_over_while_scoring_aborts() {
+    let mut m = machine(5);
+    let (seq, _) = move_to(m.start(0));
+    m.on_state(10, &state(10, seq, true));
+    assert!(matches!(
+        m.on_state(11, &state(11, 7, false)),
+        Some(Action::Hold { .. })
+    ));
+}
+
+#[test]
+fn stops_at_the_budget_moves_to_the_best_pose_and_is_done_once_settled_there() {
+    let mut m = machine(3);
+    let mut a = m.start(0);
+    let mut t = 0;
+    let qs = [0.2, 0.8, 0.5];
+    for q in qs {
+        let (seq, _) = move_to(a);
+        t += 100;
+        let e = evaluate(&mut m, t, seq, q);
+        a = Some(m.commit(t + 10, &e).unwrap());
+    }
+    let best = m.optimizer().best().unwrap();
+    assert_eq!(best.quality, 0.8);
+    let Some(Action::Finish {
+        termination,
+        seq,
+        pose,
+    }) = a
+    else {
+        panic!("expected Finish, got {a:?}");
+    };
+    assert_eq!(termination, Termination::MaxEvaluations { evaluations: 3 });
+    assert_eq!(pose, best.pose);
+    assert_eq!(
+        m.status().state,
+        ScanState::Running,
+        "still moving to the best pose"
+    );
+    assert_eq!(m.on_state(t + 20, &state(t + 20, seq, true)), None);
+    let s = m.status();
+    assert_eq!((s.state, s.iteration), (ScanState::Done, 3));
+    assert_eq!(s.current_target, Some(best.pose));
+    assert!(
+        s.reason.contains("budget of 3 evaluations used"),
+        "{}",
+        s.reason
+    );
+    assert!(s.reason.contains("holding best pose"), "{}", s.reason);
+    assert_eq!(m.termination(), Some(termination));
+}
+
+#[test]
+fn stops_when_the_quality_threshold_is_reached() {
+    let mut m = ScanMachine::new(optimizer(10, Some(0.85)), TIMING, 1);
+    let (seq, _) = move_to(m.start(0));
+    let e = evaluate(&mut m, 10, seq, 0.9);
+    match m.commit(20, &e).unwrap() {
+        Action::Finish { termination, .. } => {
+            assert_eq!(termination, Termination::QualityReached { quality: 0.9 });
+        }
+        other => panic!("expected Finish, got {other:?}"),
+    }
+}
+
+#[test]
+fn a_failed_final_move_is_retried_then_aborts_with_hold() {
+    let mut m = ScanMachine::new(optimizer(1, None), TIMING, 1);
+    let (seq, _) = move_to(m.start(0));
+    let e = evaluate(&mut m, 10, seq, 0.4);
+    assert!(matches!(m.commit(20, &e).unwrap(), Action::Finish { .. }));
+    move_to(m.on_tick(20 + TIMING.settle_timeout_ns + 1));
+    match m.on_tick(20 + 2 * TIMING.settle_timeout_ns + 3) {
+        Some(Action::Hold { reason }) => assert!(reason.contains("final move"), "{reason}"),
+        other => panic!("expected Hold, got {other:?}"),
+    }
+}
+
+#[test]
+fn a_user_stop_aborts_with_hold() {
+    let mut m = machine(5);
+    move_to(m.start(0));
+    assert_eq!(
+        m.stop("stopped by user; holding"),
+        Action::Hold {
+            reason: "stopped by user; holding".to_string()
+        }
+    );
+    assert!(!m.is_active() && m.is_finished());
+}
