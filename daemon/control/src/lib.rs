@@ -20,5 +20,5 @@ pub mod signals;
 pub mod stats;
 
 pub use controller::Controller;
-pub use run::{Options, run};
+pub use run::{Options, RtMode, run};
 pub use settings::Settings;

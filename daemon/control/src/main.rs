@@ -9,10 +9,11 @@ struct Cli {
     /// Deployment file (e.g. config/sono.toml).
     #[arg(long)]
     config: std::path::PathBuf,
-    /// Run without real-time guarantees when SCHED_FIFO, mlockall or affinity cannot be had
-    /// (development only; the loop's timing is then not guaranteed).
-    #[arg(long)]
-    no_rt: bool,
+    /// Real-time set-up: `required` refuses to run without SCHED_FIFO, affinity and locked
+    /// memory; `best-effort` takes what it can (development, tests as non-root); `off` does
+    /// not ask (the loop benchmark's baseline).
+    #[arg(long, value_enum, default_value = "required")]
+    rt: sono_control::RtMode,
     /// Override the config's `ipc.namespace`.
     #[arg(long)]
     namespace: Option<String>,
@@ -31,7 +32,7 @@ fn main() -> std::process::ExitCode {
         }
     };
     let options = sono_control::Options {
-        no_rt: cli.no_rt,
+        rt: cli.rt,
         namespace: cli.namespace,
         ipc_root_dir: cli.ipc_root_dir,
     };

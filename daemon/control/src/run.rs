@@ -23,12 +23,23 @@ use crate::stats::LoopTimer;
 /// How the process runs.
 #[derive(Clone, Debug)]
 pub struct Options {
-    /// Run without SCHED_FIFO / mlockall / affinity when they cannot be had (development only).
-    pub no_rt: bool,
+    /// What to do about SCHED_FIFO, affinity, mlockall, stack prefault and timer slack.
+    pub rt: RtMode,
     /// Overrides `ipc.namespace` (tests run many deployments side by side).
     pub namespace: Option<String>,
     /// Overrides `ipc.root_dir`.
     pub ipc_root_dir: Option<String>,
+}
+
+/// How the loop thread is set up for real time.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum RtMode {
+    /// Every guarantee must be granted, or the process refuses to run (production).
+    Required,
+    /// Take what can be had and report the rest (development, tests as non-root).
+    BestEffort,
+    /// Do not ask: a plain process (the baseline of the loop benchmark).
+    Off,
 }
 
 /// What the loop shares with the supervisor.
@@ -63,10 +74,10 @@ pub fn run(config: &Config, options: &Options) -> anyhow::Result<()> {
         handoff: Handoff::new(),
         fault_reason: AtomicU64::new(0),
     });
-    let policy = if options.no_rt {
-        RtPolicy::BestEffort
-    } else {
-        RtPolicy::Required
+    let policy = match options.rt {
+        RtMode::Required => Some(RtPolicy::Required),
+        RtMode::BestEffort => Some(RtPolicy::BestEffort),
+        RtMode::Off => None,
     };
     let rt = config.control.realtime.clone();
     let bus_kind = config.arm.bus;
@@ -121,13 +132,18 @@ fn rt_loop(
     bus_kind: BusKind,
     interface: Option<String>,
     rt: &sono_rt_config::Realtime,
-    policy: RtPolicy,
+    policy: Option<RtPolicy>,
     events: EventSink,
     shared: &Shared,
 ) -> anyhow::Result<()> {
     // Start-up: everything that may allocate, block or fail happens before the first tick.
-    let report = setup_current_thread(rt, policy)?;
-    eprintln!("sono-control: real-time set-up: {report}");
+    match policy {
+        Some(policy) => eprintln!(
+            "sono-control: real-time set-up: {}",
+            setup_current_thread(rt, policy)?
+        ),
+        None => eprintln!("sono-control: real-time set-up skipped (--rt off)"),
+    }
     let ipc = Ipc::open(&ipc_settings, "sono-control")?;
     let state_pub = ipc.publisher(topics::STATE)?;
     let targets = ipc.subscriber(topics::TARGET)?;

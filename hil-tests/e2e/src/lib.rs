@@ -266,12 +266,47 @@ impl Rig {
     pub fn start_controller_on_flat_surface(&mut self) {
         let config = self.config.display().to_string();
         self.spawn("sono-fake-arm", &["--config", &config]);
-        self.spawn("sono-control", &["--config", &config, "--no-rt"]);
+        self.spawn(
+            "sono-control",
+            &["--config", &config, "--rt", "best-effort"],
+        );
         self.wait_for(
             "the drives to be configured",
             Duration::from_secs(20),
             |s| s.mode == ControlMode::Disabled as u32,
         );
+    }
+
+    /// Starts the HIL world on `phantom` (a file under hil-tests/phantoms/) and the controller,
+    /// and waits until the controller has configured the drives.
+    pub fn start_world_and_controller(&mut self, phantom: &str) {
+        let config = self.config.display().to_string();
+        let phantom = repo_root()
+            .join("hil-tests/phantoms")
+            .join(phantom)
+            .display()
+            .to_string();
+        self.spawn(
+            "sono-hil",
+            &["world", "--phantom", &phantom, "--config", &config],
+        );
+        self.spawn(
+            "sono-control",
+            &["--config", &config, "--rt", "best-effort"],
+        );
+        self.wait_for(
+            "the drives to be configured",
+            Duration::from_secs(20),
+            |s| s.mode == ControlMode::Disabled as u32,
+        );
+    }
+
+    /// The test's IPC settings (to open subscribers of its own).
+    pub fn ipc_settings(&self) -> IpcSettings {
+        IpcSettings {
+            namespace: Namespace::new(&self.namespace).unwrap(),
+            root_dir: None,
+        }
     }
 
     /// Enables the drives, sends a target and waits until the controller has settled on it.

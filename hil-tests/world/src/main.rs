@@ -7,6 +7,7 @@
 mod cmd_dataset;
 mod cmd_render;
 mod cmd_truth;
+mod cmd_world;
 mod util;
 
 use clap::{Parser, Subcommand};
@@ -27,6 +28,9 @@ enum Command {
     Render(cmd_render::Args),
     /// Render a label-balanced training set over random phantom variants (PNG + labels.csv).
     Dataset(cmd_dataset::Args),
+    /// Run the simulated rig: fake arm and F/T sensor on the shared-memory CAN bus, the phantom
+    /// as their contact, and ~30 Hz ultrasound frames of what the probe sees.
+    World(cmd_world::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -34,5 +38,6 @@ fn main() -> std::process::ExitCode {
         Command::Truth(args) => cmd_truth::run(args),
         Command::Render(args) => cmd_render::run(args),
         Command::Dataset(args) => cmd_dataset::run(args),
+        Command::World(args) => cmd_world::run(args),
     })
 }
