@@ -4,6 +4,7 @@
 //! To add a subcommand: write `src/cmd_<name>.rs` with `pub struct Args` (clap) and
 //! `pub fn run(args: Args) -> anyhow::Result<()>`, then add one variant and one match arm below.
 
+mod cmd_bench_control;
 mod cmd_dataset;
 mod cmd_render;
 mod cmd_truth;
@@ -31,6 +32,8 @@ enum Command {
     /// Run the simulated rig: fake arm and F/T sensor on the shared-memory CAN bus, the phantom
     /// as their contact, and ~30 Hz ultrasound frames of what the probe sees.
     World(cmd_world::Args),
+    /// Measure the controller on the fake arm: loop timing, 16 N contact error, 12 -> 16 N step.
+    BenchControl(cmd_bench_control::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -39,5 +42,6 @@ fn main() -> std::process::ExitCode {
         Command::Render(args) => cmd_render::run(args),
         Command::Dataset(args) => cmd_dataset::run(args),
         Command::World(args) => cmd_world::run(args),
+        Command::BenchControl(args) => cmd_bench_control::run(args),
     })
 }
