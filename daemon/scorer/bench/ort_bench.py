@@ -24,8 +24,8 @@ def summary(label, times_ns):
     q = lambda p: t[min(max(math.ceil(p * len(t)), 1), len(t)) - 1] / 1e6
     mean = sum(t) / len(t) / 1e6
     print(
-        f"{label:<38} median {q(0.5):7.3f} ms  p90 {q(0.9):7.3f} ms  p99 {q(0.99):7.3f} ms"
-        f"  mean {mean:7.3f} ms  ({len(t)} runs)"
+        f"{label:<38} min {t[0] / 1e6:6.3f}  p10 {q(0.1):6.3f}  median {q(0.5):6.3f}"
+        f"  p90 {q(0.9):6.3f}  p99 {q(0.99):6.3f}  mean {mean:6.3f} ms  ({len(t)} runs)"
     )
 
 

@@ -51,7 +51,9 @@ fn summary(label: &str, mut t: Vec<Duration>) {
     let mean = t.iter().sum::<Duration>() / t.len() as u32;
     let ms = |d: Duration| d.as_secs_f64() * 1e3;
     println!(
-        "{label:<38} median {:7.3} ms  p90 {:7.3} ms  p99 {:7.3} ms  mean {:7.3} ms  ({} runs)",
+        "{label:<38} min {:6.3}  p10 {:6.3}  median {:6.3}  p90 {:6.3}  p99 {:6.3}  mean {:6.3} ms  ({} runs)",
+        ms(t[0]),
+        ms(q(0.1)),
         ms(q(0.5)),
         ms(q(0.9)),
         ms(q(0.99)),
@@ -60,20 +62,24 @@ fn summary(label: &str, mut t: Vec<Duration>) {
     );
 }
 
-fn reference_inputs(path: &PathBuf, n: usize) -> Vec<Vec<f32>> {
+/// The reference inputs and PyTorch's logits for them (none when the file is missing).
+fn reference_inputs(path: &PathBuf, n: usize) -> (Vec<Vec<f32>>, Vec<Vec<f32>>) {
     #[derive(serde::Deserialize)]
     struct Reference {
         inputs: Vec<Vec<f32>>,
+        logits: Vec<Vec<f32>>,
     }
     match std::fs::read_to_string(path) {
         Ok(text) => {
-            serde_json::from_str::<Reference>(&text)
-                .expect("reference JSON")
-                .inputs
+            let r: Reference = serde_json::from_str(&text).expect("reference JSON");
+            (r.inputs, r.logits)
         }
         Err(_) => {
             eprintln!("{} not readable: using constant inputs", path.display());
-            (0..4).map(|i| vec![0.1 * i as f32; n]).collect()
+            (
+                (0..4).map(|i| vec![0.1 * i as f32; n]).collect(),
+                Vec::new(),
+            )
         }
     }
 }
@@ -83,7 +89,16 @@ fn main() -> TractResult<()> {
     let threads_all = std::thread::available_parallelism().map_or(1, |n| n.get());
     let mut model = Model::load(&a.model, 1)?;
     let (w, h) = model.input_size();
-    let inputs = reference_inputs(&a.reference, w * h);
+    let (inputs, logits) = reference_inputs(&a.reference, w * h);
+    let mut worst = 0.0f32;
+    for (input, want) in inputs.iter().zip(&logits) {
+        for (g, w) in model.logits_of_input(input)?.iter().zip(want) {
+            worst = worst.max((g - w).abs());
+        }
+    }
+    if !logits.is_empty() {
+        println!("parity: worst |tract - reference| logit difference {worst:.2e}");
+    }
     println!(
         "model {} ({}), input {w}x{h}, {} reference inputs, {threads_all} cores",
         a.model.display(),
@@ -123,10 +138,33 @@ fn main() -> TractResult<()> {
 /// Times every node of the optimised plan over the runs and prints the biggest ones and the
 /// totals per op kind.
 fn profile(a: &Args, w: usize, h: usize, inputs: &[Vec<f32>]) -> TractResult<()> {
-    let typed = tract_onnx::onnx()
+    for skip in [false, true] {
+        profile_plan(a, w, h, inputs, skip)?;
+    }
+    Ok(())
+}
+
+fn profile_plan(a: &Args, w: usize, h: usize, inputs: &[Vec<f32>], skip: bool) -> TractResult<()> {
+    let mut typed = tract_onnx::onnx()
         .model_for_path(&a.model)?
         .with_input_fact(0, f32::fact([1, 1, h, w]).into())?
-        .into_optimized()?;
+        .into_typed()?;
+    let mut declutter = tract_onnx::tract_core::optim::Optimizer::declutter();
+    if skip {
+        declutter
+            .passes
+            .retain(|p| !format!("{p:?}").starts_with("ConcatThenEinsum"));
+    }
+    declutter.optimize(&mut typed)?;
+    typed.optimize()?;
+    println!(
+        "\n=== plan {} ===",
+        if skip {
+            "WITHOUT ConcatThenEinsum"
+        } else {
+            "standard into_optimized"
+        }
+    );
     let plan = typed.clone().into_runnable()?;
     let mut state = plan.spawn()?;
     let mut per_node: BTreeMap<usize, Duration> = BTreeMap::new();

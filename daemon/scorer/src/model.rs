@@ -53,7 +53,7 @@ pub struct Sidecar {
 #[derive(Debug, Error)]
 pub enum ModelError {
     /// The model file does not exist.
-    #[error("model file {path} does not exist (scorer.model_path)")]
+    #[error("model file {path} does not exist")]
     Missing {
         /// The model file.
         path: PathBuf,
@@ -527,11 +527,16 @@ pub fn load_sidecar(path: &Path) -> Result<Sidecar, ModelError> {
     Ok(sidecar)
 }
 
+fn typed_text(fact: &TypedFact) -> String {
+    let dims: Vec<String> = fact.shape.iter().map(|d| d.to_string()).collect();
+    format!("{:?} [{}]", fact.datum_type, dims.join(", ")).to_lowercase()
+}
+
 fn dims_text(fact: &InferenceFact) -> String {
     let dt = fact
         .datum_type
         .concretize()
-        .map_or_else(|| "?".to_owned(), |d| format!("{d:?}"));
+        .map_or_else(|| "?".to_owned(), |d| format!("{d:?}").to_lowercase());
     let dims: Vec<String> = fact
         .shape
         .dims()
@@ -542,6 +547,20 @@ fn dims_text(fact: &InferenceFact) -> String {
         .collect();
     let open = if fact.shape.is_open() { ", .." } else { "" };
     format!("{dt} [{}{open}]", dims.join(", "))
+}
+
+/// tract's declutter (the first half of `into_optimized`) without the pass that splits a
+/// matrix product fed by a concatenation into one product per concatenated part plus a sum.
+/// In the multi-scale blocks the 1x1 expansion reads the concatenation of 4 groups of 4-16
+/// channels: split, it becomes many products with K = 4..16, and the network ran about 27 %
+/// slower than with the concatenation and one product. If a later tract renames the pass,
+/// nothing is removed and the result is tract's default plan.
+fn declutter(model: &mut TypedModel) -> TractResult<()> {
+    let mut optimizer = tract_onnx::tract_core::optim::Optimizer::declutter();
+    optimizer
+        .passes
+        .retain(|pass| !format!("{pass:?}").starts_with("ConcatThenEinsum"));
+    optimizer.optimize(model)
 }
 
 /// Parses, checks the declared interface against the sidecar, fixes the input shape,
@@ -622,10 +641,12 @@ fn prepare(
         height: h,
         reason: format!("{e:#}"),
     };
-    let typed = model
+    let mut typed = model
         .with_input_fact(0, f32::fact(wanted).into())
-        .and_then(|m| m.into_optimized())
+        .and_then(|m| m.into_typed())
         .map_err(prepare_error)?;
+    declutter(&mut typed).map_err(prepare_error)?;
+    typed.optimize().map_err(prepare_error)?;
     let out = typed.output_fact(0).map_err(prepare_error)?;
     let out_ok = out.datum_type == f32::datum_type()
         && out
@@ -636,7 +657,7 @@ fn prepare(
         return Err(ModelError::OutputShape {
             path: path_buf,
             expected: format!("[1, {QUALITY_CLASSES}]"),
-            found: format!("{out:?}"),
+            found: typed_text(out),
         });
     }
     let options = RunOptions {
