@@ -167,6 +167,17 @@ fn profile_plan(a: &Args, w: usize, h: usize, inputs: &[Vec<f32>], skip: bool) -
     );
     let plan = typed.clone().into_runnable()?;
     let mut state = plan.spawn()?;
+    let tensors: Vec<Tensor> = inputs
+        .iter()
+        .map(|i| Tensor::from_shape(&[1, 1, h, w], i))
+        .collect::<TractResult<_>>()?;
+    let mut times = Vec::with_capacity(a.iters);
+    for t in tensors.iter().cycle().take(a.iters + 20) {
+        let t0 = Instant::now();
+        std::hint::black_box(state.run(tvec!(t.clone().into_tvalue()))?);
+        times.push(t0.elapsed());
+    }
+    summary("this plan, 1 thread (no profiling)", times.split_off(20));
     let mut per_node: BTreeMap<usize, Duration> = BTreeMap::new();
     let runs = a.iters.min(100);
     for input in inputs.iter().cycle().take(runs) {
