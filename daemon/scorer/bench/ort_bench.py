@@ -35,6 +35,7 @@ def main():
     ap.add_argument("--model", default=os.path.join(root, "models/usqnet.onnx"))
     ap.add_argument("--reference", default=os.path.join(root, "models/usqnet-reference.json"))
     ap.add_argument("--iters", type=int, default=300)
+    ap.add_argument("--profile", action="store_true", help="per-node times, single thread")
     a = ap.parse_args()
     meta = json.load(open(os.path.splitext(a.model)[0] + ".json"))
     h, w = meta["input_height"], meta["input_width"]
@@ -60,6 +61,41 @@ def main():
             times.append(time.perf_counter_ns() - t0)
         label = "1 thread" if threads == 1 else "default threads"
         summary(f"onnxruntime inference, {label}", times)
+    if a.profile:
+        profile(a.model, meta["input_name"], inputs, min(a.iters, 100))
+
+
+def profile(model, name, inputs, runs):
+    """onnxruntime's own per-node profile (single thread), summed per node and op type."""
+    import tempfile
+
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = 1
+    so.inter_op_num_threads = 1
+    so.enable_profiling = True
+    so.profile_file_prefix = os.path.join(tempfile.mkdtemp(), "ort")
+    sess = ort.InferenceSession(model, so, providers=["CPUExecutionProvider"])
+    for i in range(runs):
+        sess.run(None, {name: inputs[i % len(inputs)]})
+    events = json.load(open(sess.end_profiling()))
+    per_node, per_kind = {}, {}
+    for e in events:
+        if e.get("cat") != "Node" or not e["name"].endswith("_kernel_time"):
+            continue
+        node = e["name"][: -len("_kernel_time")]
+        kind = e["args"].get("op_name", "?")
+        per_node[(node, kind)] = per_node.get((node, kind), 0) + e["dur"]
+        per_kind[kind] = per_kind.get(kind, [0, set()])
+        per_kind[kind][0] += e["dur"]
+        per_kind[kind][1].add(node)
+    total = sum(per_node.values())
+    print(f"\nprofile: {len(per_node)} nodes, {total / runs / 1e3:.3f} ms per run in kernels")
+    print("by op kind:")
+    for kind, (d, nodes) in sorted(per_kind.items(), key=lambda kv: -kv[1][0]):
+        print(f"  {kind:<24} {d / runs / 1e3:7.3f} ms  {100 * d / total:5.1f} %  ({len(nodes)} nodes)")
+    print("top nodes:")
+    for (node, kind), d in sorted(per_node.items(), key=lambda kv: -kv[1])[:20]:
+        print(f"  {d / runs / 1e3:7.3f} ms {100 * d / total:5.1f} %  {node} [{kind}]")
 
 
 if __name__ == "__main__":
