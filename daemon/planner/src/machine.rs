@@ -194,6 +194,8 @@ pub struct ScanMachine {
     next_seq: u64,
     phase: Phase,
     reason: String,
+    /// Why the latest controller state forbids moving (fault, e-stop, disabled), if it does.
+    unhealthy: Option<String>,
 }
 
 /// The median (mean of the two middle values for an even count); `None` when empty.
@@ -255,6 +257,7 @@ impl ScanMachine {
             next_seq: first_seq.max(1),
             phase: Phase::Ready,
             reason: String::new(),
+            unhealthy: None,
         }
     }
 
@@ -291,6 +294,9 @@ impl ScanMachine {
     }
 
     fn next_step(&mut self, now_ns: u64) -> Action {
+        if let Some(why) = self.unhealthy.clone() {
+            return self.abort(format!("aborted, holding: {why}"));
+        }
         match self.optimizer.step() {
             Step::Probe(s) => {
                 let target = Target {
@@ -377,26 +383,30 @@ impl ScanMachine {
 
     /// A controller state arrived.
     pub fn on_state(&mut self, now_ns: u64, s: &StateSample) -> Option<Action> {
-        let target = self.target()?;
-        if matches!(self.phase, Phase::Recording { .. }) {
-            // The evaluation is complete; a fault now is seen at the next move.
-            return None;
-        }
-        if s.fault_bits != 0 || matches!(s.mode, ControlMode::Faulted | ControlMode::EStopped) {
-            return Some(self.abort(format!(
-                "aborted, holding: controller {:?}, faults {}",
+        self.unhealthy = if s.fault_bits != 0
+            || matches!(s.mode, ControlMode::Faulted | ControlMode::EStopped)
+        {
+            Some(format!(
+                "controller {:?}, faults {}",
                 s.mode,
                 if s.fault_bits == 0 {
                     "none".to_string()
                 } else {
                     fault_names(s.fault_bits)
                 }
-            )));
+            ))
+        } else if s.mode == ControlMode::Disabled {
+            Some("controller Disabled (enable it, then Start)".to_string())
+        } else {
+            None
+        };
+        let target = self.target()?;
+        if matches!(self.phase, Phase::Recording { .. }) {
+            // The evaluation is complete; a fault now stops the scan at its next move.
+            return None;
         }
-        if s.mode == ControlMode::Disabled {
-            return Some(self.abort(
-                "aborted, holding: controller Disabled (enable it, then Start)".to_string(),
-            ));
+        if let Some(why) = &self.unhealthy {
+            return Some(self.abort(format!("aborted, holding: {why}")));
         }
         match &mut self.phase {
             Phase::Moving { .. } if s.target_seq == target.seq && s.settled => {

@@ -396,8 +396,8 @@ impl Planner<'_> {
                     h.scan_id,
                     contents.evaluations.len()
                 );
-                let mut machine = ScanMachine::new(optimizer, timing, now_ns());
-                let action = machine.start(now_ns());
+                let machine = ScanMachine::new(optimizer, timing, now_ns());
+                let (machine, action) = self.begin(machine);
                 self.scan = Some(Active {
                     id: h.scan_id,
                     request,
@@ -421,6 +421,16 @@ impl Planner<'_> {
                 self.start_new(request, timing)
             }
         }
+    }
+
+    /// Shows the machine the latest controller state (so a faulted or disabled controller gets
+    /// no target at all), then starts it.
+    fn begin(&self, mut machine: ScanMachine) -> (ScanMachine, Option<Action>) {
+        if let Some(s) = self.latest_state.as_ref().and_then(state_sample) {
+            machine.on_state(now_ns(), &s);
+        }
+        let action = machine.start(now_ns());
+        (machine, action)
     }
 
     fn start_new(
@@ -468,8 +478,8 @@ impl Planner<'_> {
             "sono-planner: scan {id} started, log {}",
             log.path().display()
         );
-        let mut machine = ScanMachine::new(optimizer, timing, now_ns());
-        let action = machine.start(now_ns());
+        let machine = ScanMachine::new(optimizer, timing, now_ns());
+        let (machine, action) = self.begin(machine);
         self.scan = Some(Active {
             id,
             request,

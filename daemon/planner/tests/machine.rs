@@ -317,3 +317,37 @@ fn a_user_stop_aborts_with_hold() {
     );
     assert!(!m.is_active() && m.is_finished());
 }
+
+#[test]
+fn a_fault_while_recording_stops_the_scan_at_the_commit_instead_of_moving() {
+    let mut m = machine(5);
+    let (seq, _) = move_to(m.start(0));
+    let e = evaluate(&mut m, 10, seq, 0.4);
+    let faulted = StateSample {
+        mode: ControlMode::Faulted,
+        fault_bits: 1,
+        ..state(20, seq, false)
+    };
+    assert_eq!(m.on_state(20, &faulted), None, "the evaluation is complete");
+    match m.commit(21, &e).unwrap() {
+        Action::Hold { reason } => assert!(reason.contains("ForceTrip"), "{reason}"),
+        other => panic!("expected Hold, got {other:?}"),
+    }
+    assert_eq!(
+        m.optimizer().observations().len(),
+        1,
+        "the observation is kept"
+    );
+}
+
+#[test]
+fn a_scan_started_on_a_disabled_controller_publishes_no_target() {
+    let mut m = machine(5);
+    let disabled = StateSample {
+        mode: ControlMode::Disabled,
+        ..state(1, 0, false)
+    };
+    assert_eq!(m.on_state(1, &disabled), None);
+    assert!(matches!(m.start(2), Some(Action::Hold { .. })));
+    assert_eq!(m.status().state, ScanState::Aborted);
+}

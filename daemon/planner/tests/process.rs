@@ -161,6 +161,8 @@ impl Drop for Planner {
 struct WorldLog {
     targets: AtomicU64,
     holds: AtomicU64,
+    /// Set by a test: the controller reports a latched force trip.
+    fault: AtomicBool,
 }
 
 /// The fake controller and scorer, until `stop`.
@@ -200,6 +202,10 @@ fn fake_world(
             seq += 1;
             let mut s = RobotState::new(Header::new(seq, now));
             s.mode = ControlMode::Enabled as u32;
+            if seen.fault.load(Ordering::Relaxed) {
+                s.mode = ControlMode::Faulted as u32;
+                s.fault_bits = 1;
+            }
             s.phase = ContactPhase::Hold as u32;
             s.settled = u32::from(settled);
             s.target_seq = target_seq;
@@ -280,6 +286,15 @@ impl Client {
             );
             self.status.wait(&self.ipc, Duration::from_millis(50));
         }
+    }
+}
+
+/// Waits until `cond` holds (the fake world runs in its own thread).
+fn eventually(what: &str, cond: impl Fn() -> bool) {
+    let start = Instant::now();
+    while !cond() {
+        assert!(start.elapsed() < DEADLINE, "never: {what}");
+        std::thread::sleep(Duration::from_millis(5));
     }
 }
 
@@ -477,6 +492,16 @@ fn a_planner_killed_mid_scan_resumes_on_start_without_losing_or_repeating_an_obs
             c.evaluations.len()
         );
         assert_eq!(log::scan_ids(&rig.logs()).unwrap(), vec![id]);
+        // The same scan without the kill: a new log, and the very same evaluations.
+        client.send(start(PriorKind::Zero, SearchVars::Xy, 12));
+        let again = client.wait_for(&second, "the second Done", |s| {
+            s.scan_id == id + 1 && s.state == ScanState::Done as u32
+        });
+        let uninterrupted = check_log(&rig, again.scan_id);
+        let poses = |c: &log::Contents| -> Vec<(Pose, f64)> {
+            c.evaluations.iter().map(|e| (e.pose, e.quality)).collect()
+        };
+        assert_eq!(poses(&c), poses(&uninterrupted));
         drop(second);
     }
     stop.store(true, Ordering::Relaxed);
@@ -573,10 +598,17 @@ fn rejects_bad_commands_with_a_reason_and_captures_a_demonstration_while_settled
             subject: FixedStr::new("tester"),
             ..start(PriorKind::Zero, SearchVars::Xy, 5)
         };
-        client.send(capture);
-        let s = client.wait_for(&planner, "a capture", |s| {
-            reason(s).contains("demo captured")
-        });
+        // Retried while the planner has seen fewer than K settled scores since it started.
+        let s = loop {
+            client.send(capture);
+            let s = client.wait_for(&planner, "a capture outcome", |s| {
+                reason(s).contains("demo captured") || reason(s).contains("settled scores since")
+            });
+            if reason(&s).contains("demo captured") {
+                break s;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
         assert!(reason(&s).ends_with(",tester"), "{}", reason(&s));
         let text = std::fs::read_to_string(rig.demos()).unwrap();
         let demos = sono_bo::parse_demonstrations(&text).unwrap();
@@ -586,6 +618,73 @@ fn rejects_bad_commands_with_a_reason_and_captures_a_demonstration_while_settled
             (demos[0].pose.x_m - 0.075).abs() < 1e-4 && (demos[0].pose.force_n - 14.0).abs() < 1e-3
         );
         assert!((demos[0].quality - BUMP.q(&Pose::new(0.075, 0.075, 14.0))).abs() < 1e-3);
+        drop(planner);
+    }
+    stop.store(true, Ordering::Relaxed);
+    world.join().unwrap();
+}
+
+#[test]
+fn a_controller_fault_aborts_with_hold_and_the_next_start_resumes_the_scan() {
+    let rig = Rig::new("fault");
+    let stop = Arc::new(AtomicBool::new(false));
+    let seen = Arc::new(WorldLog::default());
+    let world = fake_world(
+        rig.settings.clone(),
+        BUMP,
+        false,
+        stop.clone(),
+        seen.clone(),
+    );
+    {
+        let mut client = Client::new(&rig);
+        let planner = rig.planner(0);
+        client.wait_for(&planner, "from a live planner", |_| true);
+        client.send(start(PriorKind::Zero, SearchVars::Xy, 30));
+        let running = client.wait_for(&planner, "1 observation", |s| s.iteration >= 1);
+        seen.fault.store(true, Ordering::Relaxed);
+        let aborted = client.wait_for(&planner, "Aborted", |s| {
+            s.state == ScanState::Aborted as u32
+        });
+        assert!(
+            reason(&aborted).contains("ForceTrip"),
+            "{}",
+            reason(&aborted)
+        );
+        assert!(
+            reason(&aborted).starts_with("aborted, holding"),
+            "{}",
+            reason(&aborted)
+        );
+        eventually("Hold reaches the controller", || {
+            seen.holds.load(Ordering::Relaxed) >= 1
+        });
+        let targets = seen.targets.load(Ordering::Relaxed);
+        client.send(start(PriorKind::Zero, SearchVars::Xy, 30));
+        // Refused at once: a second Hold, and no target for the faulted controller.
+        eventually("a second Hold", || seen.holds.load(Ordering::Relaxed) >= 2);
+        let refused = client.wait_for(&planner, "Aborted again", |s| {
+            s.state == ScanState::Aborted as u32 && s.header.seq > aborted.header.seq
+        });
+        assert!(
+            reason(&refused).contains("ForceTrip"),
+            "{}",
+            reason(&refused)
+        );
+        assert_eq!(
+            seen.targets.load(Ordering::Relaxed),
+            targets,
+            "no target while faulted"
+        );
+        seen.fault.store(false, Ordering::Relaxed);
+        std::thread::sleep(Duration::from_millis(50));
+        client.send(start(PriorKind::Zero, SearchVars::Xy, 30));
+        let done = client.wait_for(&planner, "Done", |s| s.state == ScanState::Done as u32);
+        assert_eq!(
+            done.scan_id, running.scan_id,
+            "the aborted scan was resumed"
+        );
+        check_log(&rig, done.scan_id);
         drop(planner);
     }
     stop.store(true, Ordering::Relaxed);
