@@ -1,0 +1,38 @@
+"""Shape and build tests of the architectures (run: python -m unittest test_model)."""
+
+import unittest
+
+import torch
+
+from model import USQNet, parameter_count, usqnet_resnet50, usqnet_small
+
+
+class Builds(unittest.TestCase):
+    def test_resnet50_sized_variant_builds_and_runs_on_224(self):
+        for ms in (True, False):
+            net = usqnet_resnet50(multiscale=ms).eval()
+            with torch.no_grad():
+                out = net(torch.randn(1, 1, 224, 224))
+            self.assertEqual(tuple(out.shape), (1, 5))
+            self.assertTrue(torch.isfinite(out).all())
+            self.assertEqual(sum(len(s) for s in [net.body]), 16)  # 16 bottleneck blocks
+
+    def test_small_variants_map_128_to_5_logits(self):
+        for ms in (True, False):
+            net = usqnet_small(multiscale=ms).eval()
+            with torch.no_grad():
+                out = net(torch.randn(2, 1, 128, 128))
+            self.assertEqual(tuple(out.shape), (2, 5))
+
+    def test_pooled_features_lie_on_a_sphere_of_radius_n_prime(self):
+        net = USQNet(stages=(1, 1), width=8, reduce_to=8).eval()
+        with torch.no_grad():
+            f = net.pool(net.reduce(net.body(net.stem(torch.randn(3, 1, 64, 64)))))
+        self.assertTrue(torch.allclose(f.norm(dim=1), torch.full((3,), 8.0), atol=1e-4))
+
+    def test_multiscale_has_fewer_parameters_than_plain_at_the_same_width(self):
+        self.assertLess(parameter_count(usqnet_small(True)), parameter_count(usqnet_small(False)))
+
+
+if __name__ == "__main__":
+    unittest.main()
