@@ -4,7 +4,8 @@
 //!   `YUYV`, `UYVY` (in that order); for packed YUV only the luma plane is kept, which is the
 //!   grey B-mode picture.
 //! - Streaming: mmap, 4 buffers; each poll waits up to the poll timeout for a buffer, so a stalled
-//!   grabber yields [`Next::Pending`] instead of blocking the loop.
+//!   grabber yields [`Next::Pending`] instead of blocking the loop (see `Buffers` for how this
+//!   works around `v4l`'s `Stream::next` after a timeout).
 //! - Capture stamps: when the driver marks its buffers `V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC` (every
 //!   modern capture driver, uvcvideo included), the buffer time stamp is already
 //!   `CLOCK_MONOTONIC` (the kernel stamps with `ktime_get_ns`) and is used as is, converted from
@@ -65,10 +66,29 @@ pub struct V4l2Options {
     pub poll_timeout: Duration,
 }
 
+/// Where the mmap stream's buffers are, as far as `v4l`'s `Stream::next` is concerned.
+///
+/// `next` re-queues the buffer it handed out last, then dequeues; after a dequeue that timed
+/// out, that buffer is already queued and a second `next` would queue it twice (`EINVAL`).
+/// So in steady state the source polls the descriptor itself and calls `next` only when a
+/// buffer is ready, and after a timeout inside `next` it first takes a buffer back with a bare
+/// `dequeue` (dropping that one picture) before using `next` again.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Buffers {
+    /// Streaming not started.
+    Fresh,
+    /// We hold the buffer `next` returned last; all others are queued.
+    Held,
+    /// Every buffer is queued, `next`'s bookkeeping points at a queued one.
+    AllQueued,
+}
+
 /// A V4L2 capture device streaming through mmap buffers.
 pub struct V4l2Source {
     device: String,
     stream: Stream<'static>,
+    buffers: Buffers,
+    poll_timeout_ms: i32,
     _dev: Device,
     layout: Layout,
     fourcc: FourCC,
@@ -171,6 +191,8 @@ impl V4l2Source {
         Ok(Self {
             device: device.to_owned(),
             stream,
+            buffers: Buffers::Fresh,
+            poll_timeout_ms: options.poll_timeout.as_millis().clamp(1, 10_000) as i32,
             _dev: dev,
             layout,
             fourcc,
@@ -183,6 +205,16 @@ impl V4l2Source {
             pixels: Vec::with_capacity(crop.width as usize * crop.height as usize),
         })
     }
+}
+
+/// A timeout or interruption: poll again.
+fn transient(e: &std::io::Error) -> bool {
+    matches!(
+        e.kind(),
+        std::io::ErrorKind::TimedOut
+            | std::io::ErrorKind::WouldBlock
+            | std::io::ErrorKind::Interrupted
+    )
 }
 
 /// `CLOCK_MONOTONIC` ns of a buffer time stamp when the driver uses that clock.
@@ -204,20 +236,38 @@ impl FrameSource for V4l2Source {
     }
 
     fn next_frame(&mut self, now_ns: u64) -> Result<Next<'_>, SourceError> {
+        match self.buffers {
+            Buffers::Fresh => {}
+            Buffers::Held => match self
+                .stream
+                .handle()
+                .poll(libc::POLLIN, self.poll_timeout_ms)
+            {
+                Ok(0) => return Ok(Next::Pending),
+                Ok(_) => {}
+                Err(e) if transient(&e) => return Ok(Next::Pending),
+                Err(e) => return Err(device_error(&self.device, "poll", e)),
+            },
+            Buffers::AllQueued => {
+                return match CaptureStream::dequeue(&mut self.stream) {
+                    Ok(_) => {
+                        self.buffers = Buffers::Held;
+                        Ok(Next::Pending)
+                    }
+                    Err(e) if transient(&e) => Ok(Next::Pending),
+                    Err(e) => Err(device_error(&self.device, "VIDIOC_DQBUF", e)),
+                };
+            }
+        }
         let (bytes, meta) = match CaptureStream::next(&mut self.stream) {
             Ok(got) => got,
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::TimedOut
-                        | std::io::ErrorKind::WouldBlock
-                        | std::io::ErrorKind::Interrupted
-                ) =>
-            {
+            Err(e) if transient(&e) => {
+                self.buffers = Buffers::AllQueued;
                 return Ok(Next::Pending);
             }
-            Err(e) => return Err(device_error(&self.device, "VIDIOC_DQBUF", e)),
+            Err(e) => return Err(device_error(&self.device, "VIDIOC_QBUF/DQBUF", e)),
         };
+        self.buffers = Buffers::Held;
         if meta.flags.contains(Flags::ERROR) {
             return Ok(Next::Pending);
         }
