@@ -160,6 +160,9 @@ fn inject(
     publisher
         .publish(&cmd)
         .map_err(|e| anyhow::anyhow!("publishing on {}: {e}", FAULT_TOPIC.name))?;
+    // Stay a moment, so that the arm (which reads every millisecond) surely takes the sample
+    // before this process and its publisher go away.
+    std::thread::sleep(std::time::Duration::from_millis(200));
     println!(
         "{kind:?} value {value} nodes {mask:#04x} -> {}/{}",
         settings.namespace, FAULT_TOPIC.name
