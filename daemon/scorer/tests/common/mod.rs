@@ -15,9 +15,15 @@ pub fn repo_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
+/// Where the shipped model files are: `models/` of the repository, or `SONO_SCORER_MODELS`
+/// (to test a candidate model before it is shipped).
+pub fn models_dir() -> PathBuf {
+    std::env::var_os("SONO_SCORER_MODELS").map_or_else(|| repo_root().join("models"), PathBuf::from)
+}
+
 /// The shipped model, or `None` (with the reason printed) while it is not in `models/` yet.
 pub fn real_model(test: &str) -> Option<PathBuf> {
-    let path = repo_root().join("models/usqnet.onnx");
+    let path = models_dir().join("usqnet.onnx");
     if path.exists() {
         Some(path)
     } else {
