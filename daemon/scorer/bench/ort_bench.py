@@ -78,13 +78,14 @@ def profile(model, name, inputs, runs):
     for i in range(runs):
         sess.run(None, {name: inputs[i % len(inputs)]})
     events = json.load(open(sess.end_profiling()))
-    per_node, per_kind = {}, {}
+    per_node, per_kind, fastest = {}, {}, {}
     for e in events:
         if e.get("cat") != "Node" or not e["name"].endswith("_kernel_time"):
             continue
         node = e["name"][: -len("_kernel_time")]
         kind = e["args"].get("op_name", "?")
         per_node[(node, kind)] = per_node.get((node, kind), 0) + e["dur"]
+        fastest[node] = min(fastest.get(node, e["dur"]), e["dur"])
         per_kind[kind] = per_kind.get(kind, [0, set()])
         per_kind[kind][0] += e["dur"]
         per_kind[kind][1].add(node)
@@ -93,9 +94,24 @@ def profile(model, name, inputs, runs):
     print("by op kind:")
     for kind, (d, nodes) in sorted(per_kind.items(), key=lambda kv: -kv[1][0]):
         print(f"  {kind:<24} {d / runs / 1e3:7.3f} ms  {100 * d / total:5.1f} %  ({len(nodes)} nodes)")
+    blocks = {}
+    for node, d in fastest.items():
+        parts = node.split("/")
+        if len(parts) > 3 and parts[1] == "body":
+            b = f"/body/{parts[2]}"
+        elif len(parts) > 2 and parts[0] == "":
+            b = f"/{parts[1]}"
+        else:
+            b = "(other)"
+        blocks.setdefault(b, [0, 0])
+        blocks[b][0] += d
+        blocks[b][1] += 1
+    print(f"by block (sum of per-node fastest runs, {sum(fastest.values()) / 1e3:.3f} ms in all):")
+    for b in sorted(blocks):
+        print(f"  {b:<16} {blocks[b][0] / 1e3:7.3f} ms  ({blocks[b][1]} nodes)")
     print("top nodes:")
-    for (node, kind), d in sorted(per_node.items(), key=lambda kv: -kv[1])[:20]:
-        print(f"  {d / runs / 1e3:7.3f} ms {100 * d / total:5.1f} %  {node} [{kind}]")
+    for (node, kind), d in sorted(per_node.items(), key=lambda kv: -kv[1])[:30]:
+        print(f"  {d / runs / 1e3:7.3f} ms (fastest {fastest[node] / 1e3:6.3f}) {100 * d / total:5.1f} %  {node} [{kind}]")
 
 
 if __name__ == "__main__":

@@ -138,33 +138,38 @@ fn main() -> TractResult<()> {
 /// Times every node of the optimised plan over the runs and prints the biggest ones and the
 /// totals per op kind.
 fn profile(a: &Args, w: usize, h: usize, inputs: &[Vec<f32>]) -> TractResult<()> {
-    for skip in [false, true] {
-        profile_plan(a, w, h, inputs, skip)?;
+    let drops: &[&[&str]] = &[
+        &[],
+        &["ConcatThenEinsum"],
+        &["ConcatThenEinsum", "PushSliceUp"],
+        &["ConcatThenEinsum", "PushSliceUp", "PushSplitDown"],
+    ];
+    for drop in drops {
+        profile_plan(a, w, h, inputs, drop)?;
     }
     Ok(())
 }
 
-fn profile_plan(a: &Args, w: usize, h: usize, inputs: &[Vec<f32>], skip: bool) -> TractResult<()> {
+/// Profiles the plan tract's declutter makes without the passes in `drop` (`[]`: tract's
+/// default `into_optimized`; the scorer ships `["ConcatThenEinsum"]`).
+fn profile_plan(
+    a: &Args,
+    w: usize,
+    h: usize,
+    inputs: &[Vec<f32>],
+    drop: &[&str],
+) -> TractResult<()> {
     let mut typed = tract_onnx::onnx()
         .model_for_path(&a.model)?
         .with_input_fact(0, f32::fact([1, 1, h, w]).into())?
         .into_typed()?;
     let mut declutter = tract_onnx::tract_core::optim::Optimizer::declutter();
-    if skip {
-        declutter
-            .passes
-            .retain(|p| !format!("{p:?}").starts_with("ConcatThenEinsum"));
-    }
+    declutter
+        .passes
+        .retain(|p| !drop.iter().any(|d| format!("{p:?}").starts_with(d)));
     declutter.optimize(&mut typed)?;
     typed.optimize()?;
-    println!(
-        "\n=== plan {} ===",
-        if skip {
-            "WITHOUT ConcatThenEinsum"
-        } else {
-            "standard into_optimized"
-        }
-    );
+    println!("\n=== plan: declutter without {drop:?} ===");
     let plan = typed.clone().into_runnable()?;
     let mut state = plan.spawn()?;
     let tensors: Vec<Tensor> = inputs
@@ -179,13 +184,17 @@ fn profile_plan(a: &Args, w: usize, h: usize, inputs: &[Vec<f32>], skip: bool) -
     }
     summary("this plan, 1 thread (no profiling)", times.split_off(20));
     let mut per_node: BTreeMap<usize, Duration> = BTreeMap::new();
+    let mut fastest: BTreeMap<usize, Duration> = BTreeMap::new();
     let runs = a.iters.min(100);
     for input in inputs.iter().cycle().take(runs) {
         let tensor = Tensor::from_shape(&[1, 1, h, w], input)?;
         state.run_plan_with_eval(tvec!(tensor.into_tvalue()), |ctx, op_state, node, input| {
             let t0 = Instant::now();
             let r = tract_onnx::tract_core::plan::eval(ctx, op_state, node, input);
-            *per_node.entry(node.id).or_default() += t0.elapsed();
+            let d = t0.elapsed();
+            *per_node.entry(node.id).or_default() += d;
+            let f = fastest.entry(node.id).or_insert(d);
+            *f = (*f).min(d);
             r
         })?;
     }
@@ -214,19 +223,56 @@ fn profile_plan(a: &Args, w: usize, h: usize, inputs: &[Vec<f32>], skip: bool) -
             100.0 * d.as_secs_f64() / total.as_secs_f64()
         );
     }
+    // Per network block (the ONNX name's first two path components, e.g. /body/body.3), the sum
+    // over its nodes of each node's fastest run: robust to other load on the machine, and
+    // comparable with `ort_bench.py --profile`.
+    let mut blocks: BTreeMap<String, (Duration, usize)> = BTreeMap::new();
+    for (&id, &d) in &fastest {
+        let e = blocks.entry(block_of(&typed.node(id).name)).or_default();
+        e.0 += d;
+        e.1 += 1;
+    }
+    let fastest_total: Duration = fastest.values().sum();
+    println!(
+        "by block (sum of per-node fastest runs, {:.3} ms in all):",
+        fastest_total.as_secs_f64() * 1e3
+    );
+    for (block, (d, n)) in &blocks {
+        println!(
+            "  {block:<16} {:7.3} ms  ({n} nodes)",
+            d.as_secs_f64() * 1e3
+        );
+    }
     let mut nodes: Vec<_> = per_node.into_iter().collect();
     nodes.sort_by_key(|n| std::cmp::Reverse(n.1));
     println!("top nodes:");
-    for (id, d) in nodes.iter().take(20) {
+    for (id, d) in nodes.iter().take(30) {
         let node = typed.node(*id);
         let out = typed.outlet_fact(OutletId::new(*id, 0))?;
         println!(
-            "  {:7.3} ms {:5.1} %  #{id} {} [{}] -> {out:?}",
+            "  {:7.3} ms (fastest {:6.3}) {:5.1} %  #{id} {} [{}] -> {out:?}",
             per_run(*d),
+            fastest[id].as_secs_f64() * 1e3,
             100.0 * d.as_secs_f64() / total.as_secs_f64(),
             node.name,
             node.op().name()
         );
+        if std::env::var_os("INFO").is_some() {
+            for line in node.op().info()? {
+                println!("        {line}");
+            }
+        }
     }
     Ok(())
+}
+
+/// The block a node belongs to: `/stem`, `/body/body.3`, `/reduce`, `/pool`, `/head`, or
+/// `(other)` for nodes without a path.
+fn block_of(name: &str) -> String {
+    let parts: Vec<&str> = name.split('/').collect();
+    match parts.as_slice() {
+        ["", "body", block, ..] => format!("/body/{block}"),
+        ["", top, _, ..] => format!("/{top}"),
+        _ => "(other)".to_owned(),
+    }
 }
