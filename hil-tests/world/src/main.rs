@@ -4,11 +4,15 @@
 //! To add a subcommand: write `src/cmd_<name>.rs` with `pub struct Args` (clap) and
 //! `pub fn run(args: Args) -> anyhow::Result<()>`, then add one variant and one match arm below.
 
+mod cmd_bench_bo;
 mod cmd_bench_control;
 mod cmd_dataset;
+mod cmd_eval;
 mod cmd_render;
+mod cmd_table2;
 mod cmd_truth;
 mod cmd_world;
+mod eval;
 mod util;
 
 use clap::{Parser, Subcommand};
@@ -34,6 +38,12 @@ enum Command {
     World(cmd_world::Args),
     /// Measure the controller on the fake arm: loop timing, 16 N contact error, 12 -> 16 N step.
     BenchControl(cmd_bench_control::Args),
+    /// Evaluate the BO on a phantom in-process (Table II metrics over seeds, faster than real time).
+    Eval(cmd_eval::Args),
+    /// Reproduce the paper's Table II on P0-P2 (markdown, JSON, Fig. 4 maps, Fig. 5 forces).
+    Table2(cmd_table2::Args),
+    /// Optimiser benchmark helpers: timed BO iteration, q* server for the Python baselines.
+    BenchBo(cmd_bench_bo::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -43,5 +53,8 @@ fn main() -> std::process::ExitCode {
         Command::Dataset(args) => cmd_dataset::run(args),
         Command::World(args) => cmd_world::run(args),
         Command::BenchControl(args) => cmd_bench_control::run(args),
+        Command::Eval(args) => cmd_eval::run(args),
+        Command::Table2(args) => cmd_table2::run(args),
+        Command::BenchBo(args) => cmd_bench_bo::run(args),
     })
 }
