@@ -24,7 +24,8 @@ use crate::model::{ScoreError, check_image};
 use crate::resize::AreaResize;
 
 /// Parameters of the classical segmentation. [`Default`] is calibrated on the HIL phantoms'
-/// 256 x 256 frames: the reference area is the bladder's cross-section at P1's optimum.
+/// 256 x 256 frames: the reference area (5.5 % of the working image) is a little below the
+/// bladder's segmented cross-section at P1's optimum (6.6 %), so that views that good score 1.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SegmentationParams {
     /// Side of the square working image, pixels (default 128).
