@@ -124,7 +124,7 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
             }
             Ok(())
         }
-        Command::Config(_) => unreachable!("handled without IPC"),
+        _ => unreachable!("dispatched in main"),
     }
 }
 
@@ -158,7 +158,8 @@ fn require_enabled(
     }
 }
 
-fn send(link: &Link, kind: CommandKind, goto: Option<(f64, f64, f64)>) -> Result<u64, Exit> {
+/// Sends a command; returns its sequence number.
+pub fn send(link: &Link, kind: CommandKind, goto: Option<(f64, f64, f64)>) -> Result<u64, Exit> {
     let publisher = link.ipc.publisher(topics::COMMAND)?;
     // Unique enough across clients: the controller echoes it in RobotState::target_seq.
     let seq = now_ns();
@@ -173,7 +174,8 @@ fn send(link: &Link, kind: CommandKind, goto: Option<(f64, f64, f64)>) -> Result
     Ok(seq)
 }
 
-fn wait_for(
+/// Waits until a state satisfies `done`.
+pub fn wait_for(
     link: &Link,
     states: &sono_ipc::Subscriber<RobotState>,
     timeout: Duration,

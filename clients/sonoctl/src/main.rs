@@ -3,8 +3,12 @@
 //! refuses moving commands, with a reason, when the controller is faulted or not enabled.
 
 mod control;
+mod demo_run;
 mod exit;
+mod frames;
 mod link;
+mod map;
+mod scan;
 
 use std::process::ExitCode;
 
@@ -71,9 +75,132 @@ enum Command {
         #[arg(long, default_value_t = 30.0)]
         timeout_s: f64,
     },
+    /// Autonomous scans by the planner.
+    #[command(subcommand)]
+    Scan(ScanCommand),
+    /// Without a subcommand: the one-command demo (HIL world, controller, scorer and planner in a
+    /// private namespace, a full autonomous scan, a report). With one: expert demonstrations.
+    #[command(args_conflicts_with_subcommands = true)]
+    Demo {
+        #[command(subcommand)]
+        action: Option<DemoCommand>,
+        #[command(flatten)]
+        run: demo_run::Args,
+    },
+    /// Quality maps of finished scans.
+    #[command(subcommand)]
+    Map(MapCommand),
+    /// Ultrasound frames from the frame source.
+    #[command(subcommand)]
+    Frames(FramesCommand),
+    /// Score image files offline with the scorer's model (runs `sono-scorer score`).
+    Score {
+        /// PNG or JPEG files.
+        #[arg(required = true)]
+        files: Vec<String>,
+        /// A JSON array of {"file", "q", "probs"}.
+        #[arg(long)]
+        json: bool,
+    },
     /// Deployment files.
     #[command(subcommand)]
     Config(ConfigCommand),
+}
+
+#[derive(Subcommand)]
+enum ScanCommand {
+    /// Start a scan and follow it with a progress line until it ends.
+    Start {
+        /// Demonstrations file of the expert prior (default: the planner's configured one).
+        #[arg(long, conflicts_with = "zero_prior")]
+        demos: Option<String>,
+        /// Use the zero prior instead of the expert prior.
+        #[arg(long)]
+        zero_prior: bool,
+        /// Search space: xyf (x, y and force) or xy (at --force).
+        #[arg(long, default_value = "xyf", value_parser = ["xyf", "xy"])]
+        vars: String,
+        /// Force of an xy scan, N (default: the middle of the planner's force range).
+        #[arg(long)]
+        force: Option<f64>,
+        /// Evaluation budget (default: planner.max_evals).
+        #[arg(long)]
+        max_evals: Option<u32>,
+        /// Return as soon as the planner took the scan.
+        #[arg(long)]
+        detach: bool,
+        /// Print the final status as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// The planner's scan status (--watch follows it until it ends).
+    Status {
+        /// One JSON object.
+        #[arg(long)]
+        json: bool,
+        /// Follow the running scan.
+        #[arg(long)]
+        watch: bool,
+    },
+    /// Stop the running scan; the controller holds where it is.
+    Stop,
+}
+
+#[derive(Subcommand)]
+enum DemoCommand {
+    /// Record the current pose, force and quality as a demonstration (while settled).
+    Capture {
+        /// Subject label, e.g. "volunteer-3".
+        #[arg(long)]
+        subject: String,
+    },
+    /// List a demonstrations file.
+    List {
+        /// The file (default: planner.demos_path).
+        #[arg(long)]
+        demos: Option<String>,
+        /// A JSON array.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Fit the expert prior to a demonstrations file and summarise it (runs `sono-planner fit-prior`).
+    Fit {
+        /// The file (default: planner.demos_path).
+        #[arg(long)]
+        demos: Option<String>,
+        /// JSON output.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum MapCommand {
+    /// The estimated quality map of a finished scan (a scan id or a scan log file) with the
+    /// acquired points and the best pose, as PNG and/or CSV.
+    Export {
+        /// Scan id (looked up in planner.scan_log_dir) or path of a scan log.
+        scan: String,
+        /// PNG file to write.
+        #[arg(long)]
+        png: Option<std::path::PathBuf>,
+        /// CSV file to write (x_m,y_m,q_estimated).
+        #[arg(long)]
+        csv: Option<std::path::PathBuf>,
+    },
+}
+
+#[derive(Subcommand)]
+enum FramesCommand {
+    /// Save the next frames as PNGs with their robot state (frames.jsonl).
+    Save {
+        /// How many frames.
+        #[arg(long, default_value_t = 1)]
+        count: usize,
+        /// Directory to write into.
+        #[arg(long)]
+        dir: std::path::PathBuf,
+    },
 }
 
 #[derive(Subcommand)]
@@ -97,14 +224,61 @@ fn config_path(cli: &Cli) -> std::path::PathBuf {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    let open = || {
+        link::Link::open(&config_path(&cli), cli.namespace.as_deref(), cli.ipc_root_dir.as_deref())
+    };
+    let load = || Config::load(config_path(&cli)).map_err(|e| Exit::BadInput(e.to_string()));
     let result = match &cli.command {
         Command::Config(ConfigCommand::Check { file, json }) => config_check(file, *json),
-        command => link::Link::open(
-            &config_path(&cli),
-            cli.namespace.as_deref(),
-            cli.ipc_root_dir.as_deref(),
-        )
-        .and_then(|link| control::run(&link, command)),
+        Command::Demo { action: None, run } => demo_run::run(&config_path(&cli), run),
+        Command::Demo { action: Some(DemoCommand::Capture { subject }), .. } => {
+            open().and_then(|l| scan::capture(&l, subject))
+        }
+        Command::Demo { action: Some(DemoCommand::List { demos, json }), .. } => {
+            load().and_then(|c| scan::list(demos.as_deref().unwrap_or(&c.planner.demos_path), *json))
+        }
+        Command::Demo { action: Some(DemoCommand::Fit { demos, json }), .. } => load().and_then(|c| {
+            let demos = demos.clone().unwrap_or(c.planner.demos_path.clone());
+            let config = config_path(&cli).display().to_string();
+            let mut args = vec!["fit-prior", "--demos", &demos, "--config", &config];
+            if *json {
+                args.push("--json");
+            }
+            demo_run::exec_sibling("sono-planner", &args)
+        }),
+        Command::Scan(ScanCommand::Start { demos, zero_prior, vars, force, max_evals, detach, json }) => {
+            open().and_then(|l| {
+                let request = scan::StartRequest {
+                    demos: demos.as_deref(),
+                    zero_prior: *zero_prior,
+                    xyf: vars == "xyf",
+                    force_n: *force,
+                    max_evals: *max_evals,
+                    detach: *detach,
+                    json: *json,
+                };
+                scan::start(&l, &request)
+            })
+        }
+        Command::Scan(ScanCommand::Status { json, watch }) => open().and_then(|l| scan::status(&l, *json, *watch)),
+        Command::Scan(ScanCommand::Stop) => open().and_then(|l| scan::stop(&l)),
+        Command::Map(MapCommand::Export { scan, png, csv }) => load()
+            .and_then(|c| map::export(scan, &c.planner.scan_log_dir, png.as_deref(), csv.as_deref())),
+        Command::Frames(FramesCommand::Save { count, dir }) => open().and_then(|l| {
+            let saved = frames::save(&l, *count, dir, std::time::Duration::from_secs(10))?;
+            println!("saved {} frames in {}", saved.len(), dir.display());
+            Ok(())
+        }),
+        Command::Score { files, json } => {
+            let config = config_path(&cli).display().to_string();
+            let mut args = vec!["score", "--config", &config];
+            if *json {
+                args.push("--json");
+            }
+            args.extend(files.iter().map(String::as_str));
+            demo_run::exec_sibling("sono-scorer", &args)
+        }
+        command => open().and_then(|link| control::run(&link, command)),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -29,6 +29,10 @@ pub struct Args {
     /// Print one JSON object {"x_m", "y_m", "force_n", "q", "map"} instead of a summary.
     #[arg(long)]
     pub json: bool,
+    /// Also give q* at this pose (region x and y in metres, force in newtons): the JSON gains
+    /// `"at": {"x_m", "y_m", "force_n", "q"}`.
+    #[arg(long, num_args = 3, value_names = ["X_M", "Y_M", "FORCE_N"], allow_negative_numbers = true)]
+    pub at: Option<Vec<f64>>,
 }
 
 /// Runs the subcommand.
@@ -36,16 +40,35 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let phantom = load_phantom(&args.phantom)?;
     let best = optimum(&phantom);
     let grid = truth_map(&phantom, best.force_n, MAP_N);
+    let at = args.at.as_ref().map(|p| {
+        (
+            p[0],
+            p[1],
+            p[2],
+            sono_phantom::q_star(&phantom, p[0], p[1], p[2]),
+        )
+    });
+    if let Some((x, y, f, _)) = at
+        && !(x.is_finite() && y.is_finite() && f.is_finite())
+    {
+        anyhow::bail!("--at {x} {y} {f}: expected finite numbers");
+    }
     if args.json {
-        let out = json!({
+        let mut out = json!({
             "x_m": best.x_m,
             "y_m": best.y_m,
             "force_n": best.force_n,
             "q": best.q,
             "map": rows(&grid),
         });
+        if let Some((x, y, f, q)) = at {
+            out["at"] = json!({ "x_m": x, "y_m": y, "force_n": f, "q": q });
+        }
         println!("{out}");
     } else {
+        if let Some((x, y, f, q)) = at {
+            println!("at x = {x:.4} m, y = {y:.4} m, force = {f:.2} N: q* = {q:.4}");
+        }
         let (grid_max, ix, iy) = grid.max();
         println!("phantom {} ({})", phantom.name, args.phantom.display());
         println!(

@@ -1,0 +1,322 @@
+//! Scan commands (start with a live progress line, status, stop) and expert demonstrations
+//! (capture, list, fit): requests to the planner over IPC.
+
+use std::io::Write;
+use std::time::{Duration, Instant};
+
+use sono_ipc::{Subscriber, now_ns};
+use sono_ipc_types::{
+    ControlMode, FixedStr, Header, PriorKind, RobotState, ScanCommand, ScanCommandKind, ScanState, ScanStatus, SearchVars,
+    WireEnum, topics,
+};
+
+use crate::exit::Exit;
+use crate::link::Link;
+
+/// What `scan start` asks for.
+pub struct StartRequest<'a> {
+    /// Demonstrations file (None: the planner's configured one).
+    pub demos: Option<&'a str>,
+    /// Zero prior instead of the expert prior.
+    pub zero_prior: bool,
+    /// x, y, force or x, y at `force_n`.
+    pub xyf: bool,
+    /// Force of an x, y scan.
+    pub force_n: Option<f64>,
+    /// Evaluation budget.
+    pub max_evals: Option<u32>,
+    /// Return once the planner took the scan.
+    pub detach: bool,
+    /// Print the final status as JSON.
+    pub json: bool,
+}
+
+fn latest_status(link: &Link, statuses: &Subscriber<ScanStatus>, timeout: Duration) -> Result<ScanStatus, Exit> {
+    let start = Instant::now();
+    loop {
+        if let Some(s) = statuses.receive_latest()
+            && s.validate().is_ok()
+        {
+            return Ok(*s);
+        }
+        if start.elapsed() > timeout {
+            return Err(Exit::NoDaemon(format!(
+                "no scan status on {} within {timeout:?}: is sono-planner running in this namespace?",
+                link.ipc.namespace().service_name(topics::SCAN_STATUS.name)
+            )));
+        }
+        if !link.ipc.sleep(Duration::from_millis(10)) {
+            return Err(Exit::Failed("interrupted".into()));
+        }
+    }
+}
+
+fn send(link: &Link, command: ScanCommand) -> Result<(), Exit> {
+    let publisher = link.ipc.publisher(topics::SCAN_COMMAND)?;
+    publisher.publish(&command).map_err(|e| Exit::Failed(format!("sending the scan command: {e}")))
+}
+
+fn command(kind: ScanCommandKind) -> ScanCommand {
+    ScanCommand {
+        header: Header::new(now_ns(), now_ns()),
+        kind: kind as u32,
+        prior: PriorKind::Expert as u32,
+        vars: SearchVars::Xyf as u32,
+        max_evals: 1,
+        fixed_force_n: 0.0,
+        demos_path: FixedStr::EMPTY,
+        subject: FixedStr::EMPTY,
+    }
+}
+
+fn state_name(s: &ScanStatus) -> String {
+    ScanState::from_code(s.state).map_or("?".to_owned(), |st| format!("{st:?}"))
+}
+
+/// The status as JSON.
+pub fn status_json(s: &ScanStatus) -> serde_json::Value {
+    serde_json::json!({
+        "scan_id": s.scan_id,
+        "state": state_name(s),
+        "iteration": s.iteration,
+        "max_evals": s.max_evals,
+        "vars": SearchVars::from_code(s.vars).map_or("?".to_owned(), |v| format!("{v:?}")),
+        "best_q": s.best_q,
+        "best_pose": { "x_m": s.best_pose[0], "y_m": s.best_pose[1], "force_n": s.best_pose[2] },
+        "current_target": { "x_m": s.current_target[0], "y_m": s.current_target[1], "force_n": s.current_target[2] },
+        "reason": s.reason.as_str().unwrap_or(""),
+    })
+}
+
+fn progress_line(s: &ScanStatus, robot: Option<&RobotState>) -> String {
+    let pose = robot.map_or(String::new(), |r| {
+        format!(" | probe x {:.3} y {:.3} m, {:5.2} N", r.region_pos_m[0], r.region_pos_m[1], r.contact_force_n)
+    });
+    let width = 20usize;
+    let done = if s.max_evals == 0 { 0 } else { (s.iteration as usize * width / s.max_evals as usize).min(width) };
+    format!(
+        "scan {} [{}{}] {:>2}/{} | best q {:.3}{} | {}",
+        s.scan_id,
+        "#".repeat(done),
+        "-".repeat(width - done),
+        s.iteration,
+        s.max_evals,
+        s.best_q,
+        pose,
+        s.reason.as_str().unwrap_or("")
+    )
+}
+
+/// Watches a scan until it ends, drawing a progress line (on a terminal) or one line per change.
+pub fn follow(link: &Link, scan_id: Option<u64>, json: bool) -> Result<ScanStatus, Exit> {
+    let statuses = link.ipc.subscriber(topics::SCAN_STATUS)?;
+    let states = link.states()?;
+    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let mut last_line = String::new();
+    let mut robot: Option<RobotState> = None;
+    let mut last_seen = Instant::now();
+    loop {
+        if let Some(r) = states.receive_latest() {
+            robot = Some(*r);
+        }
+        if let Some(s) = statuses.receive_latest()
+            && s.validate().is_ok()
+            && scan_id.is_none_or(|id| s.scan_id == id)
+        {
+            last_seen = Instant::now();
+            let line = progress_line(&s, robot.as_ref());
+            if line != last_line && !json {
+                if tty {
+                    eprint!("\r{line:<120}");
+                } else {
+                    eprintln!("{line}");
+                }
+                let _ = std::io::stderr().flush();
+                last_line = line;
+            }
+            match ScanState::from_code(s.state) {
+                Some(ScanState::Done) | Some(ScanState::Aborted) => {
+                    if tty && !json {
+                        eprintln!();
+                    }
+                    return Ok(*s);
+                }
+                _ => {}
+            }
+        }
+        if last_seen.elapsed() > Duration::from_secs(10) {
+            return Err(Exit::NoDaemon("the planner stopped publishing its scan status".into()));
+        }
+        if !link.ipc.sleep(Duration::from_millis(50)) {
+            return Err(Exit::Failed("interrupted (the scan goes on; `sonoctl scan stop` stops it)".into()));
+        }
+    }
+}
+
+/// `scan start`.
+pub fn start(link: &Link, request: &StartRequest<'_>) -> Result<(), Exit> {
+    let states = link.states()?;
+    let robot = link.latest_state(&states, Duration::from_secs(3))?;
+    if robot.mode().ok() != Some(ControlMode::Enabled) {
+        return Err(Exit::Refused(format!(
+            "cannot scan: the controller is {:?} (fault bits {:#x}); run `sonoctl enable` first",
+            robot.mode().unwrap_or(ControlMode::Faulted),
+            robot.fault_bits
+        )));
+    }
+    let statuses = link.ipc.subscriber(topics::SCAN_STATUS)?;
+    let before = latest_status(link, &statuses, Duration::from_secs(3))?;
+    let planner = &link.config.planner;
+    let mut cmd = command(ScanCommandKind::Start);
+    cmd.prior = if request.zero_prior { PriorKind::Zero } else { PriorKind::Expert } as u32;
+    cmd.vars = if request.xyf { SearchVars::Xyf } else { SearchVars::Xy } as u32;
+    cmd.max_evals = request.max_evals.unwrap_or(planner.max_evals);
+    cmd.fixed_force_n = request.force_n.unwrap_or((planner.force_n[0] + planner.force_n[1]) / 2.0);
+    if let Some(path) = request.demos {
+        let absolute = std::fs::canonicalize(path).map_err(|e| Exit::BadInput(format!("demonstrations file {path}: {e}")))?;
+        let text = absolute.display().to_string();
+        if text.len() > 256 {
+            return Err(Exit::BadInput(format!("demonstrations path {text} is longer than 256 bytes")));
+        }
+        cmd.demos_path = FixedStr::new(&text);
+    }
+    cmd.validate().map_err(|e| Exit::BadInput(format!("scan request: {e}")))?;
+    send(link, cmd)?;
+    // The planner takes it when its status shows a new scan running (or says why not).
+    let start = Instant::now();
+    let taken = loop {
+        if let Some(s) = statuses.receive_latest()
+            && s.validate().is_ok()
+            && (s.scan_id != before.scan_id || s.header.stamp_ns > cmd.header.stamp_ns)
+            && s.state != ScanState::Idle as u32
+        {
+            break *s;
+        }
+        if start.elapsed() > Duration::from_secs(10) {
+            return Err(Exit::Timeout("the planner did not take the scan within 10 s".into()));
+        }
+        if !link.ipc.sleep(Duration::from_millis(10)) {
+            return Err(Exit::Failed("interrupted".into()));
+        }
+    };
+    if taken.state == ScanState::Aborted as u32 {
+        return Err(Exit::Refused(format!("the planner refused the scan: {}", taken.reason.as_str().unwrap_or(""))));
+    }
+    if request.detach {
+        println!("scan {} started", taken.scan_id);
+        return Ok(());
+    }
+    let end = follow(link, Some(taken.scan_id), request.json)?;
+    report_end(&end, request.json)
+}
+
+fn report_end(s: &ScanStatus, json: bool) -> Result<(), Exit> {
+    if json {
+        println!("{}", status_json(s));
+    } else {
+        println!(
+            "scan {} {}: best q {:.3} at x {:.4} m, y {:.4} m, {:.2} N after {} evaluations ({})",
+            s.scan_id,
+            state_name(s),
+            s.best_q,
+            s.best_pose[0],
+            s.best_pose[1],
+            s.best_pose[2],
+            s.iteration,
+            s.reason.as_str().unwrap_or("")
+        );
+    }
+    if s.state == ScanState::Aborted as u32 { Err(Exit::Quiet(1)) } else { Ok(()) }
+}
+
+/// `scan status`.
+pub fn status(link: &Link, json: bool, watch: bool) -> Result<(), Exit> {
+    if watch {
+        let end = follow(link, None, json)?;
+        return report_end(&end, json);
+    }
+    let statuses = link.ipc.subscriber(topics::SCAN_STATUS)?;
+    let s = latest_status(link, &statuses, Duration::from_secs(3))?;
+    if json {
+        println!("{}", status_json(&s));
+    } else {
+        println!("{}", progress_line(&s, None));
+    }
+    Ok(())
+}
+
+/// `scan stop`.
+pub fn stop(link: &Link) -> Result<(), Exit> {
+    send(link, command(ScanCommandKind::Stop))?;
+    let statuses = link.ipc.subscriber(topics::SCAN_STATUS)?;
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(5) {
+        if let Some(s) = statuses.receive_latest()
+            && s.state != ScanState::Running as u32
+        {
+            println!("scan {} {}", s.scan_id, state_name(&s));
+            return Ok(());
+        }
+        if !link.ipc.sleep(Duration::from_millis(10)) {
+            break;
+        }
+    }
+    Err(Exit::Timeout("the planner did not confirm the stop within 5 s".into()))
+}
+
+/// `demo capture`: the planner records the current pose, force and quality.
+pub fn capture(link: &Link, subject: &str) -> Result<(), Exit> {
+    let mut cmd = command(ScanCommandKind::CaptureDemo);
+    if subject.len() > 32 {
+        return Err(Exit::BadInput("--subject is at most 32 bytes".into()));
+    }
+    cmd.subject = FixedStr::new(subject);
+    let statuses = link.ipc.subscriber(topics::SCAN_STATUS)?;
+    send(link, cmd)?;
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(10) {
+        if let Some(s) = statuses.receive_latest()
+            && s.header.stamp_ns > cmd.header.stamp_ns
+            && let Some(reason) = s.reason.as_str()
+            && reason.starts_with("CaptureDemo")
+        {
+            // The planner answers "CaptureDemo: ..." on success, "... rejected: why" or
+            // "... failed: why" otherwise.
+            return if reason.contains("rejected") || reason.contains("failed") {
+                Err(Exit::Refused(reason.to_owned()))
+            } else {
+                println!("{reason}");
+                Ok(())
+            };
+        }
+        if !link.ipc.sleep(Duration::from_millis(10)) {
+            break;
+        }
+    }
+    Err(Exit::Timeout("the planner did not confirm the capture within 10 s".into()))
+}
+
+/// `demo list`: the demonstrations file as a table.
+pub fn list(path: &str, json: bool) -> Result<(), Exit> {
+    let text = std::fs::read_to_string(path).map_err(|e| Exit::BadInput(format!("{path}: {e}")))?;
+    let rows: Vec<Vec<&str>> = text
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with('#') && !l.starts_with("x_m"))
+        .map(|l| l.split(',').map(str::trim).collect())
+        .collect();
+    if json {
+        let items: Vec<_> = rows
+            .iter()
+            .map(|r| serde_json::json!({ "x_m": r.first(), "y_m": r.get(1), "force_n": r.get(2), "quality": r.get(3), "subject": r.get(4) }))
+            .collect();
+        println!("{}", serde_json::Value::Array(items));
+    } else {
+        println!("{:>8} {:>8} {:>8} {:>8}  subject", "x_m", "y_m", "force_n", "quality");
+        for r in &rows {
+            println!("{:>8} {:>8} {:>8} {:>8}  {}", r.first().unwrap_or(&""), r.get(1).unwrap_or(&""), r.get(2).unwrap_or(&""), r.get(3).unwrap_or(&""), r.get(4).unwrap_or(&""));
+        }
+        println!("{} demonstrations in {path}", rows.len());
+    }
+    Ok(())
+}
