@@ -60,7 +60,7 @@ class QStar:
         )
 
     def __call__(self, x):
-        self.p.stdin.write(f"{x[0]!r} {x[1]!r} {x[2]!r}\n")
+        self.p.stdin.write(f"{float(x[0])!r} {float(x[1])!r} {float(x[2])!r}\n")
         self.p.stdin.flush()
         return float(self.p.stdout.readline())
 

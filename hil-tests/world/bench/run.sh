@@ -12,6 +12,13 @@ cargo build --release -q -p sono-hil
 BIN="$CARGO_TARGET_DIR/release/sono-hil"
 OUT=${BENCH_OUT:-$(mktemp -d)}
 PH="hil-tests/phantoms/P0.toml hil-tests/phantoms/P1.toml hil-tests/phantoms/P2.toml"
+# P0-P2 have their optimum 5 mm from the centre of the box, where a zero-prior sono-bo scan
+# starts: random variants (not the demonstrations' 7001-7006) put the bladder elsewhere.
+# (9006's best q* is 0.897 < 0.9, so it is left out.)
+for s in 9001 9002 9003 9004 9005 9007; do
+    "$BIN" bench-bo variant --seed $s --out "$OUT/V$s.toml"
+    PH="$PH $OUT/V$s.toml"
+done
 "$BIN" bench-bo iteration --phantom hil-tests/phantoms/P1.toml --reps 30 \
     --history-out "$OUT/history.json" > "$OUT/sono-bo-iteration.json"
 # shellcheck disable=SC2086

@@ -11,7 +11,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::json;
 use sono_bo::{BoConfig, Observation, Optimizer, Pose, Prior, SearchSpace};
-use sono_phantom::q_star;
+use sono_phantom::{Phantom, q_star};
 
 use crate::cmd_eval::DEFAULT_DEMOS;
 use crate::eval::quality::median;
@@ -34,6 +34,20 @@ pub enum What {
     Iteration(IterationArgs),
     /// Read `x_m y_m force_n` lines on stdin, write q* of each on stdout (one line each).
     Qstar(QstarArgs),
+    /// Write the random phantom variant of a seed as a phantom file (bladders off the centre,
+    /// where a search that starts at the centre of the box gets no head start).
+    Variant(VariantArgs),
+}
+
+/// Arguments of `bench-bo variant`.
+#[derive(Debug, clap::Args)]
+pub struct VariantArgs {
+    /// Seed of `Phantom::random_variant` (the shipped demonstrations use 7001-7006).
+    #[arg(long)]
+    pub seed: u64,
+    /// Output phantom file (TOML).
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 /// Arguments of `bench-bo iteration`.
@@ -69,6 +83,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     match args.what {
         What::Iteration(a) => iteration(a),
         What::Qstar(a) => qstar(a),
+        What::Variant(a) => {
+            let mut p = Phantom::random_variant(a.seed);
+            p.name = format!("V{}", a.seed);
+            std::fs::write(&a.out, p.to_toml_string())
+                .with_context(|| format!("cannot write {}", a.out.display()))
+        }
     }
 }
 

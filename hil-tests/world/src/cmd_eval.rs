@@ -24,8 +24,9 @@ pub const DEFAULT_DEMOS: &str = "config/demos.csv";
 #[derive(Debug, clap::Args)]
 #[command(after_help = "\
 Each evaluation observes the median of --renders frames' scores (different speckle seeds).
-The scan runs until --max-evals evaluations or negligible EI (no quality threshold, so that
-D_n and ZNCC see the whole budget). Metrics follow DESIGN.md \"Metrics\": top_quality is the
+Every scan spends all --max-evals evaluations (no quality threshold, no stop on negligible EI,
+so that D_n and ZNCC see the whole budget): EI with --xi, then the last --exploit-last with
+--exploit-xi. The paper's loop: --exploit-last 0 --returned best-observed. Metrics follow DESIGN.md \"Metrics\": top_quality is the
 largest true q* among acquired poses; `returned` the pose the scan returns (--returned) with
 its true q*; ZNCC between q* on 31 x 31 at f* and the posterior mean at the returned force;
 evals_to_q90 null when never reached. Runs of different seeds go in parallel.")]
@@ -57,8 +58,9 @@ pub struct Args {
     /// EI exploration margin xi (the paper's 0.1).
     #[arg(long, default_value_t = 0.1, value_parser = crate::util::finite_f64)]
     pub xi: f64,
-    /// Evaluations at the end of the budget spent exploiting: EI with --exploit-xi.
-    #[arg(long, default_value_t = 0)]
+    /// Evaluations at the end of the budget spent exploiting, EI with --exploit-xi (at most
+    /// half the budget; 0 = the paper's loop).
+    #[arg(long, default_value_t = 20)]
     pub exploit_last: usize,
     /// EI margin of the final exploitation phase.
     #[arg(long, default_value_t = 0.0, value_parser = crate::util::finite_f64)]
@@ -66,8 +68,8 @@ pub struct Args {
     /// Frames rendered and scored per evaluation (K); the median is observed.
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=64))]
     pub renders: u32,
-    /// Which pose a scan returns as best.
-    #[arg(long, value_enum, default_value_t = ReturnedPose::BestObserved)]
+    /// Which pose a scan returns as best (the paper's planner: best-observed).
+    #[arg(long, value_enum, default_value_t = ReturnedPose::PosteriorMax)]
     pub returned: ReturnedPose,
     /// The network (ONNX; its sidecar .json next to it) for --quality learned.
     #[arg(long)]
@@ -131,6 +133,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "vars": args.vars.name(),
             "renders_per_evaluation": args.renders,
             "returned_pose": args.returned,
+            "strategy": spec.strategy,
             "truth": truth_json(&truth),
             "runs": runs,
             "median": median,
@@ -147,13 +150,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             truth.q
         );
         println!(
-            "{} prior, {} quality (median of {} frames), vars {}, N_max {}, returned: {}",
+            "{} prior, {} quality (median of {} frames), vars {}, N_max {}, returned: {}, {:?}",
             args.prior.name(),
             args.quality.name(),
             args.renders,
             args.vars.name(),
             args.max_evals,
-            args.returned.name()
+            args.returned.name(),
+            spec.strategy
         );
         print!("{}", table(&runs, &median));
     }

@@ -106,8 +106,8 @@ pub struct Args {
     /// Frames rendered and scored per evaluation (K); the median is observed.
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=64))]
     pub renders: u32,
-    /// Which pose a scan returns as best.
-    #[arg(long, value_enum, default_value_t = ReturnedPose::BestObserved)]
+    /// Which pose a scan returns as best (the paper's planner: best-observed).
+    #[arg(long, value_enum, default_value_t = ReturnedPose::PosteriorMax)]
     pub returned: ReturnedPose,
     /// The first seed.
     #[arg(long, default_value_t = 0)]
@@ -115,8 +115,9 @@ pub struct Args {
     /// EI exploration margin xi (the paper's 0.1).
     #[arg(long, default_value_t = 0.1, value_parser = crate::util::finite_f64)]
     pub xi: f64,
-    /// Evaluations at the end of the budget spent exploiting: EI with --exploit-xi.
-    #[arg(long, default_value_t = 0)]
+    /// Evaluations at the end of the budget spent exploiting, EI with --exploit-xi (at most
+    /// half the budget; 0 = the paper's loop).
+    #[arg(long, default_value_t = 20)]
     pub exploit_last: usize,
     /// EI margin of the final exploitation phase.
     #[arg(long, default_value_t = 0.0, value_parser = crate::util::finite_f64)]
@@ -370,6 +371,9 @@ fn table_json(args: &Args, done: &[Done], names: &[&str], truths: &[Truth], wall
         "max_evals": args.max_evals,
         "renders_per_evaluation": args.renders,
         "returned_pose": args.returned,
+        "xi": args.xi,
+        "exploit_last": args.exploit_last,
+        "exploit_xi": args.exploit_xi,
         "wall_s": wall_s,
         "truth": names.iter().zip(truths).map(|(n, t)| (n.to_string(), truth_json(t)))
             .collect::<serde_json::Map<_, _>>(),
@@ -416,7 +420,8 @@ fn markdown(
     let _ = writeln!(s, "# Table II on the HIL phantoms\n");
     let _ = writeln!(
         s,
-        "`sono-hil table2 --out {} --seeds {} --max-evals {} --renders {} --returned {}`: \
+        "`sono-hil table2 --out {} --seeds {} --max-evals {} --renders {} --returned {} \
+         --xi {} --exploit-last {} --exploit-xi {}`: \
          {} scans, wall time {:.0} s. Each cell: **median of ours** over phantoms ({}) and \
          seeds, then (the paper's mean over its 3 phantoms x 3 tests). Each evaluation \
          observes the median of {} rendered frames' scores.\n",
@@ -425,6 +430,9 @@ fn markdown(
         args.max_evals,
         args.renders,
         args.returned.name(),
+        args.xi,
+        args.exploit_last,
+        args.exploit_xi,
         done.len(),
         wall_s,
         names.join(", "),

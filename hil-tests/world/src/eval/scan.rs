@@ -180,8 +180,10 @@ pub struct ScanSpec {
 }
 
 /// How the BO spends its budget: EI with margin `xi` (the paper's 0.1), then, for the last
-/// `exploit_last` evaluations, EI with margin `exploit_xi` (a final exploitation phase around the
-/// best region found; 0 evaluations reproduces the paper's loop).
+/// `exploit_last` evaluations (at most half the budget), EI with margin `exploit_xi` (a final
+/// exploitation phase around the best region found; 0 evaluations is the paper's loop). The
+/// switch rebuilds the optimiser from its observations with the new margin
+/// ([`Optimizer::restore`]), so the scan stays a pure function of its seed.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Strategy {
     /// EI margin of the exploration phase.
@@ -345,9 +347,10 @@ pub fn run_scan(
     };
     let mut bo = Optimizer::new(config, prior.clone())?;
     let mut acquired = Vec::with_capacity(spec.max_evals);
-    let switch = spec.max_evals.saturating_sub(spec.strategy.exploit_last);
+    let exploit = spec.strategy.exploit_last.min(spec.max_evals / 2);
+    let switch = spec.max_evals - exploit;
     let termination = loop {
-        if acquired.len() == switch && spec.strategy.exploit_last > 0 {
+        if acquired.len() == switch && exploit > 0 {
             let mut c = config;
             c.xi = spec.strategy.exploit_xi;
             bo = Optimizer::restore(c, prior.clone(), bo.observations())?;
