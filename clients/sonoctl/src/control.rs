@@ -5,7 +5,7 @@ use std::time::{Duration, Instant};
 use sono_ipc::now_ns;
 use sono_ipc_types::{
     CommandKind, ContactPhase, ControlCommand, ControlMode, FAULT_BITS, Header, RejectReason,
-    RobotState, WireEnum, topics,
+    RobotState, WireEnum,
 };
 
 use crate::Command;
@@ -83,7 +83,10 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
         }
         Command::Hold => {
             require_enabled(link, &states, "hold")?;
-            send(link, CommandKind::Hold, None).map(|_| ())
+            send(link, CommandKind::Hold, None)?;
+            // Keep the sample readable until the controller's next ticks have taken it.
+            link.ipc.sleep(Duration::from_millis(200));
+            Ok(())
         }
         Command::Goto {
             x_m,
@@ -160,7 +163,6 @@ fn require_enabled(
 
 /// Sends a command; returns its sequence number.
 pub fn send(link: &Link, kind: CommandKind, goto: Option<(f64, f64, f64)>) -> Result<u64, Exit> {
-    let publisher = link.ipc.publisher(topics::COMMAND)?;
     // Unique enough across clients: the controller echoes it in RobotState::target_seq.
     let seq = now_ns();
     let header = Header::new(seq, now_ns());
@@ -168,7 +170,7 @@ pub fn send(link: &Link, kind: CommandKind, goto: Option<(f64, f64, f64)>) -> Re
         Some((x, y, f)) => ControlCommand::goto(header, x, y, f),
         None => ControlCommand::new(header, kind),
     };
-    publisher
+    link.commands
         .publish(&command)
         .map_err(|e| Exit::Failed(format!("sending {kind:?}: {e}")))?;
     Ok(seq)

@@ -35,7 +35,10 @@ pub struct Args {
 
 /// Runs a workspace binary installed next to sonoctl, passing its exit code on.
 pub fn exec_sibling(name: &str, args: &[&str]) -> Result<(), Exit> {
-    let status = Command::new(sibling(name)?).args(args).status().map_err(|e| Exit::Failed(format!("{name}: {e}")))?;
+    let status = Command::new(sibling(name)?)
+        .args(args)
+        .status()
+        .map_err(|e| Exit::Failed(format!("{name}: {e}")))?;
     match status.code() {
         Some(0) => Ok(()),
         Some(code) => Err(Exit::Quiet(code.clamp(1, 255) as u8)),
@@ -49,7 +52,10 @@ fn sibling(name: &str) -> Result<PathBuf, Exit> {
     if path.exists() {
         Ok(path)
     } else {
-        Err(Exit::Failed(format!("{} not found next to sonoctl: build the workspace (cargo build --release)", path.display())))
+        Err(Exit::Failed(format!(
+            "{} not found next to sonoctl: build the workspace (cargo build --release)",
+            path.display()
+        )))
     }
 }
 
@@ -61,7 +67,8 @@ struct Processes {
 
 impl Processes {
     fn spawn(&mut self, name: &str, args: &[&str], logs: &Path) -> Result<(), Exit> {
-        let log = std::fs::File::create(logs.join(format!("{name}.log"))).map_err(|e| Exit::Failed(e.to_string()))?;
+        let log = std::fs::File::create(logs.join(format!("{name}.log")))
+            .map_err(|e| Exit::Failed(e.to_string()))?;
         let err = log.try_clone().map_err(|e| Exit::Failed(e.to_string()))?;
         let child = Command::new(sibling(name)?)
             .args(args)
@@ -77,7 +84,9 @@ impl Processes {
     fn check_alive(&mut self) -> Result<(), Exit> {
         for (name, child) in &mut self.children {
             if let Ok(Some(status)) = child.try_wait() {
-                return Err(Exit::Failed(format!("{name} exited early ({status}); see its log")));
+                return Err(Exit::Failed(format!(
+                    "{name} exited early ({status}); see its log"
+                )));
             }
         }
         Ok(())
@@ -116,7 +125,9 @@ fn rewrite_config(shipped: &str, namespace: &str, out: &Path) -> String {
         let replaced = match key {
             "namespace" => format!("namespace = \"{namespace}\""),
             "scan_log_dir" => format!("scan_log_dir = \"{}\"", out.join("scans").display()),
-            "fault_report_dir" => format!("fault_report_dir = \"{}\"", out.join("faults").display()),
+            "fault_report_dir" => {
+                format!("fault_report_dir = \"{}\"", out.join("faults").display())
+            }
             _ => line.to_owned(),
         };
         text.push_str(&replaced);
@@ -127,41 +138,76 @@ fn rewrite_config(shipped: &str, namespace: &str, out: &Path) -> String {
 
 /// Runs the demo.
 pub fn run(config: &Path, args: &Args) -> Result<(), Exit> {
-    let shipped = std::fs::read_to_string(config).map_err(|e| Exit::BadInput(format!("{}: {e}", config.display())))?;
-    sono_rt_config::Config::from_toml(&config.display().to_string(), &shipped).map_err(|e| Exit::BadInput(e.to_string()))?;
+    let shipped = std::fs::read_to_string(config)
+        .map_err(|e| Exit::BadInput(format!("{}: {e}", config.display())))?;
+    sono_rt_config::Config::from_toml(&config.display().to_string(), &shipped)
+        .map_err(|e| Exit::BadInput(e.to_string()))?;
     if !args.phantom.exists() {
-        return Err(Exit::BadInput(format!("phantom file {} not found", args.phantom.display())));
+        return Err(Exit::BadInput(format!(
+            "phantom file {} not found",
+            args.phantom.display()
+        )));
     }
     let namespace = format!("demo-{}", std::process::id());
-    std::fs::create_dir_all(args.out.join("logs")).map_err(|e| Exit::Failed(format!("{}: {e}", args.out.display())))?;
+    std::fs::create_dir_all(args.out.join("logs"))
+        .map_err(|e| Exit::Failed(format!("{}: {e}", args.out.display())))?;
     let out = std::fs::canonicalize(&args.out).map_err(|e| Exit::Failed(e.to_string()))?;
     let demo_config = out.join("sono.toml");
-    std::fs::write(&demo_config, rewrite_config(&shipped, &namespace, &out)).map_err(|e| Exit::Failed(e.to_string()))?;
-    let settings = IpcSettings { namespace: Namespace::new(&namespace).map_err(|e| Exit::Failed(e.to_string()))?, root_dir: None };
-    eprintln!("sonoctl demo: namespace {namespace}, phantom {}, output in {}", args.phantom.display(), out.display());
+    std::fs::write(&demo_config, rewrite_config(&shipped, &namespace, &out))
+        .map_err(|e| Exit::Failed(e.to_string()))?;
+    let settings = IpcSettings {
+        namespace: Namespace::new(&namespace).map_err(|e| Exit::Failed(e.to_string()))?,
+        root_dir: None,
+    };
+    eprintln!(
+        "sonoctl demo: namespace {namespace}, phantom {}, output in {}",
+        args.phantom.display(),
+        out.display()
+    );
 
-    let mut procs = Processes { children: Vec::new() };
+    let mut procs = Processes {
+        children: Vec::new(),
+    };
     let result = drive(&demo_config, args, &out, &mut procs);
     let stopped = procs.stop();
     drop(procs);
     let cleaned = Ipc::remove_namespace_files(&settings);
     let prefix = settings.namespace.file_prefix();
     let left: Vec<String> = std::fs::read_dir("/dev/shm")
-        .map(|d| d.filter_map(|e| e.ok()?.file_name().into_string().ok()).filter(|n| n.starts_with(&prefix)).collect())
+        .map(|d| {
+            d.filter_map(|e| e.ok()?.file_name().into_string().ok())
+                .filter(|n| n.starts_with(&prefix))
+                .collect()
+        })
         .unwrap_or_default();
     eprintln!(
         "sonoctl demo: stopped {stopped} processes; {}",
-        if left.is_empty() && cleaned.is_ok() { "no shared-memory files left".to_owned() } else { format!("left behind: {left:?} ({cleaned:?})") }
+        if left.is_empty() && cleaned.is_ok() {
+            "no shared-memory files left".to_owned()
+        } else {
+            format!("left behind: {left:?} ({cleaned:?})")
+        }
     );
     result
 }
 
 fn drive(config: &Path, args: &Args, out: &Path, procs: &mut Processes) -> Result<(), Exit> {
     let cfg = config.display().to_string();
-    let phantom = std::fs::canonicalize(&args.phantom).map_err(|e| Exit::BadInput(e.to_string()))?.display().to_string();
+    let phantom = std::fs::canonicalize(&args.phantom)
+        .map_err(|e| Exit::BadInput(e.to_string()))?
+        .display()
+        .to_string();
     let logs = out.join("logs");
-    procs.spawn("sono-hil", &["world", "--phantom", &phantom, "--config", &cfg], &logs)?;
-    procs.spawn("sono-control", &["--config", &cfg, "--rt", "best-effort"], &logs)?;
+    procs.spawn(
+        "sono-hil",
+        &["world", "--phantom", &phantom, "--config", &cfg],
+        &logs,
+    )?;
+    procs.spawn(
+        "sono-control",
+        &["--config", &cfg, "--rt", "best-effort"],
+        &logs,
+    )?;
     procs.spawn("sono-scorer", &["--config", &cfg], &logs)?;
     procs.spawn("sono-planner", &["--config", &cfg], &logs)?;
     let link = Link::open(config, None, None)?;
@@ -176,16 +222,26 @@ fn drive(config: &Path, args: &Args, out: &Path, procs: &mut Processes) -> Resul
             break;
         }
         if started.elapsed() > Duration::from_secs(30) {
-            return Err(Exit::Timeout("the controller did not configure the drives within 30 s; see the logs".into()));
+            return Err(Exit::Timeout(
+                "the controller did not configure the drives within 30 s; see the logs".into(),
+            ));
         }
         if !link.ipc.sleep(Duration::from_millis(20)) {
             return Err(Exit::Failed("interrupted".into()));
         }
     }
     control::send(&link, CommandKind::Enable, None)?;
-    control::wait_for(&link, &states, Duration::from_secs(10), "the drives to enable", |s| s.mode == ControlMode::Enabled as u32)?;
+    control::wait_for(
+        &link,
+        &states,
+        Duration::from_secs(10),
+        "the drives to enable",
+        |s| s.mode == ControlMode::Enabled as u32,
+    )?;
     wait_for_scores(&link)?;
-    eprintln!("sonoctl demo: drives enabled, scorer running; scanning with the shipped demonstrations");
+    eprintln!(
+        "sonoctl demo: drives enabled, scorer running; scanning with the shipped demonstrations"
+    );
     let request = scan::StartRequest {
         demos: Some(&link.config.planner.demos_path),
         zero_prior: false,
@@ -199,22 +255,38 @@ fn drive(config: &Path, args: &Args, out: &Path, procs: &mut Processes) -> Resul
     procs.check_alive()?;
     let end = scan::follow(&link, None, false)?;
     if end.state != ScanState::Done as u32 {
-        return Err(Exit::Failed(format!("the scan ended {:?}: {}", end.state, end.reason.as_str().unwrap_or(""))));
+        return Err(Exit::Failed(format!(
+            "the scan ended {:?}: {}",
+            end.state,
+            end.reason.as_str().unwrap_or("")
+        )));
     }
     // The planner ends by moving to the best pose and holding it: take the frame there.
     let best = end.best_pose;
-    control::wait_for(&link, &states, Duration::from_secs(30), "the probe to settle at the best pose", |s| {
-        s.settled == 1 && (s.target_x_m - best[0]).abs() < 1e-6 && (s.target_y_m - best[1]).abs() < 1e-6
-    })?;
+    control::wait_for(
+        &link,
+        &states,
+        Duration::from_secs(30),
+        "the probe to settle at the best pose",
+        |s| {
+            s.settled == 1
+                && (s.target_x_m - best[0]).abs() < 1e-6
+                && (s.target_y_m - best[1]).abs() < 1e-6
+        },
+    )?;
     std::thread::sleep(Duration::from_millis(300));
     let frame_dir = out.join("best-frame");
     let saved = frames::save(&link, 1, &frame_dir, Duration::from_secs(10))?;
     let best_png = out.join("best-frame.png");
     std::fs::copy(&saved[0], &best_png).map_err(|e| Exit::Failed(e.to_string()))?;
-    let log_path = out.join("scans").join(format!("scan-{}.jsonl", end.scan_id));
+    let log_path = out
+        .join("scans")
+        .join(format!("scan-{}.jsonl", end.scan_id));
     let scan_map = map::read(&log_path.display().to_string(), "")?;
     let map_png = out.join("quality-map.png");
-    map::draw(&scan_map).save(&map_png).map_err(|e| Exit::Failed(e.to_string()))?;
+    map::draw(&scan_map)
+        .save(&map_png)
+        .map_err(|e| Exit::Failed(e.to_string()))?;
     let truth = true_quality(&args.phantom, best)?;
     let robot = link.latest_state(&states, Duration::from_secs(2))?;
     let l = robot.loop_stats;
@@ -233,14 +305,32 @@ fn drive(config: &Path, args: &Args, out: &Path, procs: &mut Processes) -> Resul
         "files": { "scan_log": log_path.display().to_string(), "quality_map": map_png.display().to_string(), "best_frame": best_png.display().to_string() },
         "reason": end.reason.as_str().unwrap_or(""),
     });
-    std::fs::write(out.join("report.json"), format!("{report:#}\n")).map_err(|e| Exit::Failed(e.to_string()))?;
+    std::fs::write(out.join("report.json"), format!("{report:#}\n"))
+        .map_err(|e| Exit::Failed(e.to_string()))?;
     println!(
         "\nDemo report ({})\n  best pose      x {:.4} m, y {:.4} m, force {:.2} N\n  its true q*    {:.3} (observed {:.3}); the phantom's optimum q* = {:.3} at x {:.4}, y {:.4}, {:.2} N\n  evaluations    {}\n  holding        x {:.4} m, y {:.4} m, {:.2} N\n  control loop   {} ticks, {} late; wake p50/p99/max {:.0}/{:.0}/{:.0} us; compute p50/p99/max {:.0}/{:.0}/{:.0} us\n  files          {}",
         args.phantom.display(),
-        best[0], best[1], best[2], truth.0, end.best_q, truth.1[3], truth.1[0], truth.1[1], truth.1[2], end.iteration,
-        robot.region_pos_m[0], robot.region_pos_m[1], robot.contact_force_n,
-        l.ticks, l.late_ticks, l.wake_latency.p50_ns as f64 / 1e3, l.wake_latency.p99_ns as f64 / 1e3, l.wake_latency.max_ns as f64 / 1e3,
-        l.compute.p50_ns as f64 / 1e3, l.compute.p99_ns as f64 / 1e3, l.compute.max_ns as f64 / 1e3,
+        best[0],
+        best[1],
+        best[2],
+        truth.0,
+        end.best_q,
+        truth.1[3],
+        truth.1[0],
+        truth.1[1],
+        truth.1[2],
+        end.iteration,
+        robot.region_pos_m[0],
+        robot.region_pos_m[1],
+        robot.contact_force_n,
+        l.ticks,
+        l.late_ticks,
+        l.wake_latency.p50_ns as f64 / 1e3,
+        l.wake_latency.p99_ns as f64 / 1e3,
+        l.wake_latency.max_ns as f64 / 1e3,
+        l.compute.p50_ns as f64 / 1e3,
+        l.compute.p99_ns as f64 / 1e3,
+        l.compute.max_ns as f64 / 1e3,
         out.display()
     );
     if args.json {
@@ -248,7 +338,13 @@ fn drive(config: &Path, args: &Args, out: &Path, procs: &mut Processes) -> Resul
     }
     // Leave the surface before the processes go.
     let _ = control::send(&link, CommandKind::Disable, None);
-    let _ = control::wait_for(&link, &states, Duration::from_secs(15), "retract and disable", |s| s.mode != ControlMode::Enabled as u32);
+    let _ = control::wait_for(
+        &link,
+        &states,
+        Duration::from_secs(15),
+        "retract and disable",
+        |s| s.mode != ControlMode::Enabled as u32,
+    );
     Ok(())
 }
 
@@ -263,7 +359,9 @@ fn wait_for_scores(link: &Link) -> Result<(), Exit> {
             return Err(Exit::Failed("interrupted".into()));
         }
     }
-    Err(Exit::Timeout("no quality scores within 30 s: is the scorer's model in place?".into()))
+    Err(Exit::Timeout(
+        "no quality scores within 30 s: is the scorer's model in place?".into(),
+    ))
 }
 
 /// q* at `best` and the phantom's optimum (x, y, f, q), from `sono-hil truth`.
@@ -275,8 +373,15 @@ fn true_quality(phantom: &Path, best: [f64; 3]) -> Result<(f64, [f64; 4]), Exit>
         .args(best.iter().map(|v| v.to_string()))
         .output()
         .map_err(|e| Exit::Failed(format!("sono-hil truth: {e}")))?;
-    let v: serde_json::Value =
-        serde_json::from_slice(&out.stdout).map_err(|e| Exit::Failed(format!("sono-hil truth output: {e}: {}", String::from_utf8_lossy(&out.stderr))))?;
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).map_err(|e| {
+        Exit::Failed(format!(
+            "sono-hil truth output: {e}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        ))
+    })?;
     let f = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
-    Ok((v["at"]["q"].as_f64().unwrap_or(f64::NAN), [f("x_m"), f("y_m"), f("force_n"), f("q")]))
+    Ok((
+        v["at"]["q"].as_f64().unwrap_or(f64::NAN),
+        [f("x_m"), f("y_m"), f("force_n"), f("q")],
+    ))
 }

@@ -10,7 +10,12 @@ use crate::link::Link;
 
 /// Saves `count` frames to `dir` as `frame-<seq>.png` plus `frames.jsonl` (capture stamp, size,
 /// spacing, gain, probe pose and force, settled).
-pub fn save(link: &Link, count: usize, dir: &Path, timeout: Duration) -> Result<Vec<std::path::PathBuf>, Exit> {
+pub fn save(
+    link: &Link,
+    count: usize,
+    dir: &Path,
+    timeout: Duration,
+) -> Result<Vec<std::path::PathBuf>, Exit> {
     std::fs::create_dir_all(dir).map_err(|e| Exit::Failed(format!("{}: {e}", dir.display())))?;
     let frames = link.ipc.subscriber(topics::FRAMES)?;
     let mut saved = Vec::new();
@@ -18,14 +23,19 @@ pub fn save(link: &Link, count: usize, dir: &Path, timeout: Duration) -> Result<
     let start = Instant::now();
     while saved.len() < count {
         if start.elapsed() > timeout {
-            return Err(Exit::Timeout(format!("only {} of {count} frames within {timeout:?}: is a frame source running?", saved.len())));
+            return Err(Exit::Timeout(format!(
+                "only {} of {count} frames within {timeout:?}: is a frame source running?",
+                saved.len()
+            )));
         }
         match frames.wait(&link.ipc, Duration::from_millis(100)) {
             sono_ipc::WaitOutcome::Interrupted => return Err(Exit::Failed("interrupted".into())),
             sono_ipc::WaitOutcome::TimedOut => continue,
             sono_ipc::WaitOutcome::Notified => {}
         }
-        let Some(frame) = frames.receive_latest() else { continue };
+        let Some(frame) = frames.receive_latest() else {
+            continue;
+        };
         if let Err(e) = frame.validate() {
             eprintln!("sonoctl: skipping invalid frame {}: {e}", frame.header.seq);
             continue;
@@ -47,6 +57,7 @@ pub fn save(link: &Link, count: usize, dir: &Path, timeout: Duration) -> Result<
         ));
         saved.push(path);
     }
-    std::fs::write(dir.join("frames.jsonl"), meta).map_err(|e| Exit::Failed(format!("{}: {e}", dir.display())))?;
+    std::fs::write(dir.join("frames.jsonl"), meta)
+        .map_err(|e| Exit::Failed(format!("{}: {e}", dir.display())))?;
     Ok(saved)
 }

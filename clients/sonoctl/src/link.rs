@@ -2,17 +2,24 @@
 
 use std::time::{Duration, Instant};
 
-use sono_ipc::{Ipc, IpcSettings, Subscriber};
-use sono_ipc_types::{Namespace, RobotState, topics};
+use sono_ipc::{Ipc, IpcSettings, Publisher, Subscriber};
+use sono_ipc_types::{ControlCommand, Namespace, RobotState, ScanCommand, topics};
 use sono_rt_config::Config;
 
 use crate::exit::Exit;
 
 /// Config + IPC node of the deployment the client talks to.
+///
+/// The publishers live as long as the link: a sample stays readable only while its publisher
+/// exists, so a command must not be published from a port that is dropped right away.
 pub struct Link {
     /// The deployment file.
     pub config: Config,
-    /// This client's node.
+    /// Commands to the controller.
+    pub commands: Publisher<ControlCommand>,
+    /// Requests to the planner.
+    pub scan_commands: Publisher<ScanCommand>,
+    /// This client's node (declared last: dropped after its ports).
     pub ipc: Ipc,
 }
 
@@ -35,7 +42,14 @@ impl Link {
                 .or_else(|| config.ipc.root_dir.clone()),
         };
         let ipc = Ipc::open(&settings, &format!("sonoctl-{}", std::process::id()))?;
-        Ok(Self { config, ipc })
+        let commands = ipc.publisher(topics::COMMAND)?;
+        let scan_commands = ipc.publisher(topics::SCAN_COMMAND)?;
+        Ok(Self {
+            config,
+            commands,
+            scan_commands,
+            ipc,
+        })
     }
 
     /// A subscriber to the controller's state.

@@ -225,19 +225,29 @@ fn config_path(cli: &Cli) -> std::path::PathBuf {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let open = || {
-        link::Link::open(&config_path(&cli), cli.namespace.as_deref(), cli.ipc_root_dir.as_deref())
+        link::Link::open(
+            &config_path(&cli),
+            cli.namespace.as_deref(),
+            cli.ipc_root_dir.as_deref(),
+        )
     };
     let load = || Config::load(config_path(&cli)).map_err(|e| Exit::BadInput(e.to_string()));
     let result = match &cli.command {
         Command::Config(ConfigCommand::Check { file, json }) => config_check(file, *json),
         Command::Demo { action: None, run } => demo_run::run(&config_path(&cli), run),
-        Command::Demo { action: Some(DemoCommand::Capture { subject }), .. } => {
-            open().and_then(|l| scan::capture(&l, subject))
-        }
-        Command::Demo { action: Some(DemoCommand::List { demos, json }), .. } => {
-            load().and_then(|c| scan::list(demos.as_deref().unwrap_or(&c.planner.demos_path), *json))
-        }
-        Command::Demo { action: Some(DemoCommand::Fit { demos, json }), .. } => load().and_then(|c| {
+        Command::Demo {
+            action: Some(DemoCommand::Capture { subject }),
+            ..
+        } => open().and_then(|l| scan::capture(&l, subject)),
+        Command::Demo {
+            action: Some(DemoCommand::List { demos, json }),
+            ..
+        } => load()
+            .and_then(|c| scan::list(demos.as_deref().unwrap_or(&c.planner.demos_path), *json)),
+        Command::Demo {
+            action: Some(DemoCommand::Fit { demos, json }),
+            ..
+        } => load().and_then(|c| {
             let demos = demos.clone().unwrap_or(c.planner.demos_path.clone());
             let config = config_path(&cli).display().to_string();
             let mut args = vec!["fit-prior", "--demos", &demos, "--config", &config];
@@ -246,24 +256,38 @@ fn main() -> ExitCode {
             }
             demo_run::exec_sibling("sono-planner", &args)
         }),
-        Command::Scan(ScanCommand::Start { demos, zero_prior, vars, force, max_evals, detach, json }) => {
-            open().and_then(|l| {
-                let request = scan::StartRequest {
-                    demos: demos.as_deref(),
-                    zero_prior: *zero_prior,
-                    xyf: vars == "xyf",
-                    force_n: *force,
-                    max_evals: *max_evals,
-                    detach: *detach,
-                    json: *json,
-                };
-                scan::start(&l, &request)
-            })
+        Command::Scan(ScanCommand::Start {
+            demos,
+            zero_prior,
+            vars,
+            force,
+            max_evals,
+            detach,
+            json,
+        }) => open().and_then(|l| {
+            let request = scan::StartRequest {
+                demos: demos.as_deref(),
+                zero_prior: *zero_prior,
+                xyf: vars == "xyf",
+                force_n: *force,
+                max_evals: *max_evals,
+                detach: *detach,
+                json: *json,
+            };
+            scan::start(&l, &request)
+        }),
+        Command::Scan(ScanCommand::Status { json, watch }) => {
+            open().and_then(|l| scan::status(&l, *json, *watch))
         }
-        Command::Scan(ScanCommand::Status { json, watch }) => open().and_then(|l| scan::status(&l, *json, *watch)),
         Command::Scan(ScanCommand::Stop) => open().and_then(|l| scan::stop(&l)),
-        Command::Map(MapCommand::Export { scan, png, csv }) => load()
-            .and_then(|c| map::export(scan, &c.planner.scan_log_dir, png.as_deref(), csv.as_deref())),
+        Command::Map(MapCommand::Export { scan, png, csv }) => load().and_then(|c| {
+            map::export(
+                scan,
+                &c.planner.scan_log_dir,
+                png.as_deref(),
+                csv.as_deref(),
+            )
+        }),
         Command::Frames(FramesCommand::Save { count, dir }) => open().and_then(|l| {
             let saved = frames::save(&l, *count, dir, std::time::Duration::from_secs(10))?;
             println!("saved {} frames in {}", saved.len(), dir.display());

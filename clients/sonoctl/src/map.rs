@@ -35,8 +35,13 @@ fn pose(v: &Value) -> Option<[f64; 3]> {
 /// Reads a finished scan's log (`scan-<id>.jsonl`); `scan` is a path or an id looked up in
 /// `log_dir`.
 pub fn read(scan: &str, log_dir: &str) -> Result<ScanMap, Exit> {
-    let path = if Path::new(scan).exists() { scan.to_owned() } else { format!("{log_dir}/scan-{scan}.jsonl") };
-    let text = std::fs::read_to_string(&path).map_err(|e| Exit::BadInput(format!("scan log {path}: {e}")))?;
+    let path = if Path::new(scan).exists() {
+        scan.to_owned()
+    } else {
+        format!("{log_dir}/scan-{scan}.jsonl")
+    };
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| Exit::BadInput(format!("scan log {path}: {e}")))?;
     let mut points = Vec::new();
     let mut done = None;
     for (i, line) in text.lines().enumerate() {
@@ -44,22 +49,49 @@ pub fn read(scan: &str, log_dir: &str) -> Result<ScanMap, Exit> {
             continue; // a truncated last line of a killed planner
         };
         if let Some(obs) = v.get("observation") {
-            let p = obs.get("pose").and_then(pose).ok_or_else(|| Exit::BadInput(format!("{path}:{}: observation without a pose", i + 1)))?;
+            let p = obs.get("pose").and_then(pose).ok_or_else(|| {
+                Exit::BadInput(format!("{path}:{}: observation without a pose", i + 1))
+            })?;
             points.push((p, num(obs, "quality").unwrap_or(f64::NAN)));
         } else if let Some(d) = v.get("done") {
             done = Some(d.clone());
         }
     }
-    let done = done.ok_or_else(|| Exit::BadInput(format!("{path}: the scan has not finished (no \"done\" line)")))?;
+    let done = done.ok_or_else(|| {
+        Exit::BadInput(format!(
+            "{path}: the scan has not finished (no \"done\" line)"
+        ))
+    })?;
     let result = &done["result"];
     let map = &result["map"];
-    let floats = |v: &Value| -> Vec<f64> { v.as_array().map(|a| a.iter().filter_map(Value::as_f64).collect()).unwrap_or_default() };
-    let (xs_m, ys_m, values) = (floats(&map["xs_m"]), floats(&map["ys_m"]), floats(&map["values"]));
+    let floats = |v: &Value| -> Vec<f64> {
+        v.as_array()
+            .map(|a| a.iter().filter_map(Value::as_f64).collect())
+            .unwrap_or_default()
+    };
+    let (xs_m, ys_m, values) = (
+        floats(&map["xs_m"]),
+        floats(&map["ys_m"]),
+        floats(&map["values"]),
+    );
     if xs_m.is_empty() || ys_m.is_empty() || values.len() != xs_m.len() * ys_m.len() {
-        return Err(Exit::BadInput(format!("{path}: the final map is malformed")));
+        return Err(Exit::BadInput(format!(
+            "{path}: the final map is malformed"
+        )));
     }
-    let best = result["top"].get(0).and_then(|t| t.get("pose")).and_then(pose).ok_or_else(|| Exit::BadInput(format!("{path}: no best pose")))?;
-    Ok(ScanMap { xs_m, ys_m, values, force_n: num(map, "force_n").unwrap_or(f64::NAN), points, best })
+    let best = result["top"]
+        .get(0)
+        .and_then(|t| t.get("pose"))
+        .and_then(pose)
+        .ok_or_else(|| Exit::BadInput(format!("{path}: no best pose")))?;
+    Ok(ScanMap {
+        xs_m,
+        ys_m,
+        values,
+        force_n: num(map, "force_n").unwrap_or(f64::NAN),
+        points,
+        best,
+    })
 }
 
 /// A perceptual blue-to-yellow ramp for q in [0, 1].
@@ -102,7 +134,11 @@ pub fn draw(map: &ScanMap) -> RgbImage {
         for du in -3..=3i64 {
             for dv in -3..=3i64 {
                 if du * du + dv * dv <= 9 {
-                    let c = if du * du + dv * dv >= 6 { Rgb([0, 0, 0]) } else { Rgb([shade, shade, shade]) };
+                    let c = if du * du + dv * dv >= 6 {
+                        Rgb([0, 0, 0])
+                    } else {
+                        Rgb([shade, shade, shade])
+                    };
                     put(&mut img, u + du, v + dv, c);
                 }
             }
@@ -119,20 +155,39 @@ pub fn draw(map: &ScanMap) -> RgbImage {
 }
 
 /// `map export`.
-pub fn export(scan: &str, log_dir: &str, png: Option<&Path>, csv: Option<&Path>) -> Result<(), Exit> {
+pub fn export(
+    scan: &str,
+    log_dir: &str,
+    png: Option<&Path>,
+    csv: Option<&Path>,
+) -> Result<(), Exit> {
     if png.is_none() && csv.is_none() {
-        return Err(Exit::BadInput("map export needs --png FILE and/or --csv FILE".into()));
+        return Err(Exit::BadInput(
+            "map export needs --png FILE and/or --csv FILE".into(),
+        ));
     }
     let map = read(scan, log_dir)?;
     if let Some(png) = png {
-        draw(&map).save(png).map_err(|e| Exit::Failed(format!("{}: {e}", png.display())))?;
-        println!("{}: {}x{} map at {:.2} N, {} acquired poses", png.display(), map.xs_m.len(), map.ys_m.len(), map.force_n, map.points.len());
+        draw(&map)
+            .save(png)
+            .map_err(|e| Exit::Failed(format!("{}: {e}", png.display())))?;
+        println!(
+            "{}: {}x{} map at {:.2} N, {} acquired poses",
+            png.display(),
+            map.xs_m.len(),
+            map.ys_m.len(),
+            map.force_n,
+            map.points.len()
+        );
     }
     if let Some(csv) = csv {
         let mut out = String::from("x_m,y_m,q_estimated\n");
         for (j, y) in map.ys_m.iter().enumerate() {
             for (i, x) in map.xs_m.iter().enumerate() {
-                out.push_str(&format!("{x:.6},{y:.6},{:.6}\n", map.values[j * map.xs_m.len() + i]));
+                out.push_str(&format!(
+                    "{x:.6},{y:.6},{:.6}\n",
+                    map.values[j * map.xs_m.len() + i]
+                ));
             }
         }
         std::fs::write(csv, out).map_err(|e| Exit::Failed(format!("{}: {e}", csv.display())))?;

@@ -6,8 +6,8 @@ use std::time::{Duration, Instant};
 
 use sono_ipc::{Subscriber, now_ns};
 use sono_ipc_types::{
-    ControlMode, FixedStr, Header, PriorKind, RobotState, ScanCommand, ScanCommandKind, ScanState, ScanStatus, SearchVars,
-    WireEnum, topics,
+    ControlMode, FixedStr, Header, PriorKind, RobotState, ScanCommand, ScanCommandKind, ScanState,
+    ScanStatus, SearchVars, WireEnum, topics,
 };
 
 use crate::exit::Exit;
@@ -31,7 +31,11 @@ pub struct StartRequest<'a> {
     pub json: bool,
 }
 
-fn latest_status(link: &Link, statuses: &Subscriber<ScanStatus>, timeout: Duration) -> Result<ScanStatus, Exit> {
+fn latest_status(
+    link: &Link,
+    statuses: &Subscriber<ScanStatus>,
+    timeout: Duration,
+) -> Result<ScanStatus, Exit> {
     let start = Instant::now();
     loop {
         if let Some(s) = statuses.receive_latest()
@@ -52,8 +56,9 @@ fn latest_status(link: &Link, statuses: &Subscriber<ScanStatus>, timeout: Durati
 }
 
 fn send(link: &Link, command: ScanCommand) -> Result<(), Exit> {
-    let publisher = link.ipc.publisher(topics::SCAN_COMMAND)?;
-    publisher.publish(&command).map_err(|e| Exit::Failed(format!("sending the scan command: {e}")))
+    link.scan_commands
+        .publish(&command)
+        .map_err(|e| Exit::Failed(format!("sending the scan command: {e}")))
 }
 
 fn command(kind: ScanCommandKind) -> ScanCommand {
@@ -90,10 +95,17 @@ pub fn status_json(s: &ScanStatus) -> serde_json::Value {
 
 fn progress_line(s: &ScanStatus, robot: Option<&RobotState>) -> String {
     let pose = robot.map_or(String::new(), |r| {
-        format!(" | probe x {:.3} y {:.3} m, {:5.2} N", r.region_pos_m[0], r.region_pos_m[1], r.contact_force_n)
+        format!(
+            " | probe x {:.3} y {:.3} m, {:5.2} N",
+            r.region_pos_m[0], r.region_pos_m[1], r.contact_force_n
+        )
     });
     let width = 20usize;
-    let done = if s.max_evals == 0 { 0 } else { (s.iteration as usize * width / s.max_evals as usize).min(width) };
+    let done = if s.max_evals == 0 {
+        0
+    } else {
+        (s.iteration as usize * width / s.max_evals as usize).min(width)
+    };
     format!(
         "scan {} [{}{}] {:>2}/{} | best q {:.3}{} | {}",
         s.scan_id,
@@ -145,10 +157,14 @@ pub fn follow(link: &Link, scan_id: Option<u64>, json: bool) -> Result<ScanStatu
             }
         }
         if last_seen.elapsed() > Duration::from_secs(10) {
-            return Err(Exit::NoDaemon("the planner stopped publishing its scan status".into()));
+            return Err(Exit::NoDaemon(
+                "the planner stopped publishing its scan status".into(),
+            ));
         }
         if !link.ipc.sleep(Duration::from_millis(50)) {
-            return Err(Exit::Failed("interrupted (the scan goes on; `sonoctl scan stop` stops it)".into()));
+            return Err(Exit::Failed(
+                "interrupted (the scan goes on; `sonoctl scan stop` stops it)".into(),
+            ));
         }
     }
 }
@@ -168,39 +184,68 @@ pub fn start(link: &Link, request: &StartRequest<'_>) -> Result<(), Exit> {
     let before = latest_status(link, &statuses, Duration::from_secs(3))?;
     let planner = &link.config.planner;
     let mut cmd = command(ScanCommandKind::Start);
-    cmd.prior = if request.zero_prior { PriorKind::Zero } else { PriorKind::Expert } as u32;
-    cmd.vars = if request.xyf { SearchVars::Xyf } else { SearchVars::Xy } as u32;
+    cmd.prior = if request.zero_prior {
+        PriorKind::Zero
+    } else {
+        PriorKind::Expert
+    } as u32;
+    cmd.vars = if request.xyf {
+        SearchVars::Xyf
+    } else {
+        SearchVars::Xy
+    } as u32;
     cmd.max_evals = request.max_evals.unwrap_or(planner.max_evals);
-    cmd.fixed_force_n = request.force_n.unwrap_or((planner.force_n[0] + planner.force_n[1]) / 2.0);
+    cmd.fixed_force_n = request
+        .force_n
+        .unwrap_or((planner.force_n[0] + planner.force_n[1]) / 2.0);
     if let Some(path) = request.demos {
-        let absolute = std::fs::canonicalize(path).map_err(|e| Exit::BadInput(format!("demonstrations file {path}: {e}")))?;
+        let absolute = std::fs::canonicalize(path)
+            .map_err(|e| Exit::BadInput(format!("demonstrations file {path}: {e}")))?;
         let text = absolute.display().to_string();
         if text.len() > 256 {
-            return Err(Exit::BadInput(format!("demonstrations path {text} is longer than 256 bytes")));
+            return Err(Exit::BadInput(format!(
+                "demonstrations path {text} is longer than 256 bytes"
+            )));
         }
         cmd.demos_path = FixedStr::new(&text);
     }
-    cmd.validate().map_err(|e| Exit::BadInput(format!("scan request: {e}")))?;
+    cmd.validate()
+        .map_err(|e| Exit::BadInput(format!("scan request: {e}")))?;
     send(link, cmd)?;
     // The planner takes it when its status shows a new scan running (or says why not).
     let start = Instant::now();
     let taken = loop {
         if let Some(s) = statuses.receive_latest()
             && s.validate().is_ok()
-            && (s.scan_id != before.scan_id || s.header.stamp_ns > cmd.header.stamp_ns)
-            && s.state != ScanState::Idle as u32
         {
-            break *s;
+            let reason = s.reason.as_str().unwrap_or("");
+            if s.header.stamp_ns > cmd.header.stamp_ns
+                && (reason.starts_with("Start rejected") || reason.starts_with("command rejected"))
+            {
+                return Err(Exit::Refused(format!(
+                    "the planner refused the scan: {reason}"
+                )));
+            }
+            if (s.scan_id != before.scan_id || s.header.stamp_ns > cmd.header.stamp_ns)
+                && s.state != ScanState::Idle as u32
+            {
+                break *s;
+            }
         }
         if start.elapsed() > Duration::from_secs(10) {
-            return Err(Exit::Timeout("the planner did not take the scan within 10 s".into()));
+            return Err(Exit::Timeout(
+                "the planner did not take the scan within 10 s".into(),
+            ));
         }
         if !link.ipc.sleep(Duration::from_millis(10)) {
             return Err(Exit::Failed("interrupted".into()));
         }
     };
     if taken.state == ScanState::Aborted as u32 {
-        return Err(Exit::Refused(format!("the planner refused the scan: {}", taken.reason.as_str().unwrap_or(""))));
+        return Err(Exit::Refused(format!(
+            "the planner refused the scan: {}",
+            taken.reason.as_str().unwrap_or("")
+        )));
     }
     if request.detach {
         println!("scan {} started", taken.scan_id);
@@ -226,7 +271,11 @@ fn report_end(s: &ScanStatus, json: bool) -> Result<(), Exit> {
             s.reason.as_str().unwrap_or("")
         );
     }
-    if s.state == ScanState::Aborted as u32 { Err(Exit::Quiet(1)) } else { Ok(()) }
+    if s.state == ScanState::Aborted as u32 {
+        Err(Exit::Quiet(1))
+    } else {
+        Ok(())
+    }
 }
 
 /// `scan status`.
@@ -261,7 +310,9 @@ pub fn stop(link: &Link) -> Result<(), Exit> {
             break;
         }
     }
-    Err(Exit::Timeout("the planner did not confirm the stop within 5 s".into()))
+    Err(Exit::Timeout(
+        "the planner did not confirm the stop within 5 s".into(),
+    ))
 }
 
 /// `demo capture`: the planner records the current pose, force and quality.
@@ -293,7 +344,9 @@ pub fn capture(link: &Link, subject: &str) -> Result<(), Exit> {
             break;
         }
     }
-    Err(Exit::Timeout("the planner did not confirm the capture within 10 s".into()))
+    Err(Exit::Timeout(
+        "the planner did not confirm the capture within 10 s".into(),
+    ))
 }
 
 /// `demo list`: the demonstrations file as a table.
@@ -312,9 +365,19 @@ pub fn list(path: &str, json: bool) -> Result<(), Exit> {
             .collect();
         println!("{}", serde_json::Value::Array(items));
     } else {
-        println!("{:>8} {:>8} {:>8} {:>8}  subject", "x_m", "y_m", "force_n", "quality");
+        println!(
+            "{:>8} {:>8} {:>8} {:>8}  subject",
+            "x_m", "y_m", "force_n", "quality"
+        );
         for r in &rows {
-            println!("{:>8} {:>8} {:>8} {:>8}  {}", r.first().unwrap_or(&""), r.get(1).unwrap_or(&""), r.get(2).unwrap_or(&""), r.get(3).unwrap_or(&""), r.get(4).unwrap_or(&""));
+            println!(
+                "{:>8} {:>8} {:>8} {:>8}  {}",
+                r.first().unwrap_or(&""),
+                r.get(1).unwrap_or(&""),
+                r.get(2).unwrap_or(&""),
+                r.get(3).unwrap_or(&""),
+                r.get(4).unwrap_or(&"")
+            );
         }
         println!("{} demonstrations in {path}", rows.len());
     }

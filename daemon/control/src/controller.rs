@@ -562,10 +562,9 @@ impl Controller {
             SafetyAction::QuickStop => self.law.stop(),
             SafetyAction::Pass | SafetyAction::Hold => {}
         }
-        if shaped.faults.bits() != 0 && self.state.fault_bits == 0 {
-            self.events.push(Event::FaultLatched {
-                bits: shaped.faults.bits() | self.controller_faults,
-            });
+        let latched = self.shaper.latched().bits() | self.controller_faults;
+        if latched != 0 && self.state.fault_bits == 0 {
+            self.events.push(Event::FaultLatched { bits: latched });
         }
 
         // Differential IK from the commanded joints toward the shaped set-point.
@@ -768,8 +767,10 @@ impl Controller {
         shaped_faults: &FaultBits,
     ) {
         let mode = self.mode_code();
-        let fault_bits =
-            shaped_faults.bits() | self.shaper.latched().bits() | self.controller_faults;
+        // Latched faults only: holding a tick or two on missing feedback is the shaper doing its
+        // job, not a fault for clients to abort on.
+        let _ = shaped_faults;
+        let fault_bits = self.shaper.latched().bits() | self.controller_faults;
         let shaper_counts = self.shaper.rejects().counts;
         let last_reject = self
             .shaper

@@ -196,6 +196,11 @@ fn run(cli: &Cli, cfg: &Config, settings: &IpcSettings) -> anyhow::Result<()> {
         "sono-fake-arm: drives {ids:?}, F/T sensor {}, namespace {}, watchdog floor {floor_ms} ms",
         cfg.arm.ft_sensor_node_id, settings.namespace
     );
+    // Real drives answer in hardware whatever the PC is doing: take real-time priority where
+    // the OS grants it, so that a busy machine does not look like a dead arm.
+    if let Err(e) = sono_rt_config::rt::set_fifo_priority(70) {
+        eprintln!("sono-fake-arm: running without real-time priority ({e})");
+    }
     let report = sono_fake_arm::process::run(
         &mut arm,
         &mut bus,

@@ -1,0 +1,110 @@
+//! sonoctl against running daemons on the HIL world, and the one-command demo end to end.
+
+use std::time::Duration;
+
+use sono_hil_e2e::{Rig, binary, summary};
+use sono_ipc_types::ControlMode;
+
+#[test]
+fn config_check_accepts_the_shipped_files_and_explains_a_bad_one() {
+    let rig = Rig::new("cfg", |c| c);
+    for file in ["config/sono.toml", "config/sono-real-arm.toml"] {
+        let (code, out, err) = rig.run("sonoctl", &["config", "check", file]);
+        assert_eq!(code, 0, "{file}: {out}{err}");
+    }
+    let bad = rig.dir.join("bad.toml");
+    let text = std::fs::read_to_string(&rig.config)
+        .unwrap()
+        .replace("force_trip_n = 25.0", "force_trip_n = 12.0");
+    std::fs::write(&bad, text).unwrap();
+    let (code, _, err) = rig.run("sonoctl", &["config", "check", &bad.display().to_string()]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("safety.force_trip_n = 12 must be greater than safety.force_max_n = 20"),
+        "{err}"
+    );
+    let (code, out, _) = rig.run(
+        "sonoctl",
+        &["config", "check", "--json", &bad.display().to_string()],
+    );
+    assert_eq!(code, 2);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["ok"], false);
+    assert_eq!(v["problems"][0]["key"], "safety.force_trip_n");
+}
+
+#[test]
+fn sonoctl_drives_the_controller_and_refuses_moves_when_not_enabled() {
+    let mut rig = Rig::new("cli", |c| c);
+    rig.start_world_and_controller("P1.toml");
+    let config = rig.config.display().to_string();
+    let ctl = |args: &[&str]| {
+        let mut all = vec!["--config", &config];
+        all.extend_from_slice(args);
+        rig.run("sonoctl", &all)
+    };
+    let (code, out, _) = ctl(&["status", "--json"]);
+    assert_eq!(code, 0);
+    let status: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(status["mode"], "Disabled");
+    let (code, _, err) = ctl(&["goto", "0.08", "0.07", "14"]);
+    assert_eq!(code, 4, "goto must be refused while disabled: {err}");
+    assert!(err.contains("Disabled"), "{err}");
+    let (code, _, err) = ctl(&["goto", "0.5", "0.07", "14"]);
+    assert_eq!(code, 2, "outside the workspace is bad input: {err}");
+    let (code, out, err) = ctl(&["enable"]);
+    assert_eq!(code, 0, "{out}{err}");
+    let (code, out, err) = ctl(&["goto", "0.08", "0.07", "14", "--wait"]);
+    assert_eq!(code, 0, "{out}{err}");
+    let settled = rig.wait_for("settled", Duration::from_secs(5), |s| s.settled == 1);
+    assert!(
+        (settled.contact_force_n - 14.0).abs() < 0.5,
+        "{}",
+        summary(&settled)
+    );
+    let (code, out, err) = ctl(&["estop"]);
+    assert_eq!(code, 0, "{out}{err}");
+    assert_eq!(rig.state().unwrap().mode, ControlMode::EStopped as u32);
+    let (code, _, err) = ctl(&["goto", "0.08", "0.07", "14"]);
+    assert_eq!(code, 4, "{err}");
+    let (code, out, err) = ctl(&["clear-fault"]);
+    assert_eq!(code, 0, "{out}{err}");
+}
+
+#[test]
+fn the_demo_runs_a_scan_end_to_end_and_leaves_nothing_behind() {
+    let rig = Rig::new("demo", |c| c);
+    let out_dir = rig.dir.join("demo-out");
+    let out = std::process::Command::new(binary("sonoctl"))
+        .args(["demo", "--max-evals", "15", "--json", "--out"])
+        .arg(&out_dir)
+        .current_dir(env!("CARGO_MANIFEST_DIR").to_owned() + "/../..")
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "demo failed:\n{stdout}\n{stderr}");
+    let report: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    let q = report["best"]["q_true"].as_f64().unwrap();
+    assert!(q >= 0.8, "true quality at the returned pose {q}: {report}");
+    for file in ["quality_map", "best_frame", "scan_log"] {
+        let path = report["files"][file].as_str().unwrap();
+        assert!(std::path::Path::new(path).exists(), "{file}: {path}");
+    }
+    assert!(
+        image::open(report["files"]["quality_map"].as_str().unwrap()).is_ok(),
+        "the map is a valid PNG"
+    );
+    assert!(stderr.contains("no shared-memory files left"), "{stderr}");
+    let pid = stderr
+        .split("namespace demo-")
+        .nth(1)
+        .and_then(|s| s.split(',').next())
+        .unwrap();
+    let left: Vec<_> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(|e| e.ok()?.file_name().into_string().ok())
+        .filter(|n| n.starts_with(&format!("sono_demo-{pid}_")))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}
