@@ -620,7 +620,6 @@ impl Controller {
             contact_force,
             law_out.phase,
             law_out.settled,
-            &shaped.faults,
         );
         self.joint_fresh = [false; JOINTS];
         self.wrench_fresh = false;
@@ -764,12 +763,10 @@ impl Controller {
         contact_force: f64,
         phase: Phase,
         settled: bool,
-        shaped_faults: &FaultBits,
     ) {
         let mode = self.mode_code();
         // Latched faults only: holding a tick or two on missing feedback is the shaper doing its
         // job, not a fault for clients to abort on.
-        let _ = shaped_faults;
         let fault_bits = self.shaper.latched().bits() | self.controller_faults;
         let shaper_counts = self.shaper.rejects().counts;
         let last_reject = self
