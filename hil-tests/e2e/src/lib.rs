@@ -4,7 +4,9 @@
 //! (SIGTERM, then SIGKILL) and checks that no shared-memory file is left when it is dropped.
 //!
 //! The binaries are those of the same `cargo test --workspace --release` build, found next to
-//! the test executable (`target/release/`).
+//! the test executable (`target/release/`). Cargo builds a package's binary only for that
+//! package's own integration tests, so each package whose binary runs here has one
+//! (`tests/command_line.rs` in sonoctl and sono-control, for example).
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -28,7 +30,9 @@ pub fn binary(name: &str) -> PathBuf {
     let path = dir.join(name);
     assert!(
         path.exists(),
-        "{} is missing: build the workspace binaries first (cargo test --workspace --release builds them)",
+        "{} is missing: run the tests as `cargo test --workspace --release` (a package's binary is \
+         built only for its own integration tests, so every binary run here needs one in its \
+         package: see clients/sonoctl/tests/command_line.rs), or `cargo build --release --workspace` first",
         path.display()
     );
     path

@@ -1,0 +1,56 @@
+//! sonoctl's command line on its own (no deployment running): a bad command line or a bad
+//! config file gets a clear message and a distinct exit code, and never reaches the IPC.
+//!
+//! These tests also make `cargo test --workspace` build the `sonoctl` binary itself (a
+//! package's binary is built for its own integration tests only), which the end-to-end tests
+//! in `hil-tests/e2e` run.
+
+use std::process::{Command, Output};
+
+fn sonoctl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_sonoctl"))
+        .args(args)
+        .output()
+        .expect("sonoctl runs")
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn help_lists_the_commands() {
+    let out = sonoctl(&["--help"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = String::from_utf8_lossy(&out.stdout);
+    for command in ["status", "estop", "scan", "demo", "config"] {
+        assert!(text.contains(command), "--help lacks {command}:\n{text}");
+    }
+}
+
+#[test]
+fn an_unknown_command_is_a_usage_error() {
+    let out = sonoctl(&["fly"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("fly"), "{}", stderr(&out));
+}
+
+#[test]
+fn a_bad_number_is_a_usage_error_naming_the_argument() {
+    let out = sonoctl(&["goto", "0.1", "north", "5"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("north"), "{}", stderr(&out));
+}
+
+#[test]
+fn a_missing_config_file_is_named() {
+    let missing = std::env::temp_dir().join("sonoctl-no-such-config.toml");
+    let missing = missing.to_str().expect("utf-8 temp path");
+    let out = sonoctl(&["--config", missing, "status"]);
+    assert!(!out.status.success());
+    let text = stderr(&out);
+    assert!(
+        text.contains(missing) && text.contains("cannot read"),
+        "{text}"
+    );
+}
