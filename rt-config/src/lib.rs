@@ -8,12 +8,14 @@
 //!   timer slack); each reports what it obtained.
 
 mod error;
+mod explain;
 mod schema;
 mod validate;
 
 pub mod rt;
 
 pub use error::{ConfigError, Problem};
+pub use explain::{KeyExplanation, explain, section_docs};
 pub use schema::*;
 
 use std::path::Path;

@@ -1,10 +1,11 @@
 //! The deployment file's schema: one section per process. Every field carries its unit in its
 //! name and is required unless its type is `Option`; `config/sono.toml` documents each key.
 
-use serde::Deserialize;
+use documented::DocumentedFields;
+use serde::{Deserialize, Serialize};
 
 /// The whole deployment file.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields)]
 pub struct Config {
     /// IPC namespace and files.
@@ -28,7 +29,7 @@ pub struct Config {
 }
 
 /// `[ipc]`
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields)]
 pub struct Ipc {
     /// Namespace of every service: `[a-z0-9_-]{1,32}`. Two deployments with different
@@ -39,7 +40,7 @@ pub struct Ipc {
 }
 
 /// `[logging]`
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields)]
 pub struct Logging {
     /// `error`, `warn`, `info`, `debug` or `trace`.
@@ -49,7 +50,7 @@ pub struct Logging {
 }
 
 /// `[control]`
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields)]
 pub struct Control {
     /// Loop and SYNC rate, Hz (1000 for the paper's rig).
@@ -73,7 +74,7 @@ pub struct Control {
 }
 
 /// `[control.realtime]`
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields)]
 pub struct Realtime {
     /// SCHED_FIFO priority of the loop thread, 1..=99.
@@ -89,7 +90,7 @@ pub struct Realtime {
 }
 
 /// `[control.xy]`
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields)]
 pub struct Xy {
     /// Largest x, y speed of the probe, m/s.
@@ -99,7 +100,7 @@ pub struct Xy {
 }
 
 /// `[control.force]`: admittance PI, velocity along the probe axis from the force error.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields)]
 pub struct Force {
     /// Proportional gain, (m/s) per N of force error.
@@ -113,7 +114,7 @@ pub struct Force {
 }
 
 /// `[control.phases]`
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields)]
 pub struct Phases {
     /// Speed toward the surface until contact, m/s.
@@ -129,7 +130,7 @@ pub struct Phases {
 }
 
 /// `[control.settle]`
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields)]
 pub struct Settle {
     /// x, y error below which the position counts as reached, m.
@@ -141,7 +142,7 @@ pub struct Settle {
 }
 
 /// `[control.ik]`
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields)]
 pub struct Ik {
     /// Damping lambda of the damped least-squares solution, m (rad for rotation).
@@ -157,7 +158,7 @@ pub struct Ik {
 }
 
 /// Which CAN bus implementation the controller uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum BusKind {
     /// The user-space shared-memory bus of the HIL world.
@@ -167,7 +168,7 @@ pub enum BusKind {
 }
 
 /// `[arm]`
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields)]
 pub struct Arm {
     /// `shm` (HIL world) or `socketcan`.
@@ -189,7 +190,7 @@ pub struct Arm {
 }
 
 /// `[kinematics]`: standard DH parameters, one entry per joint.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields)]
 pub struct Kinematics {
     /// DH d, m.
@@ -213,7 +214,7 @@ pub struct Kinematics {
 }
 
 /// `[safety]`
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields)]
 pub struct Safety {
     /// Lowest contact force set-point accepted, N (paper: 8).
@@ -243,7 +244,7 @@ pub struct Safety {
 }
 
 /// Where frames come from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum FrameSourceKind {
     /// The HIL world publishes frames itself.
@@ -255,7 +256,7 @@ pub enum FrameSourceKind {
 }
 
 /// `[imaging]`
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields)]
 pub struct Imaging {
     /// `hil`, `v4l2` or `replay`.
@@ -275,7 +276,7 @@ pub struct Imaging {
 }
 
 /// Which quality measure the scorer publishes.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ScorerMethod {
     /// The trained network q_E.
@@ -285,7 +286,7 @@ pub enum ScorerMethod {
 }
 
 /// `[scorer]`
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields)]
 pub struct Scorer {
     /// `learned` or `segmentation`.
@@ -297,7 +298,7 @@ pub struct Scorer {
 }
 
 /// `[planner]`
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields)]
 pub struct Planner {
     /// Search range of region x, `[min, max]`, m (paper: 0..0.15).
@@ -333,7 +334,7 @@ pub struct Planner {
 }
 
 /// `[planner.kernel]`: sigma_r RBF(l) + sigma_w white noise on the unit cube.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields)]
 pub struct Kernel {
     /// Fit the hyperparameters by maximum likelihood (L-BFGS) at every iteration; otherwise
@@ -348,7 +349,7 @@ pub struct Kernel {
 }
 
 /// `[planner.prior_sigma]`
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields)]
 pub struct PriorSigma {
     /// Shift in x, m.

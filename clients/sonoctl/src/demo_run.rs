@@ -276,9 +276,17 @@ fn drive(config: &Path, args: &Args, out: &Path, procs: &mut Processes) -> Resul
     )?;
     std::thread::sleep(Duration::from_millis(300));
     let frame_dir = out.join("best-frame");
-    let saved = frames::save(&link, 1, &frame_dir, Duration::from_secs(10))?;
+    frames::capture(
+        &link,
+        &frame_dir,
+        frames::Until::Frames(1),
+        Duration::from_secs(10),
+    )?;
+    let recorded = sono_imaging::recording::read_recording(&frame_dir)
+        .map_err(|e| Exit::Failed(e.to_string()))?;
     let best_png = out.join("best-frame.png");
-    std::fs::copy(&saved[0], &best_png).map_err(|e| Exit::Failed(e.to_string()))?;
+    std::fs::copy(frame_dir.join(&recorded[0].file), &best_png)
+        .map_err(|e| Exit::Failed(e.to_string()))?;
     let log_path = out
         .join("scans")
         .join(format!("scan-{}.jsonl", end.scan_id));

@@ -1,63 +1,117 @@
-//! `frames save`: the next N frames of the frame source as PNGs, with their robot state.
+//! `frames save` and `record`: frames of the frame source, with the robot state each was
+//! captured at, written as a recording (`sono_imaging::recording`) that `sono-imaging` replays
+//! (`imaging.source = "replay"`, `imaging.replay_path = DIR`).
 
 use std::path::Path;
 use std::time::{Duration, Instant};
 
+use sono_imaging::recording::Recording;
+use sono_ipc::WaitOutcome;
 use sono_ipc_types::topics;
 
 use crate::exit::Exit;
 use crate::link::Link;
 
-/// Saves `count` frames to `dir` as `frame-<seq>.png` plus `frames.jsonl` (capture stamp, size,
-/// spacing, gain, probe pose and force, settled).
-pub fn save(
+/// When a capture ends.
+#[derive(Clone, Copy, Debug)]
+pub enum Until {
+    /// After this many frames (`frames save --count`).
+    Frames(u64),
+    /// After this long (`record --seconds`), or at Ctrl-C.
+    Elapsed(Duration),
+}
+
+/// What a capture wrote.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CaptureSummary {
+    /// Frames written.
+    pub frames: u64,
+    /// Frames received but refused as invalid (bad size, NaN), with a message each.
+    pub invalid: u64,
+    /// Frames the source published that never reached us (gaps in the sequence numbers).
+    pub missed: u64,
+    /// From the first to the last frame written, s.
+    pub span_s: f64,
+}
+
+/// Captures frames into a new recording at `dir` until `until`. Every received frame is
+/// written, in order; a recording cut short (Ctrl-C, a write error) keeps what it has.
+/// `no_frame_timeout` is how long to wait for the first (and each next) frame.
+pub fn capture(
     link: &Link,
-    count: usize,
     dir: &Path,
-    timeout: Duration,
-) -> Result<Vec<std::path::PathBuf>, Exit> {
-    std::fs::create_dir_all(dir).map_err(|e| Exit::Failed(format!("{}: {e}", dir.display())))?;
+    until: Until,
+    no_frame_timeout: Duration,
+) -> Result<CaptureSummary, Exit> {
+    let mut recording = Recording::create(dir).map_err(|e| Exit::BadInput(e.to_string()))?;
     let frames = link.ipc.subscriber(topics::FRAMES)?;
-    let mut saved = Vec::new();
-    let mut meta = String::new();
+    let mut summary = CaptureSummary::default();
+    let (mut first_ns, mut last_ns, mut last_seq) = (None, 0u64, None::<u64>);
     let start = Instant::now();
-    while saved.len() < count {
-        if start.elapsed() > timeout {
-            return Err(Exit::Timeout(format!(
-                "only {} of {count} frames within {timeout:?}: is a frame source running?",
-                saved.len()
+    let mut last_frame_at = Instant::now();
+    let mut failure = None;
+    let done = |s: &CaptureSummary| match until {
+        Until::Frames(n) => s.frames >= n,
+        Until::Elapsed(d) => start.elapsed() >= d,
+    };
+    while !done(&summary) && failure.is_none() {
+        if last_frame_at.elapsed() > no_frame_timeout {
+            failure = Some(Exit::Timeout(format!(
+                "no frame for {no_frame_timeout:?} after {} frames: is a frame source running?",
+                summary.frames
             )));
+            break;
         }
         match frames.wait(&link.ipc, Duration::from_millis(100)) {
-            sono_ipc::WaitOutcome::Interrupted => return Err(Exit::Failed("interrupted".into())),
-            sono_ipc::WaitOutcome::TimedOut => continue,
-            sono_ipc::WaitOutcome::Notified => {}
+            WaitOutcome::Interrupted => break,
+            WaitOutcome::TimedOut => continue,
+            WaitOutcome::Notified => {}
         }
-        let Some(frame) = frames.receive_latest() else {
-            continue;
-        };
-        if let Err(e) = frame.validate() {
-            eprintln!("sonoctl: skipping invalid frame {}: {e}", frame.header.seq);
-            continue;
+        while let Some(frame) = frames.receive() {
+            last_frame_at = Instant::now();
+            if done(&summary) {
+                break;
+            }
+            let seq = frame.header.seq;
+            if let Some(prev) = last_seq
+                && seq > prev + 1
+            {
+                summary.missed += seq - prev - 1;
+            }
+            last_seq = Some(seq);
+            if let Err(e) = frame.validate() {
+                eprintln!("sonoctl: frame {seq} not recorded: {e}");
+                summary.invalid += 1;
+                continue;
+            }
+            if let Err(e) = recording.append(&frame) {
+                failure = Some(Exit::Failed(e.to_string()));
+                break;
+            }
+            summary.frames += 1;
+            first_ns.get_or_insert(frame.header.stamp_ns);
+            last_ns = frame.header.stamp_ns;
         }
-        let pixels = frame.image().expect("validated").to_vec();
-        let path = dir.join(format!("frame-{:06}.png", frame.header.seq));
-        image::GrayImage::from_raw(frame.width, frame.height, pixels)
-            .expect("size checked")
-            .save(&path)
-            .map_err(|e| Exit::Failed(format!("{}: {e}", path.display())))?;
-        let s = &frame.state;
-        meta.push_str(&format!(
-            "{}\n",
-            serde_json::json!({
-                "file": path.file_name().and_then(|n| n.to_str()), "seq": frame.header.seq, "capture_ns": frame.header.stamp_ns,
-                "width": frame.width, "height": frame.height, "pixel_spacing_m": frame.pixel_spacing_m, "gain_db": frame.gain_db,
-                "region_pos_m": s.region_pos_m, "contact_force_n": s.contact_force_n, "settled": s.settled == 1, "mode": s.mode,
-            })
-        ));
-        saved.push(path);
     }
-    std::fs::write(dir.join("frames.jsonl"), meta)
-        .map_err(|e| Exit::Failed(format!("{}: {e}", dir.display())))?;
-    Ok(saved)
+    summary.span_s = first_ns.map_or(0.0, |f| last_ns.saturating_sub(f) as f64 * 1e-9);
+    let written = recording
+        .finish()
+        .map_err(|e| Exit::Failed(e.to_string()))?;
+    debug_assert_eq!(written, summary.frames);
+    match failure {
+        Some(exit) => Err(exit),
+        None => Ok(summary),
+    }
+}
+
+/// Prints what a capture wrote.
+pub fn report(summary: &CaptureSummary, dir: &Path) {
+    println!(
+        "recorded {} frames over {:.1} s in {} ({} invalid, {} missed)",
+        summary.frames,
+        summary.span_s,
+        dir.display(),
+        summary.invalid,
+        summary.missed
+    );
 }

@@ -11,6 +11,7 @@ mod map;
 mod scan;
 
 use std::process::ExitCode;
+use std::time::Duration;
 
 use clap::{Parser, Subcommand};
 use sono_rt_config::Config;
@@ -93,6 +94,16 @@ enum Command {
     /// Ultrasound frames from the frame source.
     #[command(subcommand)]
     Frames(FramesCommand),
+    /// Record frames with their robot state for N seconds (all of them, in order), as a
+    /// recording that sono-imaging replays (imaging.source = "replay", replay_path = DIR).
+    Record {
+        /// How long, s (Ctrl-C ends it early and keeps what was recorded).
+        #[arg(long)]
+        seconds: f64,
+        /// New directory to write the recording into.
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
     /// Score image files offline with the scorer's model (runs `sono-scorer score`).
     Score {
         /// PNG or JPEG files.
@@ -192,11 +203,12 @@ enum MapCommand {
 
 #[derive(Subcommand)]
 enum FramesCommand {
-    /// Save the next frames as PNGs with their robot state (frames.jsonl).
+    /// Save the next N frames with their robot state, as a recording (PNGs + frames.jsonl)
+    /// that sono-imaging replays.
     Save {
         /// How many frames.
-        #[arg(long, default_value_t = 1)]
-        count: usize,
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+        count: u64,
         /// Directory to write into.
         #[arg(long)]
         dir: std::path::PathBuf,
@@ -210,6 +222,14 @@ enum ConfigCommand {
         /// The file, e.g. config/sono.toml.
         file: std::path::PathBuf,
         /// Print the result as JSON: {"file", "ok", "problems": [{"key", "value", "message", "line"}]}.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Every key of a deployment file with its effective value and what it means.
+    Explain {
+        /// The file (default: --config, $SONO_CONFIG, else config/sono.toml).
+        file: Option<std::path::PathBuf>,
+        /// A JSON array of {"key", "value", "meaning"} (value null for an optional key left out).
         #[arg(long)]
         json: bool,
     },
@@ -234,6 +254,9 @@ fn main() -> ExitCode {
     let load = || Config::load(config_path(&cli)).map_err(|e| Exit::BadInput(e.to_string()));
     let result = match &cli.command {
         Command::Config(ConfigCommand::Check { file, json }) => config_check(file, *json),
+        Command::Config(ConfigCommand::Explain { file, json }) => {
+            config_explain(&file.clone().unwrap_or_else(|| config_path(&cli)), *json)
+        }
         Command::Demo { action: None, run } => demo_run::run(&config_path(&cli), run),
         Command::Demo {
             action: Some(DemoCommand::Capture { subject }),
@@ -289,10 +312,25 @@ fn main() -> ExitCode {
             )
         }),
         Command::Frames(FramesCommand::Save { count, dir }) => open().and_then(|l| {
-            let saved = frames::save(&l, *count, dir, std::time::Duration::from_secs(10))?;
-            println!("saved {} frames in {}", saved.len(), dir.display());
+            let until = frames::Until::Frames(*count);
+            let summary = frames::capture(&l, dir, until, Duration::from_secs(10))?;
+            frames::report(&summary, dir);
             Ok(())
         }),
+        Command::Record { seconds, out } => {
+            if !(seconds.is_finite() && *seconds > 0.0 && *seconds <= 24.0 * 3600.0) {
+                Err(Exit::BadInput(format!(
+                    "--seconds {seconds}: must be more than 0 and at most a day"
+                )))
+            } else {
+                open().and_then(|l| {
+                    let until = frames::Until::Elapsed(Duration::from_secs_f64(*seconds));
+                    let summary = frames::capture(&l, out, until, Duration::from_secs(10))?;
+                    frames::report(&summary, out);
+                    Ok(())
+                })
+            }
+        }
         Command::Score { files, json } => {
             let config = config_path(&cli).display().to_string();
             let mut args = vec!["score", "--config", &config];
@@ -335,4 +373,40 @@ fn config_check(file: &std::path::Path, json: bool) -> Result<(), Exit> {
         Err(_) if json => Err(Exit::Quiet(2)),
         Err(e) => Err(Exit::BadInput(e.to_string())),
     }
+}
+
+fn config_explain(file: &std::path::Path, json: bool) -> Result<(), Exit> {
+    let config = Config::load(file).map_err(|e| {
+        Exit::BadInput(format!(
+            "{e}\n(fix these first: `sonoctl config check {}` lists them)",
+            file.display()
+        ))
+    })?;
+    let keys = sono_rt_config::explain(&config);
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&keys).expect("explanations serialize")
+        );
+        return Ok(());
+    }
+    println!(
+        "# {}: valid; every key with its effective value",
+        file.display()
+    );
+    let mut section = None;
+    for k in &keys {
+        let (this, name) = k.key.rsplit_once('.').unwrap_or(("", &k.key));
+        if section != Some(this) {
+            section = Some(this);
+            let docs = sono_rt_config::section_docs(this).unwrap_or_default();
+            println!("\n[{this}]  # {docs}");
+        }
+        match k.toml_value() {
+            Some(v) => println!("{name} = {v}"),
+            None => println!("# {name} (optional, not set)"),
+        }
+        println!("    # {}", k.meaning);
+    }
+    Ok(())
 }

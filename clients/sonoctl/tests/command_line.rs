@@ -54,3 +54,49 @@ fn a_missing_config_file_is_named() {
         "{text}"
     );
 }
+
+fn shipped_config() -> String {
+    concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/sono.toml").to_owned()
+}
+
+#[test]
+fn config_explain_gives_every_key_its_value_and_meaning() {
+    let out = sonoctl(&["config", "explain", &shipped_config(), "--json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let keys: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON array");
+    let keys = keys.as_array().expect("array");
+    let force = keys
+        .iter()
+        .find(|k| k["key"] == "safety.force_max_n")
+        .expect("safety.force_max_n explained");
+    assert_eq!(force["value"], 20.0);
+    assert!(
+        force["meaning"].as_str().is_some_and(|m| m.len() > 10),
+        "{force}"
+    );
+    assert!(keys.iter().all(|k| k["meaning"] != "(undocumented)"));
+
+    let text = sonoctl(&["config", "explain", &shipped_config()]);
+    let text = String::from_utf8_lossy(&text.stdout);
+    assert!(
+        text.contains("[control.force]") && text.contains("kp_m_s_per_n = 0.004"),
+        "{text}"
+    );
+}
+
+#[test]
+fn config_explain_refuses_an_invalid_file_with_its_problems() {
+    let bad = std::fs::read_to_string(shipped_config())
+        .expect("config/sono.toml")
+        .replace("force_trip_n = 25.0", "force_trip_n = 12.0");
+    let path = std::env::temp_dir().join(format!("sonoctl-explain-{}.toml", std::process::id()));
+    std::fs::write(&path, bad).expect("write temp config");
+    let out = sonoctl(&["config", "explain", path.to_str().expect("utf-8")]);
+    let _ = std::fs::remove_file(&path);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("safety.force_trip_n = 12"),
+        "{}",
+        stderr(&out)
+    );
+}

@@ -62,6 +62,69 @@ fn sonoctl_drives_the_controller_and_refuses_moves_when_not_enabled() {
         "{}",
         summary(&settled)
     );
+
+    // Frames with the robot state they were captured at, as a replayable recording.
+    let rec = rig.dir.join("rec");
+    let rec_arg = rec.display().to_string();
+    let (code, out, err) = ctl(&["record", "--seconds", "1.0", "--out", &rec_arg]);
+    assert_eq!(code, 0, "{out}{err}");
+    let recorded = sono_imaging::recording::read_recording(&rec).expect("a valid recording");
+    assert!(
+        recorded.len() >= 5,
+        "{} frames in 1 s at 30 Hz: {out}",
+        recorded.len()
+    );
+    assert!(
+        out.contains(&format!("recorded {} frames", recorded.len())),
+        "{out}"
+    );
+    for (a, b) in recorded.iter().zip(recorded.iter().skip(1)) {
+        assert!(
+            b.seq > a.seq && b.capture_ns > a.capture_ns,
+            "in capture order"
+        );
+    }
+    for f in &recorded {
+        assert!(rec.join(&f.file).is_file(), "{}", f.file);
+        assert_eq!(f.state.mode, "Enabled");
+        assert!(
+            (f.state.contact_force_n - 14.0).abs() < 1.0,
+            "{:?}",
+            f.state
+        );
+        assert!(
+            (f.state.region_pos_m[0] - 0.08).abs() < 2e-3,
+            "{:?}",
+            f.state
+        );
+    }
+    let (code, _, err) = ctl(&["record", "--seconds", "1.0", "--out", &rec_arg]);
+    assert_eq!(
+        code, 2,
+        "a second recording into the same directory is refused: {err}"
+    );
+    assert!(err.contains("already"), "{err}");
+    assert_eq!(
+        sono_imaging::recording::read_recording(&rec).unwrap().len(),
+        recorded.len()
+    );
+    let saved = rig.dir.join("saved");
+    let (code, out, err) = ctl(&[
+        "frames",
+        "save",
+        "--count",
+        "3",
+        "--dir",
+        &saved.display().to_string(),
+    ]);
+    assert_eq!(code, 0, "{out}{err}");
+    assert_eq!(
+        sono_imaging::recording::read_recording(&saved)
+            .unwrap()
+            .len(),
+        3
+    );
+
     let (code, out, err) = ctl(&["estop"]);
     assert_eq!(code, 0, "{out}{err}");
     assert_eq!(rig.state().unwrap().mode, ControlMode::EStopped as u32);
