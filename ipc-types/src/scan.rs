@@ -124,7 +124,8 @@ pub struct ScanStatus {
     pub best_q: f64,
     /// Best observed pose: region x, y (m) and force (N).
     pub best_pose: [f64; 3],
-    /// Pose being acquired now: region x, y (m) and force (N).
+    /// Pose being acquired now: region x, y (m) and force (N); once `Done`, the pose the scan
+    /// returned (its recommendation, which the probe holds).
     pub current_target: [f64; 3],
     /// Why the scan ended or what it is waiting for; empty when nothing to say.
     pub reason: FixedStr<128>,

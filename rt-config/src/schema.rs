@@ -297,6 +297,16 @@ pub struct Scorer {
     pub threads: usize,
 }
 
+/// The pose a finished scan returns and moves to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RecommendRule {
+    /// The maximum of the posterior mean (weighs every observation).
+    PosteriorMax,
+    /// The best observed pose (the paper's).
+    BestObserved,
+}
+
 /// `[planner]`
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields)]
@@ -309,6 +319,14 @@ pub struct Planner {
     pub force_n: [f64; 2],
     /// Exploration parameter xi of Expected Improvement (paper: 0.1).
     pub xi: f64,
+    /// Evaluations at the end of the budget (at most half of it) that exploit, maximising EI
+    /// with margin `exploit_xi`; 0 is the paper's loop.
+    pub exploit_evals: u32,
+    /// EI margin of the exploitation phase (0: refine the best region found).
+    pub exploit_xi: f64,
+    /// The pose a finished scan returns and holds: `posterior-max` (the maximum of the
+    /// posterior mean, robust to one over-scored frame) or `best-observed` (the paper's).
+    pub recommend: RecommendRule,
     /// Evaluation budget N_max (paper: 50).
     pub max_evals: u32,
     /// A scan stops when an observed quality reaches this (diagnostic quality).

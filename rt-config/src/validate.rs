@@ -462,6 +462,14 @@ fn check_planner(k: &mut Checker, c: &Config) {
         [c.safety.force_min_n, c.safety.force_max_n],
     );
     k.range("planner.xi", p.xi, 0.0, 10.0);
+    k.range("planner.exploit_xi", p.exploit_xi, 0.0, 10.0);
+    if p.exploit_evals > 250 {
+        k.fail(
+            "planner.exploit_evals",
+            p.exploit_evals,
+            "must be within 0..=250",
+        );
+    }
     if !(1..=500).contains(&p.max_evals) {
         k.fail("planner.max_evals", p.max_evals, "must be within 1..=500");
     }

@@ -261,8 +261,8 @@ fn drive(config: &Path, args: &Args, out: &Path, procs: &mut Processes) -> Resul
             end.reason.as_str().unwrap_or("")
         )));
     }
-    // The planner ends by moving to the best pose and holding it: take the frame there.
-    let best = end.best_pose;
+    // The planner ends by moving to the pose it returns and holding it: take the frame there.
+    let best = end.current_target;
     control::wait_for(
         &link,
         &states,
@@ -302,7 +302,8 @@ fn drive(config: &Path, args: &Args, out: &Path, procs: &mut Processes) -> Resul
         "phantom": args.phantom.display().to_string(),
         "scan_id": end.scan_id,
         "evaluations": end.iteration,
-        "best": { "x_m": best[0], "y_m": best[1], "force_n": best[2], "q_observed": end.best_q, "q_true": truth.0 },
+        "best": { "x_m": best[0], "y_m": best[1], "force_n": best[2], "q_true": truth.0 },
+        "best_observed": { "x_m": end.best_pose[0], "y_m": end.best_pose[1], "force_n": end.best_pose[2], "q_observed": end.best_q },
         "optimum": { "x_m": truth.1[0], "y_m": truth.1[1], "force_n": truth.1[2], "q_true": truth.1[3] },
         "held": { "x_m": robot.region_pos_m[0], "y_m": robot.region_pos_m[1], "force_n": robot.contact_force_n },
         "loop": {
@@ -316,7 +317,7 @@ fn drive(config: &Path, args: &Args, out: &Path, procs: &mut Processes) -> Resul
     std::fs::write(out.join("report.json"), format!("{report:#}\n"))
         .map_err(|e| Exit::Failed(e.to_string()))?;
     println!(
-        "\nDemo report ({})\n  best pose      x {:.4} m, y {:.4} m, force {:.2} N\n  its true q*    {:.3} (observed {:.3}); the phantom's optimum q* = {:.3} at x {:.4}, y {:.4}, {:.2} N\n  evaluations    {}\n  holding        x {:.4} m, y {:.4} m, {:.2} N\n  control loop   {} ticks, {} late; wake p50/p99/max {:.0}/{:.0}/{:.0} us; compute p50/p99/max {:.0}/{:.0}/{:.0} us\n  files          {}",
+        "\nDemo report ({})\n  returned pose  x {:.4} m, y {:.4} m, force {:.2} N\n  its true q*    {:.3} (best observed score {:.3}); the phantom's optimum q* = {:.3} at x {:.4}, y {:.4}, {:.2} N\n  evaluations    {}\n  holding        x {:.4} m, y {:.4} m, {:.2} N\n  control loop   {} ticks, {} late; wake p50/p99/max {:.0}/{:.0}/{:.0} us; compute p50/p99/max {:.0}/{:.0}/{:.0} us\n  files          {}",
         args.phantom.display(),
         best[0],
         best[1],

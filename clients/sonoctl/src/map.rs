@@ -20,7 +20,7 @@ pub struct ScanMap {
     pub force_n: f64,
     /// Acquired poses (x, y, force) with their observed quality, in order.
     pub points: Vec<([f64; 3], f64)>,
-    /// The best pose.
+    /// The pose the scan returned (its best observation in logs of older scans).
     pub best: [f64; 3],
 }
 
@@ -79,10 +79,17 @@ pub fn read(scan: &str, log_dir: &str) -> Result<ScanMap, Exit> {
             "{path}: the final map is malformed"
         )));
     }
-    let best = result["top"]
-        .get(0)
-        .and_then(|t| t.get("pose"))
+    // The returned pose (logs of older scans have none: their best observation).
+    let best = result
+        .get("recommendation")
+        .and_then(|r| r.get("pose"))
         .and_then(pose)
+        .or_else(|| {
+            result["top"]
+                .get(0)
+                .and_then(|t| t.get("pose"))
+                .and_then(pose)
+        })
         .ok_or_else(|| Exit::BadInput(format!("{path}: no best pose")))?;
     Ok(ScanMap {
         xs_m,

@@ -260,7 +260,7 @@ fn report_end(s: &ScanStatus, json: bool) -> Result<(), Exit> {
         println!("{}", status_json(s));
     } else {
         println!(
-            "scan {} {}: best q {:.3} at x {:.4} m, y {:.4} m, {:.2} N after {} evaluations ({})",
+            "scan {} {}: best q {:.3} observed at x {:.4} m, y {:.4} m, {:.2} N after {} evaluations ({})",
             s.scan_id,
             state_name(s),
             s.best_q,
@@ -270,6 +270,12 @@ fn report_end(s: &ScanStatus, json: bool) -> Result<(), Exit> {
             s.iteration,
             s.reason.as_str().unwrap_or("")
         );
+        if s.state == ScanState::Done as u32 {
+            println!(
+                "returned pose: x {:.4} m, y {:.4} m, {:.2} N (the probe holds it)",
+                s.current_target[0], s.current_target[1], s.current_target[2]
+            );
+        }
     }
     if s.state == ScanState::Aborted as u32 {
         Err(Exit::Quiet(1))

@@ -46,6 +46,9 @@ pub use acquisition::{AcquisitionConfig, expected_improvement};
 pub use error::{BoError, ParseError, ParseErrorKind};
 pub use gp::{Gp, HyperBounds, HyperMode, Hyperparameters};
 pub use metrics::{QualityMap, ScanMetrics};
-pub use optimizer::{BoConfig, BoResult, Observation, Optimizer, Step, Suggestion, Termination};
+pub use optimizer::{
+    BoConfig, BoResult, Exploit, Observation, Optimizer, Recommend, Recommendation, Step,
+    Suggestion, Termination,
+};
 pub use prior::{Demonstration, ExpertPrior, Prior, Theta, ThetaPrior, parse_demonstrations};
 pub use space::{Bounds, ForceMode, Pose, Region, SearchSpace};

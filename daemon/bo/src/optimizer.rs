@@ -48,6 +48,60 @@ pub struct BoConfig {
     pub theta_max_iters: u64,
     /// Seed of every random choice.
     pub seed: u64,
+    /// A final exploitation phase (none in the paper's loop). Absent in logs of older scans.
+    #[serde(default)]
+    pub exploit: Exploit,
+    /// Which pose a finished scan returns (the paper's: the best observed). Absent in logs of
+    /// older scans.
+    #[serde(default)]
+    pub recommend: Recommend,
+}
+
+/// The last `evaluations` of the budget (at most half of it) maximise EI with margin `xi`
+/// instead of [`BoConfig::xi`]: with `xi = 0` they refine the best region found rather than
+/// explore. `evaluations = 0` is the paper's loop.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Exploit {
+    /// Evaluations at the end of the budget that use `xi`.
+    pub evaluations: usize,
+    /// EI margin of the exploitation phase (quality units).
+    pub xi: f64,
+}
+
+/// Which pose a finished scan recommends ([`Optimizer::recommendation`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Recommend {
+    /// The pose of the best observation (the paper's). A single over-scored frame wins.
+    #[default]
+    BestObserved,
+    /// The maximum of the posterior mean over the box: it weighs every observation, so one
+    /// noisy high score does not decide, and it may lie between probed poses.
+    PosteriorMax,
+}
+
+impl Recommend {
+    /// The name used in config files and logs.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::BestObserved => "best-observed",
+            Self::PosteriorMax => "posterior-max",
+        }
+    }
+}
+
+/// The pose a scan recommends, with the posterior there.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Recommendation {
+    /// The pose.
+    pub pose: Pose,
+    /// Posterior mean of the quality there.
+    pub mean: f64,
+    /// Posterior standard deviation there.
+    pub std: f64,
+    /// The rule that chose it.
+    pub rule: Recommend,
 }
 
 /// Default residual-GP hyperparameters, unit-cube units: signal variance 0.1 (quality std
@@ -93,6 +147,31 @@ impl BoConfig {
             },
             theta_max_iters: 50,
             seed: 0,
+            exploit: Exploit::default(),
+            recommend: Recommend::BestObserved,
+        }
+    }
+
+    /// [`Self::paper`] with our improvements (RESULTS.md, "ours"): the last 20 evaluations
+    /// exploit (EI with xi = 0), and the scan returns the posterior-mean maximum.
+    pub fn ours(space: SearchSpace) -> Self {
+        Self {
+            exploit: Exploit {
+                evaluations: 20,
+                xi: 0.0,
+            },
+            recommend: Recommend::PosteriorMax,
+            ..Self::paper(space)
+        }
+    }
+
+    /// The EI margin for the next evaluation after `observed` ones.
+    pub fn xi_after(&self, observed: usize) -> f64 {
+        let exploit = self.exploit.evaluations.min(self.max_evaluations / 2);
+        if exploit > 0 && observed >= self.max_evaluations - exploit {
+            self.exploit.xi
+        } else {
+            self.xi
         }
     }
 
@@ -120,6 +199,9 @@ impl BoConfig {
             && !t.is_finite()
         {
             return bad("quality_threshold", t, "finite");
+        }
+        if !(self.exploit.xi.is_finite() && self.exploit.xi >= 0.0) {
+            return bad("exploit.xi", self.exploit.xi, "finite and >= 0");
         }
         if self.acquisition.candidates == 0 {
             return bad("acquisition.candidates", 0.0, "at least 1");
@@ -186,7 +268,7 @@ pub struct BoResult {
     /// The top-k observations by quality, best first.
     pub top: Vec<Observation>,
     /// The estimated quality map: the posterior mean on a 31 x 31 grid over (x, y), at the fixed
-    /// force in a 2-D search and at the best observed pose's force in a 3-D search.
+    /// force in a 2-D search and at the recommended pose's force in a 3-D search.
     pub map: QualityMap,
     /// Theta in use (`None` with the zero prior).
     pub theta: Option<Theta>,
@@ -194,6 +276,9 @@ pub struct BoResult {
     pub hyperparameters: Hyperparameters,
     /// Number of evaluations.
     pub evaluations: usize,
+    /// The pose the scan returns (`None` before any observation, and in logs of older scans).
+    #[serde(default)]
+    pub recommendation: Option<Recommendation>,
 }
 
 /// The BO state: configuration, prior, observations and the model fitted to them.
@@ -458,7 +543,7 @@ impl Optimizer {
         let ei = Ei {
             post,
             best: best.quality,
-            xi: self.config.xi,
+            xi: self.config.xi_after(self.observations.len()),
         };
         let (u, v) = acquisition::maximise(d, &ei, &self.config.acquisition, &extra, &mut rng);
         let (mean, std) = ei.post.mean_std(&u);
@@ -509,6 +594,91 @@ impl Optimizer {
         })
     }
 
+    /// The pose a scan that stops now returns, by [`BoConfig::recommend`]; `None` before the
+    /// first observation.
+    pub fn recommendation(&self) -> Option<Recommendation> {
+        let best = self.best()?;
+        let pose = match self.config.recommend {
+            Recommend::BestObserved => best.pose,
+            Recommend::PosteriorMax => self.posterior_max(),
+        };
+        let (mean, std) = self.predict(&pose);
+        Some(Recommendation {
+            pose,
+            mean,
+            std,
+            rule: self.config.recommend,
+        })
+    }
+
+    /// The maximum of the posterior mean over the box: a 41 x 41 grid over (x, y) (at 13
+    /// forces in a 3-D search), then a compass search from the best grid point down to steps
+    /// of 10 um.
+    pub fn posterior_max(&self) -> Pose {
+        let space = &self.config.space;
+        let r = space.region;
+        let post = self.posterior();
+        let mean = |p: &Pose| post.mean_std(&space.normalise(p)).0;
+        let forces: Vec<f64> = match space.force {
+            ForceMode::Fixed(f) => vec![f],
+            ForceMode::Free => (0..13)
+                .map(|k| r.force_n.denormalise(k as f64 / 12.0))
+                .collect(),
+        };
+        let n = 41;
+        let mut best = (f64::NEG_INFINITY, Pose::new(r.x_m.lo, r.y_m.lo, forces[0]));
+        for &f in &forces {
+            for j in 0..n {
+                for i in 0..n {
+                    let p = Pose::new(
+                        r.x_m.denormalise(i as f64 / (n - 1) as f64),
+                        r.y_m.denormalise(j as f64 / (n - 1) as f64),
+                        f,
+                    );
+                    let m = mean(&p);
+                    if m > best.0 {
+                        best = (m, p);
+                    }
+                }
+            }
+        }
+        let axes = if matches!(space.force, ForceMode::Free) {
+            3
+        } else {
+            2
+        };
+        let mut step = [
+            r.x_m.width() / 80.0,
+            r.y_m.width() / 80.0,
+            r.force_n.width() / 24.0,
+        ];
+        let (mut m, mut p) = best;
+        while step[0] > 1e-5 {
+            let mut improved = false;
+            for axis in 0..axes {
+                for sign in [-1.0, 1.0] {
+                    let mut q = p;
+                    match axis {
+                        0 => q.x_m = (q.x_m + sign * step[0]).clamp(r.x_m.lo, r.x_m.hi),
+                        1 => q.y_m = (q.y_m + sign * step[1]).clamp(r.y_m.lo, r.y_m.hi),
+                        _ => {
+                            q.force_n =
+                                (q.force_n + sign * step[2]).clamp(r.force_n.lo, r.force_n.hi)
+                        }
+                    }
+                    let v = mean(&q);
+                    if v > m {
+                        (m, p, improved) = (v, q, true);
+                    }
+                }
+            }
+            if !improved {
+                step = step.map(|s| s * 0.5);
+            }
+        }
+        p
+    }
+
     /// The top-k observations and the estimated 31 x 31 quality map (see [`BoResult`]).
     pub fn result(&self, top_k: usize) -> BoResult {
         let mut top = self.observations.clone();
@@ -516,9 +686,9 @@ impl Optimizer {
         top.truncate(top_k);
         let force_n = match self.config.space.force {
             ForceMode::Fixed(f) => f,
-            ForceMode::Free => self.best().map_or(
+            ForceMode::Free => self.recommendation().map_or(
                 0.5 * (self.config.space.region.force_n.lo + self.config.space.region.force_n.hi),
-                |b| b.pose.force_n,
+                |r| r.pose.force_n,
             ),
         };
         BoResult {
@@ -527,6 +697,7 @@ impl Optimizer {
             theta: self.theta(),
             hyperparameters: self.hyperparameters(),
             evaluations: self.observations.len(),
+            recommendation: self.recommendation(),
         }
     }
 }

@@ -312,17 +312,22 @@ impl ScanMachine {
                 self.move_to(target, now_ns)
             }
             Step::Stop(termination) => {
-                let best = self
+                let returned = self
                     .optimizer
-                    .best()
+                    .recommendation()
                     .expect("the optimiser stops only after observing");
                 let target = Target {
                     seq: self.seq(),
-                    pose: best.pose,
+                    pose: returned.pose,
                     goal: Goal::Best(termination),
                     attempt: 0,
                 };
-                self.reason = format!("{}; moving to best pose", termination_text(&termination));
+                self.reason = format!(
+                    "{}; moving to the {} pose (predicted q {:.3})",
+                    termination_text(&termination),
+                    returned.rule.as_str(),
+                    returned.mean
+                );
                 self.phase = Phase::Moving {
                     target,
                     since_ns: now_ns,
@@ -425,9 +430,10 @@ impl ScanMachine {
                     }
                     Goal::Best(t) => {
                         self.reason = format!(
-                            "{} after {} evaluations; holding best pose",
+                            "{} after {} evaluations; holding the returned ({}) pose",
                             termination_text(&t),
-                            self.optimizer.observations().len()
+                            self.optimizer.observations().len(),
+                            self.optimizer.config().recommend.as_str()
                         );
                         self.phase = Phase::Done(t);
                     }
@@ -558,7 +564,7 @@ impl ScanMachine {
             iteration: self.optimizer.observations().len(),
             best: self.optimizer.best(),
             current_target: self.target().map(|t| t.pose).or(match self.phase {
-                Phase::Done(_) => self.optimizer.best().map(|b| b.pose),
+                Phase::Done(_) => self.optimizer.recommendation().map(|r| r.pose),
                 _ => None,
             }),
             reason: self.reason.clone(),

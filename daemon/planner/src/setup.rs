@@ -5,11 +5,11 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 use sono_bo::{
-    BoConfig, Bounds, ExpertPrior, HyperMode, Hyperparameters, Prior, Region, SearchSpace, Theta,
-    ThetaPrior, optimizer::DEFAULT_HYPER_BOUNDS, parse_demonstrations,
+    BoConfig, Bounds, ExpertPrior, Exploit, HyperMode, Hyperparameters, Prior, Recommend, Region,
+    SearchSpace, Theta, ThetaPrior, optimizer::DEFAULT_HYPER_BOUNDS, parse_demonstrations,
 };
 use sono_ipc_types::{PriorKind, SearchVars};
-use sono_rt_config::Planner;
+use sono_rt_config::{Planner, RecommendRule};
 
 /// Which prior a scan uses (the log's spelling of [`PriorKind`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -158,6 +158,14 @@ pub fn bo_config(p: &Planner, request: &ScanRequest) -> Result<BoConfig, SetupEr
     c.ei_tolerance = p.ei_tolerance;
     c.hyper = hyper_mode(p);
     c.seed = p.seed;
+    c.exploit = Exploit {
+        evaluations: p.exploit_evals as usize,
+        xi: p.exploit_xi,
+    };
+    c.recommend = match p.recommend {
+        RecommendRule::PosteriorMax => Recommend::PosteriorMax,
+        RecommendRule::BestObserved => Recommend::BestObserved,
+    };
     c.validate()?;
     Ok(c)
 }

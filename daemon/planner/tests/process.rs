@@ -402,11 +402,15 @@ fn full_scan(name: &str, prior: PriorKind, vars: SearchVars) {
             reason(&done)
         );
         assert!(
-            reason(&done).contains("holding best pose"),
+            reason(&done).contains("holding the returned (posterior-max) pose"),
             "{}",
             reason(&done)
         );
-        assert_eq!(done.current_target, done.best_pose);
+        // The returned pose is the posterior-mean maximum (config/sono.toml's rule), and its
+        // true quality is high.
+        let [x_m, y_m, force_n] = done.current_target;
+        let returned_q = BUMP.q(&Pose { x_m, y_m, force_n });
+        assert!(returned_q >= 0.85, "returned {:?}: q {returned_q}", done.current_target);
         let c = check_log(&rig, done.scan_id);
         assert_eq!(c.evaluations.len(), done.iteration as usize);
         let Some(Line::Done(d)) = &c.end else {

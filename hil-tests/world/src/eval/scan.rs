@@ -12,7 +12,7 @@ use sono_bo::metrics::{
     zncc,
 };
 use sono_bo::{
-    BoConfig, Bounds, ExpertPrior, ForceMode, Optimizer, Pose, Prior, QualityMap, Region,
+    BoConfig, Bounds, ExpertPrior, Exploit, Optimizer, Pose, Prior, QualityMap, Recommend, Region,
     SearchSpace, Step, Termination, Theta, ThetaPrior, parse_demonstrations,
 };
 use sono_phantom::{FORCE_RANGE_N, Phantom, optimum, q_star, truth_map};
@@ -93,9 +93,14 @@ pub enum ReturnedPose {
 impl ReturnedPose {
     /// The spelling on the command line and in the JSON.
     pub fn name(self) -> &'static str {
+        self.rule().as_str()
+    }
+
+    /// The optimiser's rule.
+    pub fn rule(self) -> Recommend {
         match self {
-            Self::BestObserved => "best-observed",
-            Self::PosteriorMax => "posterior-max",
+            Self::BestObserved => Recommend::BestObserved,
+            Self::PosteriorMax => Recommend::PosteriorMax,
         }
     }
 }
@@ -181,9 +186,8 @@ pub struct ScanSpec {
 
 /// How the BO spends its budget: EI with margin `xi` (the paper's 0.1), then, for the last
 /// `exploit_last` evaluations (at most half the budget), EI with margin `exploit_xi` (a final
-/// exploitation phase around the best region found; 0 evaluations is the paper's loop). The
-/// switch rebuilds the optimiser from its observations with the new margin
-/// ([`Optimizer::restore`]), so the scan stays a pure function of its seed.
+/// exploitation phase around the best region found; 0 evaluations is the paper's loop): the
+/// optimiser's [`sono_bo::Exploit`], as the planner runs it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Strategy {
     /// EI margin of the exploration phase.
@@ -345,16 +349,14 @@ pub fn run_scan(
             .context("the expert prior needs demonstrations (--demos)")?
             .clone(),
     };
-    let mut bo = Optimizer::new(config, prior.clone())?;
+    config.exploit = Exploit {
+        evaluations: spec.strategy.exploit_last,
+        xi: spec.strategy.exploit_xi,
+    };
+    config.recommend = spec.returned.rule();
+    let mut bo = Optimizer::new(config, prior)?;
     let mut acquired = Vec::with_capacity(spec.max_evals);
-    let exploit = spec.strategy.exploit_last.min(spec.max_evals / 2);
-    let switch = spec.max_evals - exploit;
     let termination = loop {
-        if acquired.len() == switch && exploit > 0 {
-            let mut c = config;
-            c.xi = spec.strategy.exploit_xi;
-            bo = Optimizer::restore(c, prior.clone(), bo.observations())?;
-        }
         match bo.step() {
             Step::Stop(t) => break t,
             Step::Probe(s) => {
@@ -372,11 +374,10 @@ pub fn run_scan(
             }
         }
     };
-    let best = bo.best().context("the scan made no evaluation")?;
-    let pose = match spec.returned {
-        ReturnedPose::BestObserved => best.pose,
-        ReturnedPose::PosteriorMax => posterior_max(&bo, &space),
-    };
+    let pose = bo
+        .recommendation()
+        .context("the scan made no evaluation")?
+        .pose;
     let estimated_map = bo.quality_map(pose.force_n, MAP_N);
     let q_true: Vec<f64> = acquired.iter().map(|a| a.q_true).collect();
     let returned = Returned {
@@ -408,61 +409,4 @@ pub fn run_scan(
         acquired,
         estimated_map,
     })
-}
-
-/// The maximum of the posterior mean over the search box: a 41 x 41 (x 13 forces) grid, then a
-/// compass search from the best grid point.
-pub fn posterior_max(bo: &Optimizer, space: &SearchSpace) -> Pose {
-    let r = space.region;
-    let forces: Vec<f64> = match space.force {
-        ForceMode::Fixed(f) => vec![f],
-        ForceMode::Free => (0..13)
-            .map(|k| r.force_n.denormalise(k as f64 / 12.0))
-            .collect(),
-    };
-    let n = 41;
-    let mut best = (f64::NEG_INFINITY, Pose::new(0.0, 0.0, forces[0]));
-    for &f in &forces {
-        for j in 0..n {
-            for i in 0..n {
-                let p = Pose::new(
-                    r.x_m.denormalise(i as f64 / (n - 1) as f64),
-                    r.y_m.denormalise(j as f64 / (n - 1) as f64),
-                    f,
-                );
-                let m = bo.predict(&p).0;
-                if m > best.0 {
-                    best = (m, p);
-                }
-            }
-        }
-    }
-    let free = matches!(space.force, ForceMode::Free);
-    let mut step = [
-        r.x_m.width() / 80.0,
-        r.y_m.width() / 80.0,
-        r.force_n.width() / 24.0,
-    ];
-    let (mut m, mut p) = best;
-    while step[0] > 1e-5 {
-        let mut improved = false;
-        for axis in 0..if free { 3 } else { 2 } {
-            for sign in [-1.0, 1.0] {
-                let mut q = p;
-                match axis {
-                    0 => q.x_m = (q.x_m + sign * step[0]).clamp(r.x_m.lo, r.x_m.hi),
-                    1 => q.y_m = (q.y_m + sign * step[1]).clamp(r.y_m.lo, r.y_m.hi),
-                    _ => q.force_n = (q.force_n + sign * step[2]).clamp(r.force_n.lo, r.force_n.hi),
-                }
-                let v = bo.predict(&q).0;
-                if v > m {
-                    (m, p, improved) = (v, q, true);
-                }
-            }
-        }
-        if !improved {
-            step = step.map(|s| s * 0.5);
-        }
-    }
-    p
 }

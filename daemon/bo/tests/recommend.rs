@@ -1,0 +1,96 @@
+//! The final exploitation phase and the recommended pose of a finished scan.
+
+use sono_bo::{
+    BoConfig, Exploit, HyperMode, Hyperparameters, Optimizer, Pose, Prior, Recommend, SearchSpace,
+};
+
+fn space() -> SearchSpace {
+    SearchSpace::xy_at_force(SearchSpace::paper_region(), 14.0).unwrap()
+}
+
+/// A smooth bump peaking at 0.9 at (0.07, 0.08).
+fn bump(x: f64, y: f64) -> f64 {
+    0.9 * (-((x - 0.07).powi(2) + (y - 0.08).powi(2)) / (2.0 * 0.02f64.powi(2))).exp()
+}
+
+#[test]
+fn the_exploitation_phase_uses_its_margin_for_the_last_evaluations_only() {
+    let mut c = BoConfig::paper(space());
+    c.max_evaluations = 50;
+    c.exploit = Exploit {
+        evaluations: 20,
+        xi: 0.0,
+    };
+    assert_eq!(c.xi_after(0), 0.1);
+    assert_eq!(c.xi_after(29), 0.1);
+    assert_eq!(c.xi_after(30), 0.0);
+    assert_eq!(c.xi_after(49), 0.0);
+    // Never more than half the budget.
+    c.max_evaluations = 10;
+    assert_eq!(c.xi_after(4), 0.1);
+    assert_eq!(c.xi_after(5), 0.0);
+    // The paper's loop.
+    assert_eq!(BoConfig::paper(space()).xi_after(49), 0.1);
+    c.exploit.xi = f64::NAN;
+    assert!(c.validate().is_err());
+}
+
+#[test]
+fn one_over_scored_frame_wins_best_observed_but_not_the_posterior_maximum() {
+    let mut c = BoConfig::paper(space());
+    c.hyper = HyperMode::Fixed(Hyperparameters {
+        signal_variance: 0.1,
+        lengthscale: 0.15,
+        noise_variance: 0.01,
+    });
+    let mut observations = Vec::new();
+    for i in 0..6 {
+        for j in 0..6 {
+            let (x, y) = (0.0125 + 0.025 * i as f64, 0.0125 + 0.025 * j as f64);
+            observations.push((x, y, bump(x, y)));
+        }
+    }
+    // An outlier: the scorer overrated one frame at a poor pose, among poor neighbours.
+    observations.push((0.02, 0.02, 0.95));
+    for rule in [Recommend::BestObserved, Recommend::PosteriorMax] {
+        c.recommend = rule;
+        let mut bo = Optimizer::new(c, Prior::Zero).unwrap();
+        for &(x, y, q) in &observations {
+            bo.observe(Pose::new(x, y, 14.0), q).unwrap();
+        }
+        let r = bo.recommendation().unwrap();
+        assert_eq!(r.rule, rule);
+        let off_peak = (r.pose.x_m - 0.07).hypot(r.pose.y_m - 0.08);
+        match rule {
+            Recommend::BestObserved => {
+                assert_eq!((r.pose.x_m, r.pose.y_m), (0.02, 0.02));
+            }
+            Recommend::PosteriorMax => {
+                assert!(off_peak < 0.01, "{r:?}: {off_peak} m from the peak");
+                let (at_outlier, _) = bo.predict(&Pose::new(0.02, 0.02, 14.0));
+                assert!(r.mean > at_outlier, "{r:?} vs {at_outlier}");
+                assert_eq!(r.pose.force_n, 14.0);
+            }
+        }
+    }
+}
+
+#[test]
+fn no_recommendation_before_the_first_observation() {
+    let bo = Optimizer::new(BoConfig::ours(space()), Prior::Zero).unwrap();
+    assert!(bo.recommendation().is_none());
+}
+
+#[test]
+fn configs_logged_before_these_fields_existed_still_load_as_the_paper_loop() {
+    let c = BoConfig::ours(space());
+    let mut v = serde_json::to_value(c).unwrap();
+    let map = v.as_object_mut().unwrap();
+    map.remove("exploit");
+    map.remove("recommend");
+    let old: BoConfig = serde_json::from_value(v).unwrap();
+    assert_eq!(old.exploit, Exploit::default());
+    assert_eq!(old.recommend, Recommend::BestObserved);
+    let ours = serde_json::to_value(c).unwrap();
+    assert_eq!(ours["recommend"], "posterior-max");
+}
