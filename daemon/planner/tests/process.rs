@@ -410,7 +410,11 @@ fn full_scan(name: &str, prior: PriorKind, vars: SearchVars) {
         // true quality is high.
         let [x_m, y_m, force_n] = done.current_target;
         let returned_q = BUMP.q(&Pose { x_m, y_m, force_n });
-        assert!(returned_q >= 0.85, "returned {:?}: q {returned_q}", done.current_target);
+        assert!(
+            returned_q >= 0.85,
+            "returned {:?}: q {returned_q}",
+            done.current_target
+        );
         let c = check_log(&rig, done.scan_id);
         assert_eq!(c.evaluations.len(), done.iteration as usize);
         let Some(Line::Done(d)) = &c.end else {

@@ -1,14 +1,26 @@
 //! One process's iceoryx2 node in one namespace, and the services it opens.
 
+use core::sync::atomic::{AtomicBool, Ordering};
 use core::time::Duration;
 
 use iceoryx2::config::Config;
-use iceoryx2::node::NodeView;
+use iceoryx2::node::{NodeView, NodeWaitFailure};
 use iceoryx2::prelude::*;
 use sono_ipc_types::{Message, Namespace, Topic};
 use thiserror::Error;
 
 use crate::port::{Publisher, Subscriber};
+
+/// SIGINT or SIGTERM was seen by some node of this process. iceoryx2 reports a termination
+/// request once: its signal handler's "last signal" is swapped out by the check that sees it, so
+/// a check whose answer was dropped (an ignored `sleep` result) would lose the request and the
+/// process would never stop. Latching it here makes every later check see it.
+static TERMINATION_REQUESTED: AtomicBool = AtomicBool::new(false);
+
+fn latch_termination() -> bool {
+    TERMINATION_REQUESTED.store(true, Ordering::Relaxed);
+    true
+}
 
 /// Where a process's services live.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -197,16 +209,36 @@ impl Ipc {
         Subscriber::create(self, topic)
     }
 
-    /// True once SIGINT or SIGTERM was received. Call it in every loop: iceoryx2 installs its
-    /// signal handling on the first call, and without it SIGTERM kills the process like SIGKILL
-    /// and leaves stale files behind.
+    /// True once SIGINT or SIGTERM was received (and from then on: the request is latched for
+    /// the whole process). Call it in every loop: iceoryx2 installs its signal handling on the
+    /// first call, and without it SIGTERM kills the process like SIGKILL and leaves stale files
+    /// behind.
     pub fn shutdown_requested(&self) -> bool {
-        self.node.wait(Duration::ZERO).is_err()
+        if TERMINATION_REQUESTED.load(Ordering::Relaxed) {
+            return true;
+        }
+        match self.node.wait(Duration::ZERO) {
+            Ok(()) => false,
+            Err(NodeWaitFailure::TerminationRequest) => latch_termination(),
+            // A zero-length sleep cut short by a signal: look at what the signal was.
+            Err(NodeWaitFailure::Interrupt) => self
+                .node
+                .wait(Duration::ZERO)
+                .is_err_and(|e| e == NodeWaitFailure::TerminationRequest && latch_termination()),
+        }
     }
 
-    /// Sleeps up to `timeout`, returning `false` early when SIGINT or SIGTERM arrives.
+    /// Sleeps up to `timeout`, returning `false` early when SIGINT or SIGTERM arrives (or
+    /// arrived before). Another signal that cuts the sleep short returns `true` early.
     pub fn sleep(&self, timeout: Duration) -> bool {
-        self.node.wait(timeout).is_ok()
+        if TERMINATION_REQUESTED.load(Ordering::Relaxed) {
+            return false;
+        }
+        match self.node.wait(timeout) {
+            Ok(()) => true,
+            Err(NodeWaitFailure::TerminationRequest) => !latch_termination(),
+            Err(NodeWaitFailure::Interrupt) => !self.shutdown_requested(),
+        }
     }
 
     pub(crate) fn node(&self) -> &Node<ipc::Service> {
