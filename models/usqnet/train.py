@@ -155,6 +155,10 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--variants", default="ms,bp", help="which to train: ms (MS + BP), bp")
+    ap.add_argument("--extra-train", action="append", default=[],
+                    help="another `sono-hil dataset` directory (other seed, other phantoms) "
+                         "added to the training split only; the held-out split and the "
+                         "normalisation stay those of --data (repeatable)")
     ap.add_argument("--resume", default=None,
                     help="a --out directory of an earlier run: start from its weights")
     args = ap.parse_args()
@@ -175,11 +179,20 @@ def main():
     log(f"data {args.data}: {len(x)} frames, {len(np.unique(variants))} variants, "
         f"mean {mean}, std {std}, loaded in {time.time() - t0:.0f} s; args {vars(args)}")
     xt = torch.from_numpy((x - mean) / std).unsqueeze(1)
-    data = (xt[tr], torch.from_numpy(labels[tr]), xt[te], torch.from_numpy(labels[te]),
-            q[te], mean, std)
+    x_tr, y_tr = xt[tr], torch.from_numpy(labels[tr])
+    for extra in args.extra_train:
+        t1 = time.time()
+        xe, le, _, ve, _ = load_dataset(extra)
+        x_tr = torch.cat([x_tr, torch.from_numpy((xe - mean) / std).unsqueeze(1)])
+        y_tr = torch.cat([y_tr, torch.from_numpy(le)])
+        log(f"extra training data {extra}: {len(xe)} frames, {len(np.unique(ve))} variants, "
+            f"loaded in {time.time() - t1:.0f} s")
+        del xe
+    data = (x_tr, y_tr, xt[te], torch.from_numpy(labels[te]), q[te], mean, std)
     for name in args.variants.split(","):
         res = train_one(name, name == "ms", data, args, log)
-        res.update(mean=mean, std=std, data=args.data, train_frames=int(len(tr)),
+        res.update(mean=mean, std=std, data=args.data, extra_train=args.extra_train,
+                   train_frames=int(len(data[0])),
                    heldout_frames=int(len(te)))
         with open(os.path.join(args.results, f"{name}.json"), "w") as fh:
             json.dump(res, fh, indent=1)

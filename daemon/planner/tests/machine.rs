@@ -275,7 +275,12 @@ fn stops_at_the_budget_moves_to_the_best_pose_and_is_done_once_settled_there() {
         "{}",
         s.reason
     );
-    assert!(s.reason.contains("holding best pose"), "{}", s.reason);
+    assert!(
+        s.reason
+            .contains("holding the returned (best-observed) pose"),
+        "{}",
+        s.reason
+    );
     assert_eq!(m.termination(), Some(termination));
 }
 
