@@ -171,3 +171,73 @@ fn the_demo_runs_a_scan_end_to_end_and_leaves_nothing_behind() {
         .collect();
     assert!(left.is_empty(), "{left:?}");
 }
+
+#[test]
+fn sonoctl_runs_a_scan_with_progress_and_exports_its_map() {
+    let mut rig = Rig::new("scan", |c| c);
+    rig.start_world_and_controller("P1.toml");
+    let config = rig.config.display().to_string();
+    rig.spawn("sono-scorer", &["--config", &config]);
+    rig.spawn("sono-planner", &["--config", &config]);
+    let ctl = |args: &[&str]| {
+        let mut all = vec!["--config", &config];
+        all.extend_from_slice(args);
+        rig.run("sonoctl", &all)
+    };
+    // A scan needs enabled drives: refused (exit 4) before.
+    let (code, _, err) = ctl(&["scan", "start", "--max-evals", "4"]);
+    assert_eq!(code, 4, "a scan must be refused while disabled: {err}");
+    let (code, out, err) = ctl(&["enable"]);
+    assert_eq!(code, 0, "{out}{err}");
+
+    let (code, out, err) = ctl(&["scan", "start", "--max-evals", "4"]);
+    assert_eq!(code, 0, "{out}\n{err}");
+    // Not a terminal: one progress line per change, k of N with the best quality so far.
+    let progress: Vec<&str> = err.lines().filter(|l| l.starts_with("scan ")).collect();
+    assert!(progress.len() >= 4, "progress lines:\n{err}");
+    assert!(
+        progress.iter().any(|l| l.contains(" 1/4 | best q")),
+        "{err}"
+    );
+    assert!(progress.iter().any(|l| l.contains(" 4/4 |")), "{err}");
+    assert!(out.contains("returned pose"), "{out}");
+    let (code, status, err) = ctl(&["scan", "status", "--json"]);
+    assert_eq!(code, 0, "{err}");
+    let status: serde_json::Value = serde_json::from_str(&status).expect("scan status JSON");
+    assert_eq!(status["state"], "Done", "{status}");
+    assert_eq!(status["iteration"], 4, "{status}");
+    let held = rig.wait_for(
+        "the probe to hold the returned pose",
+        Duration::from_secs(15),
+        |s| s.settled == 1,
+    );
+    let returned = &status["current_target"];
+    assert!(
+        (held.target_x_m - returned["x_m"].as_f64().unwrap()).abs() < 1e-6,
+        "holding {} for {returned}",
+        summary(&held)
+    );
+
+    let scan_id = status["scan_id"].as_u64().unwrap().to_string();
+    let (png, csv) = (rig.dir.join("map.png"), rig.dir.join("map.csv"));
+    let (code, out, err) = ctl(&[
+        "map",
+        "export",
+        &scan_id,
+        "--png",
+        &png.display().to_string(),
+        "--csv",
+        &csv.display().to_string(),
+    ]);
+    assert_eq!(code, 0, "{out}{err}");
+    let image = image::open(&png).expect("the map is a valid PNG");
+    assert!(image.width() >= 256 && image.height() >= 256);
+    let rows = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(
+        rows.lines().count(),
+        1 + 31 * 31,
+        "header + the 31 x 31 map"
+    );
+    let (code, _, err) = ctl(&["map", "export", "999999", "--png", "/tmp/x.png"]);
+    assert_eq!(code, 2, "an unknown scan is bad input: {err}");
+}
