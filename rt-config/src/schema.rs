@@ -303,6 +303,8 @@ pub struct Scorer {
 pub enum RecommendRule {
     /// The maximum of the posterior mean (weighs every observation).
     PosteriorMax,
+    /// The probed pose with the highest posterior mean (robust, and always a pose seen).
+    ObservedPosteriorMax,
     /// The best observed pose (the paper's).
     BestObserved,
 }

@@ -77,8 +77,12 @@ pub enum Recommend {
     #[default]
     BestObserved,
     /// The maximum of the posterior mean over the box: it weighs every observation, so one
-    /// noisy high score does not decide, and it may lie between probed poses.
+    /// noisy high score does not decide, and it may lie between probed poses (or, early in a
+    /// scan, where only the prior mean is high).
     PosteriorMax,
+    /// The probed pose with the highest posterior mean: robust to one over-scored frame like
+    /// [`Self::PosteriorMax`], and always a pose the scan has seen.
+    ObservedPosteriorMax,
 }
 
 impl Recommend {
@@ -87,6 +91,7 @@ impl Recommend {
         match self {
             Self::BestObserved => "best-observed",
             Self::PosteriorMax => "posterior-max",
+            Self::ObservedPosteriorMax => "observed-posterior-max",
         }
     }
 }
@@ -601,6 +606,13 @@ impl Optimizer {
         let pose = match self.config.recommend {
             Recommend::BestObserved => best.pose,
             Recommend::PosteriorMax => self.posterior_max(),
+            Recommend::ObservedPosteriorMax => {
+                let mean = |o: &Observation| self.predict(&o.pose).0;
+                self.observations
+                    .iter()
+                    .max_by(|a, b| mean(a).total_cmp(&mean(b)))
+                    .map_or(best.pose, |o| o.pose)
+            }
         };
         let (mean, std) = self.predict(&pose);
         Some(Recommendation {

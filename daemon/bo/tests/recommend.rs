@@ -52,7 +52,11 @@ fn one_over_scored_frame_wins_best_observed_but_not_the_posterior_maximum() {
     }
     // An outlier: the scorer overrated one frame at a poor pose, among poor neighbours.
     observations.push((0.02, 0.02, 0.95));
-    for rule in [Recommend::BestObserved, Recommend::PosteriorMax] {
+    for rule in [
+        Recommend::BestObserved,
+        Recommend::PosteriorMax,
+        Recommend::ObservedPosteriorMax,
+    ] {
         c.recommend = rule;
         let mut bo = Optimizer::new(c, Prior::Zero).unwrap();
         for &(x, y, q) in &observations {
@@ -70,6 +74,15 @@ fn one_over_scored_frame_wins_best_observed_but_not_the_posterior_maximum() {
                 let (at_outlier, _) = bo.predict(&Pose::new(0.02, 0.02, 14.0));
                 assert!(r.mean > at_outlier, "{r:?} vs {at_outlier}");
                 assert_eq!(r.pose.force_n, 14.0);
+            }
+            Recommend::ObservedPosteriorMax => {
+                assert!(
+                    observations
+                        .iter()
+                        .any(|&(x, y, _)| (x, y) == (r.pose.x_m, r.pose.y_m)),
+                    "{r:?} is not a probed pose"
+                );
+                assert!(off_peak < 0.015, "{r:?}: {off_peak} m from the peak");
             }
         }
     }

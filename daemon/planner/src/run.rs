@@ -610,7 +610,7 @@ pub fn fit_prior(config: &Config, demos_path: &str) -> anyhow::Result<demos::Pri
         &text,
         region,
         setup::theta_prior(p),
-        &setup::hyper_mode(p),
+        &setup::prior_fit_mode(&setup::hyper_mode(p)),
         p.seed,
     )
     .with_context(|| "fitting the expert prior".to_string())?;

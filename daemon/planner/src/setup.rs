@@ -164,6 +164,7 @@ pub fn bo_config(p: &Planner, request: &ScanRequest) -> Result<BoConfig, SetupEr
     };
     c.recommend = match p.recommend {
         RecommendRule::PosteriorMax => Recommend::PosteriorMax,
+        RecommendRule::ObservedPosteriorMax => Recommend::ObservedPosteriorMax,
         RecommendRule::BestObserved => Recommend::BestObserved,
     };
     c.validate()?;
@@ -221,13 +222,41 @@ pub fn prior(
             text,
             config.space.region,
             theta_prior,
-            &config.hyper,
+            &prior_fit_mode(&config.hyper),
             config.seed,
         )?))),
         (PriorChoice::Expert, None) => Err(SetupError::DemosUnreadable {
             path: String::new(),
             reason: "the expert prior needs a demonstrations file".to_string(),
         }),
+    }
+}
+
+/// Starts of the hyperparameter fit of the expert prior's GP (at least).
+pub const PRIOR_FIT_STARTS: usize = 8;
+
+/// The hyperparameter mode of the expert prior's fit: the scan's, with at least
+/// [`PRIOR_FIT_STARTS`] starts. The prior is fitted once per scan, and its likelihood has
+/// several local optima on a handful of demonstrations from different subjects: with 2 starts
+/// the planner's seed decided which one (seed 1 of config/sono.toml found an interpolating fit,
+/// noise 1e-6, whose mean peaks at 1.03 between the subjects' clusters, and scans of P1 then
+/// missed the bladder in 4 of 12 seeds); 8 starts find the same optimum for every seed tried.
+pub fn prior_fit_mode(hyper: &HyperMode) -> HyperMode {
+    match *hyper {
+        HyperMode::Fit {
+            initial,
+            bounds,
+            starts,
+            max_iters,
+            min_points,
+        } => HyperMode::Fit {
+            initial,
+            bounds,
+            starts: starts.max(PRIOR_FIT_STARTS),
+            max_iters,
+            min_points,
+        },
+        fixed => fixed,
     }
 }
 

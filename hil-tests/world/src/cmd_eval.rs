@@ -80,15 +80,67 @@ pub struct Args {
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Run the planner's own optimiser set-up from this deployment file's `[planner]` (BO
+    /// settings, quality threshold and EI stop, kernel, E(theta), the expert prior fitted as
+    /// the planner fits it) instead of the harness's: what `sono-planner` would do on this
+    /// phantom (with --vars xyf; --xi/--exploit-*/--returned are then the file's). The BO seed
+    /// of each scan is planner.seed + the scan's seed.
+    #[arg(long)]
+    pub planner_config: Option<PathBuf>,
+}
+
+/// The planner's BO configuration and prior from a deployment file (see `--planner-config`).
+fn planner_setup(
+    file: &std::path::Path,
+    args: &Args,
+) -> anyhow::Result<(sono_bo::BoConfig, Option<sono_bo::Prior>)> {
+    use sono_planner::setup::{self, PriorChoice as P, ScanRequest, VarsChoice};
+    anyhow::ensure!(args.vars == Vars::Xyf, "--planner-config needs --vars xyf");
+    let config = sono_rt_config::Config::load(file)?;
+    let p = &config.planner;
+    let request = ScanRequest {
+        prior: match args.prior {
+            PriorChoice::Expert => P::Expert,
+            PriorChoice::Zero => P::Zero,
+        },
+        vars: VarsChoice::Xyf,
+        max_evals: args.max_evals as usize,
+        fixed_force_n: None,
+        demos_path: Some(args.demos.display().to_string()),
+    };
+    let bo = setup::bo_config(p, &request)?;
+    let prior = match args.prior {
+        PriorChoice::Zero => None,
+        PriorChoice::Expert => {
+            let path = args.demos.display().to_string();
+            let text = setup::read_demos(&path)?;
+            Some(setup::prior(
+                request.prior,
+                Some((&path, &text)),
+                &bo,
+                setup::theta_prior(p),
+            )?)
+        }
+    };
+    Ok((bo, prior))
 }
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let phantom = load_phantom(&args.phantom)?;
     let region = region_of(&phantom)?;
-    let expert = match args.prior {
-        PriorChoice::Expert => Some(expert_prior(&args.demos, region)?),
-        PriorChoice::Zero => None,
+    let (base, expert) = match &args.planner_config {
+        Some(file) => {
+            let (bo, prior) = planner_setup(file, &args)?;
+            (Some(bo), prior)
+        }
+        None => (
+            None,
+            match args.prior {
+                PriorChoice::Expert => Some(expert_prior(&args.demos, region)?),
+                PriorChoice::Zero => None,
+            },
+        ),
     };
     let truth = Truth::of(&phantom);
     let spec = ScanSpec {
@@ -102,6 +154,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             exploit_last: args.exploit_last,
             exploit_xi: args.exploit_xi,
         },
+        base,
     };
     let model = model_path(&args.model);
     // Fail early (and once) on a missing network rather than in every worker.

@@ -173,6 +173,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                                 max_evals: args.max_evals as usize,
                                 returned: args.returned,
                                 strategy,
+                                base: None,
                             },
                             seed: args.first_seed + s,
                         });

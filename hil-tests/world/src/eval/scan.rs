@@ -88,6 +88,8 @@ pub enum ReturnedPose {
     BestObserved,
     /// The maximum of the posterior mean over the box.
     PosteriorMax,
+    /// The acquired pose with the highest posterior mean.
+    ObservedPosteriorMax,
 }
 
 impl ReturnedPose {
@@ -101,6 +103,7 @@ impl ReturnedPose {
         match self {
             Self::BestObserved => Recommend::BestObserved,
             Self::PosteriorMax => Recommend::PosteriorMax,
+            Self::ObservedPosteriorMax => Recommend::ObservedPosteriorMax,
         }
     }
 }
@@ -182,6 +185,9 @@ pub struct ScanSpec {
     pub returned: ReturnedPose,
     /// The search's strategy.
     pub strategy: Strategy,
+    /// The planner's own configuration (`--planner-config`): used as it is, with the budget
+    /// and a per-scan seed, instead of `BoConfig::paper` and `strategy`/`returned`.
+    pub base: Option<BoConfig>,
 }
 
 /// How the BO spends its budget: EI with margin `xi` (the paper's 0.1), then, for the last
@@ -336,24 +342,35 @@ pub fn run_scan(
     let t0 = Instant::now();
     let region = region_of(phantom)?;
     let space = space_of(spec.vars, region, truth.optimum.force_n)?;
-    let mut config = BoConfig::paper(space);
-    config.max_evaluations = spec.max_evals;
-    config.seed = seed;
-    config.xi = spec.strategy.xi;
-    // Every scan spends its whole budget (the paper's N_max = 50 behind Table II's D_n and
-    // ZNCC): no quality threshold, no stop on negligible EI.
-    config.ei_tolerance = 0.0;
+    let config = match spec.base {
+        Some(mut c) => {
+            c.max_evaluations = spec.max_evals;
+            c.seed = c.seed.wrapping_add(seed);
+            c
+        }
+        None => {
+            let mut config = BoConfig::paper(space);
+            config.max_evaluations = spec.max_evals;
+            config.seed = seed;
+            config.xi = spec.strategy.xi;
+            // Every scan spends its whole budget (the paper's N_max = 50 behind Table II's D_n
+            // and ZNCC): no quality threshold, no stop on negligible EI.
+            config.ei_tolerance = 0.0;
+            config.exploit = Exploit {
+                evaluations: spec.strategy.exploit_last,
+                xi: spec.strategy.exploit_xi,
+            };
+            config.recommend = spec.returned.rule();
+            config
+        }
+    };
+    let space = config.space;
     let prior = match spec.prior {
         PriorChoice::Zero => Prior::Zero,
         PriorChoice::Expert => expert
             .context("the expert prior needs demonstrations (--demos)")?
             .clone(),
     };
-    config.exploit = Exploit {
-        evaluations: spec.strategy.exploit_last,
-        xi: spec.strategy.exploit_xi,
-    };
-    config.recommend = spec.returned.rule();
     let mut bo = Optimizer::new(config, prior)?;
     let mut acquired = Vec::with_capacity(spec.max_evals);
     let termination = loop {

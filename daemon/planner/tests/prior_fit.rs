@@ -1,0 +1,42 @@
+//! The expert prior fitted from the shipped demonstrations does not depend on the planner's
+//! seed: its hyperparameter fit has several local optima on ten demonstrations from five
+//! subjects, and with too few starts the seed picked one (an interpolating fit whose mean
+//! overshot to 1.03 between the subjects, which made scans of P1 miss the bladder).
+
+use sono_planner::fit_prior;
+use sono_rt_config::Config;
+
+fn shipped() -> Config {
+    Config::load(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../config/sono.toml"
+    ))
+    .unwrap()
+}
+
+#[test]
+fn the_shipped_prior_is_the_same_whatever_the_seed() {
+    let demos = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/demos.csv");
+    let mut fits = Vec::new();
+    for seed in 0..5 {
+        let mut config = shipped();
+        config.planner.seed = seed;
+        fits.push(fit_prior(&config, demos).unwrap());
+    }
+    let first = &fits[0];
+    for (seed, f) in fits.iter().enumerate() {
+        let h = f.hyperparameters;
+        let h0 = first.hyperparameters;
+        assert!(
+            (h.noise_variance - h0.noise_variance).abs() <= 1e-4
+                && (h.lengthscale - h0.lengthscale).abs() <= 1e-3
+                && (h.signal_variance - h0.signal_variance).abs() <= 1e-3,
+            "seed {seed}: {h:?} vs seed 0: {h0:?}"
+        );
+        assert!(
+            f.maximum_value <= 1.0 + 1e-3,
+            "seed {seed}: the prior mean overshoots to {}",
+            f.maximum_value
+        );
+    }
+}
