@@ -267,7 +267,7 @@ fn drive(config: &Path, args: &Args, out: &Path, procs: &mut Processes) -> Resul
         &link,
         &states,
         Duration::from_secs(30),
-        "the probe to settle at the best pose",
+        "the probe to settle at the returned pose",
         |s| {
             s.settled == 1
                 && (s.target_x_m - best[0]).abs() < 1e-6

@@ -188,7 +188,7 @@ enum DemoCommand {
 #[derive(Subcommand)]
 enum MapCommand {
     /// The estimated quality map of a finished scan (a scan id or a scan log file) with the
-    /// acquired points and the best pose, as PNG and/or CSV.
+    /// acquired points and the returned pose, as PNG and/or CSV.
     Export {
         /// Scan id (looked up in planner.scan_log_dir) or path of a scan log.
         scan: String,

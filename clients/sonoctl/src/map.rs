@@ -1,4 +1,4 @@
-//! `map export`: a scan's estimated quality map with the acquired points and the best pose,
+//! `map export`: a scan's estimated quality map with the acquired points and the returned pose,
 //! drawn like the paper's Fig. 4, from the planner's scan log.
 
 use std::path::Path;
@@ -90,7 +90,7 @@ pub fn read(scan: &str, log_dir: &str) -> Result<ScanMap, Exit> {
                 .and_then(|t| t.get("pose"))
                 .and_then(pose)
         })
-        .ok_or_else(|| Exit::BadInput(format!("{path}: no best pose")))?;
+        .ok_or_else(|| Exit::BadInput(format!("{path}: no returned pose")))?;
     Ok(ScanMap {
         xs_m,
         ys_m,
@@ -111,7 +111,7 @@ fn colour(q: f64) -> Rgb<u8> {
 }
 
 /// Draws the map (512 x 512, x to the right, y up) with acquired points (white, numbered by
-/// order through their brightness) and the best pose (red cross).
+/// order through their brightness) and the returned pose (red cross).
 pub fn draw(map: &ScanMap) -> RgbImage {
     const SIZE: u32 = 512;
     let (nx, ny) = (map.xs_m.len(), map.ys_m.len());

@@ -263,7 +263,7 @@ pub enum Termination {
 pub enum Step {
     /// Probe here and [`Optimizer::observe`] the quality.
     Probe(Suggestion),
-    /// Stop: move to the best pose of [`Optimizer::result`].
+    /// Stop: move to [`Optimizer::recommendation`]'s pose.
     Stop(Termination),
 }
 

@@ -4,7 +4,7 @@
 //!
 //! - [`machine`]: the scan state machine, pure (time passed in): target -> settled -> K scores
 //!   captured after settling -> median -> optimiser -> next, with timeouts (retried once), faults
-//!   (abort and Hold) and the final move to the best pose.
+//!   (abort and Hold) and the final move to the returned pose.
 //! - [`log`]: the scan log, one fsync'ed JSON line per observation, written before the optimiser
 //!   uses it; read back (a truncated last line is ignored) to resume a killed scan exactly.
 //! - [`setup`]: the optimiser's configuration and prior from the `[planner]` section and a Start

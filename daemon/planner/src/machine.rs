@@ -8,8 +8,9 @@
 //! `score_timeout` from settling) -> [`Action::Record`] the median. The driver appends the
 //! record to the scan log (fsync'ed) and only then calls [`ScanMachine::commit`], which feeds the
 //! optimiser and decides the next step. When the optimiser stops, [`Action::Finish`] asks the
-//! driver to log the result and move to the best pose; the scan is Done once the controller has
-//! settled there.
+//! driver to log the result and move to the returned pose (`Optimizer::recommendation`: the
+//! posterior-mean maximum by default, the best observed pose in the paper's loop); the scan is
+//! Done once the controller has settled there.
 //!
 //! A timeout is retried once (same pose, new target sequence number); a second timeout, a
 //! controller fault, or a controller that is not enabled aborts the scan with [`Action::Hold`]:
@@ -100,13 +101,13 @@ pub enum Action {
     },
     /// Append this evaluation to the scan log (fsync'ed), then call [`ScanMachine::commit`].
     Record(Evaluation),
-    /// The optimiser stopped: log the result, then publish the target to the best pose.
+    /// The optimiser stopped: log the result, then publish the target to the returned pose.
     Finish {
         /// Why it stopped.
         termination: Termination,
         /// `header.seq` of the target.
         seq: u64,
-        /// The best observed pose.
+        /// The returned pose (the optimiser's recommendation).
         pose: Pose,
     },
     /// Send `ControlCommand::Hold`: the scan aborted.
@@ -134,7 +135,7 @@ pub enum MachineError {
 enum Goal {
     /// Evaluation number `index`.
     Probe,
-    /// The final move to the best pose.
+    /// The final move to the returned pose.
     Best(Termination),
 }
 
@@ -165,7 +166,7 @@ enum Phase {
         target: Target,
         evaluation: Evaluation,
     },
-    /// Holding the best pose.
+    /// Holding the returned pose.
     Done(Termination),
     /// Stopped on an error or by the user; the controller holds.
     Aborted,
@@ -362,7 +363,7 @@ impl ScanMachine {
     fn fail(&mut self, target: Target, what: String, now_ns: u64) -> Action {
         let what_for = match target.goal {
             Goal::Probe => format!("evaluation {}", self.optimizer.observations().len() + 1),
-            Goal::Best(_) => "final move to best pose".to_string(),
+            Goal::Best(_) => "final move to the returned pose".to_string(),
         };
         if target.attempt == 0 {
             let retry = Target {
