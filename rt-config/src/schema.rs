@@ -305,6 +305,8 @@ pub enum RecommendRule {
     PosteriorMax,
     /// The probed pose with the highest posterior mean (robust, and always a pose seen).
     ObservedPosteriorMax,
+    /// The centre of the posterior mean's plateau around its maximum (for saturating scorers).
+    PlateauCentre,
     /// The best observed pose (the paper's).
     BestObserved,
 }
@@ -326,8 +328,10 @@ pub struct Planner {
     pub exploit_evals: u32,
     /// EI margin of the exploitation phase (0: refine the best region found).
     pub exploit_xi: f64,
-    /// The pose a finished scan returns and holds: `posterior-max` (the maximum of the
-    /// posterior mean, robust to one over-scored frame) or `best-observed` (the paper's).
+    /// The pose a finished scan returns and holds: `plateau-centre` (the centre of the
+    /// posterior mean's top, for a scorer that saturates), `posterior-max` (the maximum of the
+    /// posterior mean), `observed-posterior-max` (the probed pose with the highest posterior
+    /// mean) or `best-observed` (the paper's).
     pub recommend: RecommendRule,
     /// Evaluation budget N_max (paper: 50).
     pub max_evals: u32,

@@ -83,7 +83,17 @@ pub enum Recommend {
     /// The probed pose with the highest posterior mean: robust to one over-scored frame like
     /// [`Self::PosteriorMax`], and always a pose the scan has seen.
     ObservedPosteriorMax,
+    /// The centre of the posterior mean's plateau: the mean-weighted centroid of the connected
+    /// region, around the maximum, where the mean is within [`PLATEAU_DEPTH`] of it. A scorer
+    /// that saturates (every frame of the top class scores ~1) makes the top of the mean flat,
+    /// and its argmax lands anywhere on it; the plateau's centre is where the quality falls off
+    /// least in every direction.
+    PlateauCentre,
 }
+
+/// Depth below the posterior-mean maximum that [`Recommend::PlateauCentre`] counts as the
+/// plateau (quality units).
+pub const PLATEAU_DEPTH: f64 = 0.03;
 
 impl Recommend {
     /// The name used in config files and logs.
@@ -92,6 +102,7 @@ impl Recommend {
             Self::BestObserved => "best-observed",
             Self::PosteriorMax => "posterior-max",
             Self::ObservedPosteriorMax => "observed-posterior-max",
+            Self::PlateauCentre => "plateau-centre",
         }
     }
 }
@@ -158,14 +169,15 @@ impl BoConfig {
     }
 
     /// [`Self::paper`] with our improvements (RESULTS.md, "ours"): the last 20 evaluations
-    /// exploit (EI with xi = 0), and the scan returns the posterior-mean maximum.
+    /// exploit (EI with xi = 0), and the scan returns the centre of the posterior mean's
+    /// plateau.
     pub fn ours(space: SearchSpace) -> Self {
         Self {
             exploit: Exploit {
                 evaluations: 20,
                 xi: 0.0,
             },
-            recommend: Recommend::PosteriorMax,
+            recommend: Recommend::PlateauCentre,
             ..Self::paper(space)
         }
     }
@@ -606,6 +618,7 @@ impl Optimizer {
         let pose = match self.config.recommend {
             Recommend::BestObserved => best.pose,
             Recommend::PosteriorMax => self.posterior_max(),
+            Recommend::PlateauCentre => self.plateau_centre(PLATEAU_DEPTH),
             Recommend::ObservedPosteriorMax => {
                 let mean = |o: &Observation| self.predict(&o.pose).0;
                 self.observations
@@ -621,6 +634,95 @@ impl Optimizer {
             std,
             rule: self.config.recommend,
         })
+    }
+
+    /// The mean-weighted centroid of the connected region of a 41 x 41 (x 13 forces) grid,
+    /// around the posterior-mean maximum, where the mean is within `depth` of it (weights:
+    /// height above the cut). Falls back to [`Self::posterior_max`] when the centroid itself
+    /// lies off the plateau (a bent region).
+    pub fn plateau_centre(&self, depth: f64) -> Pose {
+        let space = &self.config.space;
+        let r = space.region;
+        let post = self.posterior();
+        let mean = |p: &Pose| post.mean_std(&space.normalise(p)).0;
+        let (n, nf) = match space.force {
+            ForceMode::Fixed(_) => (41usize, 1usize),
+            ForceMode::Free => (41, 13),
+        };
+        let pose_at = |i: usize, j: usize, k: usize| {
+            let f = match space.force {
+                ForceMode::Fixed(f) => f,
+                ForceMode::Free => r.force_n.denormalise(k as f64 / (nf - 1) as f64),
+            };
+            Pose::new(
+                r.x_m.denormalise(i as f64 / (n - 1) as f64),
+                r.y_m.denormalise(j as f64 / (n - 1) as f64),
+                f,
+            )
+        };
+        let idx = |i: usize, j: usize, k: usize| (k * n + j) * n + i;
+        let mut values = vec![0.0; n * n * nf];
+        let mut top = (f64::NEG_INFINITY, 0usize);
+        for k in 0..nf {
+            for j in 0..n {
+                for i in 0..n {
+                    let v = mean(&pose_at(i, j, k));
+                    values[idx(i, j, k)] = v;
+                    if v > top.0 {
+                        top = (v, idx(i, j, k));
+                    }
+                }
+            }
+        }
+        let cut = top.0 - depth;
+        // Flood fill (6-neighbourhood) from the maximum over the cells above the cut.
+        let mut seen = vec![false; values.len()];
+        let mut stack = vec![top.1];
+        seen[top.1] = true;
+        let (mut w, mut c) = (0.0, [0.0; 3]);
+        while let Some(cell) = stack.pop() {
+            let (i, j, k) = (cell % n, (cell / n) % n, cell / (n * n));
+            let p = pose_at(i, j, k);
+            let weight = values[cell] - cut;
+            w += weight;
+            c[0] += weight * p.x_m;
+            c[1] += weight * p.y_m;
+            c[2] += weight * p.force_n;
+            let mut visit = |i: usize, j: usize, k: usize| {
+                let next = idx(i, j, k);
+                if !seen[next] && values[next] >= cut {
+                    seen[next] = true;
+                    stack.push(next);
+                }
+            };
+            if i > 0 {
+                visit(i - 1, j, k);
+            }
+            if i + 1 < n {
+                visit(i + 1, j, k);
+            }
+            if j > 0 {
+                visit(i, j - 1, k);
+            }
+            if j + 1 < n {
+                visit(i, j + 1, k);
+            }
+            if k > 0 {
+                visit(i, j, k - 1);
+            }
+            if k + 1 < nf {
+                visit(i, j, k + 1);
+            }
+        }
+        if w <= 0.0 {
+            return self.posterior_max();
+        }
+        let centre = Pose::new(c[0] / w, c[1] / w, c[2] / w);
+        if mean(&centre) >= cut {
+            centre
+        } else {
+            self.posterior_max()
+        }
     }
 
     /// The maximum of the posterior mean over the box: a 41 x 41 grid over (x, y) (at 13

@@ -84,6 +84,7 @@ fn one_over_scored_frame_wins_best_observed_but_not_the_posterior_maximum() {
                 );
                 assert!(off_peak < 0.015, "{r:?}: {off_peak} m from the peak");
             }
+            Recommend::PlateauCentre => unreachable!("not in this list"),
         }
     }
 }
@@ -105,5 +106,37 @@ fn configs_logged_before_these_fields_existed_still_load_as_the_paper_loop() {
     assert_eq!(old.exploit, Exploit::default());
     assert_eq!(old.recommend, Recommend::BestObserved);
     let ours = serde_json::to_value(c).unwrap();
-    assert_eq!(ours["recommend"], "posterior-max");
+    assert_eq!(ours["recommend"], "plateau-centre");
+}
+
+#[test]
+fn the_plateau_centre_finds_the_middle_of_a_saturated_top() {
+    // A scorer that saturates: every pose within ~2.4 cm of (0.07, 0.08) scores about 1, with a
+    // tilt across the top (like a network that scores one side of its top class a little
+    // higher). The centre of the plateau stays at the middle of the saturated region. (On
+    // this smooth synthetic top the argmax stays near too; on the phantoms' scans, where the
+    // scores scatter, the plateau centre returned far better poses: RESULTS.md.)
+    let saturated = |x: f64, y: f64| {
+        let q = (1.6 * bump(x, y) / 0.9).min(1.0);
+        q - 0.08 * (q - 0.6).max(0.0) / 0.4 * (0.07 - x) / 0.024
+    };
+    let mut c = BoConfig::paper(space());
+    c.hyper = HyperMode::Fixed(Hyperparameters {
+        signal_variance: 0.1,
+        lengthscale: 0.15,
+        noise_variance: 0.001,
+    });
+    c.recommend = Recommend::PlateauCentre;
+    let mut bo = Optimizer::new(c, Prior::Zero).unwrap();
+    for i in 0..8 {
+        for j in 0..8 {
+            let (x, y) = (0.01 + 0.018 * i as f64, 0.01 + 0.018 * j as f64);
+            bo.observe(Pose::new(x, y, 14.0), saturated(x, y)).unwrap();
+        }
+    }
+    let r = bo.recommendation().unwrap();
+    let off = (r.pose.x_m - 0.07).hypot(r.pose.y_m - 0.08);
+    assert!(off < 0.006, "{r:?}: {off} m from the plateau's centre");
+    assert!(r.mean > 0.9, "{r:?}");
+    assert_eq!(r.rule.as_str(), "plateau-centre");
 }

@@ -165,6 +165,7 @@ pub fn bo_config(p: &Planner, request: &ScanRequest) -> Result<BoConfig, SetupEr
     c.recommend = match p.recommend {
         RecommendRule::PosteriorMax => Recommend::PosteriorMax,
         RecommendRule::ObservedPosteriorMax => Recommend::ObservedPosteriorMax,
+        RecommendRule::PlateauCentre => Recommend::PlateauCentre,
         RecommendRule::BestObserved => Recommend::BestObserved,
     };
     c.validate()?;

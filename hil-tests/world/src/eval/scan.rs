@@ -90,6 +90,8 @@ pub enum ReturnedPose {
     PosteriorMax,
     /// The acquired pose with the highest posterior mean.
     ObservedPosteriorMax,
+    /// The centre of the posterior mean's plateau around its maximum.
+    PlateauCentre,
 }
 
 impl ReturnedPose {
@@ -104,6 +106,7 @@ impl ReturnedPose {
             Self::BestObserved => Recommend::BestObserved,
             Self::PosteriorMax => Recommend::PosteriorMax,
             Self::ObservedPosteriorMax => Recommend::ObservedPosteriorMax,
+            Self::PlateauCentre => Recommend::PlateauCentre,
         }
     }
 }
