@@ -375,6 +375,64 @@ impl Objective for PriorMean<'_> {
     }
 }
 
+/// The posterior mean on a regular grid over the box, for the recommendations: `N x N` over
+/// (x, y) at the fixed force, or at `NF` forces in a 3-D search. Cell index
+/// `(k * n + j) * n + i` for x step i, y step j, force step k.
+struct MeanGrid {
+    space: SearchSpace,
+    n: usize,
+    nf: usize,
+    values: Vec<f64>,
+}
+
+impl MeanGrid {
+    /// Steps along x and y (2 mm over the paper's 0.15 m).
+    const N: usize = 41;
+    /// Force steps in a 3-D search (1 N over 8-20 N).
+    const NF: usize = 13;
+
+    fn pose(&self, cell: usize) -> Pose {
+        let (n, r) = (self.n, self.space.region);
+        let (i, j, k) = (cell % n, (cell / n) % n, cell / (n * n));
+        let step = |idx: usize, count: usize| idx as f64 / (count - 1).max(1) as f64;
+        let f = match self.space.force {
+            ForceMode::Fixed(f) => f,
+            ForceMode::Free => r.force_n.denormalise(step(k, self.nf)),
+        };
+        Pose::new(
+            r.x_m.denormalise(step(i, n)),
+            r.y_m.denormalise(step(j, n)),
+            f,
+        )
+    }
+
+    /// The first cell with the largest value.
+    fn argmax(&self) -> usize {
+        let mut top = 0;
+        for (cell, v) in self.values.iter().enumerate() {
+            if *v > self.values[top] {
+                top = cell;
+            }
+        }
+        top
+    }
+
+    /// The up to 6 face neighbours of `cell`.
+    fn neighbours(&self, cell: usize) -> [Option<usize>; 6] {
+        let n = self.n;
+        let (i, j, k) = (cell % n, (cell / n) % n, cell / (n * n));
+        let at = |i: usize, j: usize, k: usize| (k * n + j) * n + i;
+        [
+            (i > 0).then(|| at(i - 1, j, k)),
+            (i + 1 < n).then(|| at(i + 1, j, k)),
+            (j > 0).then(|| at(i, j - 1, k)),
+            (j + 1 < n).then(|| at(i, j + 1, k)),
+            (k > 0).then(|| at(i, j, k - 1)),
+            (k + 1 < self.nf).then(|| at(i, j, k + 1)),
+        ]
+    }
+}
+
 /// Stream ids of the seeded generator, one per use, so uses never share random numbers.
 const STREAM_HYPER: u64 = 0;
 const STREAM_ACQUISITION: u64 = 1;
@@ -636,126 +694,70 @@ impl Optimizer {
         })
     }
 
-    /// The mean-weighted centroid of the connected region of a 41 x 41 (x 13 forces) grid,
-    /// around the posterior-mean maximum, where the mean is within `depth` of it (weights:
-    /// height above the cut). Falls back to [`Self::posterior_max`] when the centroid itself
-    /// lies off the plateau (a bent region).
-    pub fn plateau_centre(&self, depth: f64) -> Pose {
-        let space = &self.config.space;
-        let r = space.region;
+    /// The posterior mean on the recommendation grid (see [`MeanGrid`]).
+    fn mean_grid(&self) -> MeanGrid {
+        let space = self.config.space;
         let post = self.posterior();
-        let mean = |p: &Pose| post.mean_std(&space.normalise(p)).0;
         let (n, nf) = match space.force {
-            ForceMode::Fixed(_) => (41usize, 1usize),
-            ForceMode::Free => (41, 13),
+            ForceMode::Fixed(_) => (MeanGrid::N, 1),
+            ForceMode::Free => (MeanGrid::N, MeanGrid::NF),
         };
-        let pose_at = |i: usize, j: usize, k: usize| {
-            let f = match space.force {
-                ForceMode::Fixed(f) => f,
-                ForceMode::Free => r.force_n.denormalise(k as f64 / (nf - 1) as f64),
-            };
-            Pose::new(
-                r.x_m.denormalise(i as f64 / (n - 1) as f64),
-                r.y_m.denormalise(j as f64 / (n - 1) as f64),
-                f,
-            )
+        let mut grid = MeanGrid {
+            space,
+            n,
+            nf,
+            values: Vec::with_capacity(n * n * nf),
         };
-        let idx = |i: usize, j: usize, k: usize| (k * n + j) * n + i;
-        let mut values = vec![0.0; n * n * nf];
-        let mut top = (f64::NEG_INFINITY, 0usize);
-        for k in 0..nf {
-            for j in 0..n {
-                for i in 0..n {
-                    let v = mean(&pose_at(i, j, k));
-                    values[idx(i, j, k)] = v;
-                    if v > top.0 {
-                        top = (v, idx(i, j, k));
-                    }
-                }
-            }
+        for cell in 0..n * n * nf {
+            let v = post.mean_std(&space.normalise(&grid.pose(cell))).0;
+            grid.values.push(v);
         }
-        let cut = top.0 - depth;
-        // Flood fill (6-neighbourhood) from the maximum over the cells above the cut.
-        let mut seen = vec![false; values.len()];
-        let mut stack = vec![top.1];
-        seen[top.1] = true;
+        grid
+    }
+
+    /// The mean-weighted centroid of the connected region of the grid (6-neighbourhood), around
+    /// the posterior-mean maximum, where the mean is within `depth` of it (weights: height above
+    /// the cut). Falls back to [`Self::posterior_max`] when the centroid itself lies off the
+    /// plateau (a bent region).
+    pub fn plateau_centre(&self, depth: f64) -> Pose {
+        let grid = self.mean_grid();
+        let top = grid.argmax();
+        let cut = grid.values[top] - depth;
+        let mut seen = vec![false; grid.values.len()];
+        let mut stack = vec![top];
+        seen[top] = true;
         let (mut w, mut c) = (0.0, [0.0; 3]);
         while let Some(cell) = stack.pop() {
-            let (i, j, k) = (cell % n, (cell / n) % n, cell / (n * n));
-            let p = pose_at(i, j, k);
-            let weight = values[cell] - cut;
+            let p = grid.pose(cell);
+            let weight = grid.values[cell] - cut;
             w += weight;
             c[0] += weight * p.x_m;
             c[1] += weight * p.y_m;
             c[2] += weight * p.force_n;
-            let mut visit = |i: usize, j: usize, k: usize| {
-                let next = idx(i, j, k);
-                if !seen[next] && values[next] >= cut {
+            for next in grid.neighbours(cell).into_iter().flatten() {
+                if !seen[next] && grid.values[next] >= cut {
                     seen[next] = true;
                     stack.push(next);
                 }
-            };
-            if i > 0 {
-                visit(i - 1, j, k);
             }
-            if i + 1 < n {
-                visit(i + 1, j, k);
-            }
-            if j > 0 {
-                visit(i, j - 1, k);
-            }
-            if j + 1 < n {
-                visit(i, j + 1, k);
-            }
-            if k > 0 {
-                visit(i, j, k - 1);
-            }
-            if k + 1 < nf {
-                visit(i, j, k + 1);
-            }
-        }
-        if w <= 0.0 {
-            return self.posterior_max();
         }
         let centre = Pose::new(c[0] / w, c[1] / w, c[2] / w);
-        if mean(&centre) >= cut {
+        let space = &self.config.space;
+        if w > 0.0 && self.posterior().mean_std(&space.normalise(&centre)).0 >= cut {
             centre
         } else {
             self.posterior_max()
         }
     }
 
-    /// The maximum of the posterior mean over the box: a 41 x 41 grid over (x, y) (at 13
-    /// forces in a 3-D search), then a compass search from the best grid point down to steps
-    /// of 10 um.
+    /// The maximum of the posterior mean over the box: the best point of the grid, then a
+    /// compass search from it down to steps of 10 um.
     pub fn posterior_max(&self) -> Pose {
+        let grid = self.mean_grid();
         let space = &self.config.space;
         let r = space.region;
         let post = self.posterior();
         let mean = |p: &Pose| post.mean_std(&space.normalise(p)).0;
-        let forces: Vec<f64> = match space.force {
-            ForceMode::Fixed(f) => vec![f],
-            ForceMode::Free => (0..13)
-                .map(|k| r.force_n.denormalise(k as f64 / 12.0))
-                .collect(),
-        };
-        let n = 41;
-        let mut best = (f64::NEG_INFINITY, Pose::new(r.x_m.lo, r.y_m.lo, forces[0]));
-        for &f in &forces {
-            for j in 0..n {
-                for i in 0..n {
-                    let p = Pose::new(
-                        r.x_m.denormalise(i as f64 / (n - 1) as f64),
-                        r.y_m.denormalise(j as f64 / (n - 1) as f64),
-                        f,
-                    );
-                    let m = mean(&p);
-                    if m > best.0 {
-                        best = (m, p);
-                    }
-                }
-            }
-        }
         let axes = if matches!(space.force, ForceMode::Free) {
             3
         } else {
@@ -766,7 +768,8 @@ impl Optimizer {
             r.y_m.width() / 80.0,
             r.force_n.width() / 24.0,
         ];
-        let (mut m, mut p) = best;
+        let top = grid.argmax();
+        let (mut m, mut p) = (grid.values[top], grid.pose(top));
         while step[0] > 1e-5 {
             let mut improved = false;
             for axis in 0..axes {
