@@ -341,9 +341,7 @@ fn the_segmentation_method_publishes_q_s_without_probabilities() {
 
 #[test]
 fn the_shipped_model_scores_through_the_process() {
-    let Some(model) = common::real_model("the_shipped_model_scores_through_the_process") else {
-        return;
-    };
+    let model = common::real_model();
     let rig = Rig::new("shipped");
     let id = model_id(&std::fs::read(&model).unwrap());
     let scorer = rig.start(&rig.config("learned", &model));

@@ -59,10 +59,7 @@ fn worst_logit_difference(model: &mut Model, inputs: &[Vec<f32>], logits: &[Vec<
 
 #[test]
 fn tract_reproduces_the_pytorch_logits_of_the_reference_inputs() {
-    let Some(path) = real_model("tract_reproduces_the_pytorch_logits_of_the_reference_inputs")
-    else {
-        return;
-    };
+    let path = real_model();
     let r = reference();
     let tolerance = r.tolerance.unwrap_or(1e-4).min(1e-4);
     let worst = worst_logit_difference(&mut Model::load(&path, 1).unwrap(), &r.inputs, &r.logits);
@@ -73,7 +70,11 @@ fn tract_reproduces_the_pytorch_logits_of_the_reference_inputs() {
     assert!(worst <= tolerance, "worst logit difference {worst:e}");
     // The ablation ships beside it for the paper's comparison; hold it to the same standard.
     let bp = models_dir().join("usqnet-bp.onnx");
-    if let (true, Some(logits)) = (bp.exists(), &r.logits_bp) {
+    let logits = r
+        .logits_bp
+        .as_ref()
+        .expect("usqnet-reference.json holds the ablation's logits (logits_bp)");
+    {
         let worst = worst_logit_difference(&mut Model::load(&bp, 1).unwrap(), &r.inputs, logits);
         println!("parity usqnet-bp.onnx: worst logit difference {worst:.2e}");
         assert!(
@@ -85,10 +86,7 @@ fn tract_reproduces_the_pytorch_logits_of_the_reference_inputs() {
 
 #[test]
 fn preprocessing_reproduces_the_training_inputs_from_the_raw_frames() {
-    let Some(path) = real_model("preprocessing_reproduces_the_training_inputs_from_the_raw_frames")
-    else {
-        return;
-    };
+    let path = real_model();
     let r = reference();
     let Some(files) = &r.files else {
         println!("SKIPPED: the reference file lists no raw frames");
@@ -116,9 +114,7 @@ fn preprocessing_reproduces_the_training_inputs_from_the_raw_frames() {
 
 #[test]
 fn the_model_grades_a_fresh_rendered_set() {
-    let Some(path) = real_model("the_model_grades_a_fresh_rendered_set") else {
-        return;
-    };
+    let path = real_model();
     let mut model = Model::load(&path, 1).unwrap();
     let mut renderer = Renderer::new(RenderConfig::default());
     let mut segmentation = Segmentation::new(SegmentationParams::default());

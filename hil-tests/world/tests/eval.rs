@@ -198,10 +198,6 @@ fn an_expert_prior_xyf_scan_on_p1_finds_good_images_within_20_evaluations() {
 #[test]
 fn an_expert_prior_xyf_scan_with_the_learned_quality_finds_good_images() {
     let model = repo("models/usqnet.onnx");
-    if !model.exists() {
-        eprintln!("skipped: no {} yet", model.display());
-        return;
-    }
     let (p1, m) = (phantom("P1"), model.display().to_string());
     let v = eval_json(&[
         "--phantom",

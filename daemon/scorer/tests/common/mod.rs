@@ -21,15 +21,16 @@ pub fn models_dir() -> PathBuf {
     std::env::var_os("SONO_SCORER_MODELS").map_or_else(|| repo_root().join("models"), PathBuf::from)
 }
 
-/// The shipped model, or `None` (with the reason printed) while it is not in `models/` yet.
-pub fn real_model(test: &str) -> Option<PathBuf> {
+/// The shipped model `models/usqnet.onnx` (it is in git: a missing file is a failure, not a
+/// reason to skip).
+pub fn real_model() -> PathBuf {
     let path = models_dir().join("usqnet.onnx");
-    if path.exists() {
-        Some(path)
-    } else {
-        println!("SKIPPED {test}: {} is not there yet", path.display());
-        None
-    }
+    assert!(
+        path.exists(),
+        "{} is missing: the shipped model is part of the repository",
+        path.display()
+    );
+    path
 }
 
 /// A fresh private directory for one test.
