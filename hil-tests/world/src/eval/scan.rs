@@ -344,7 +344,6 @@ pub fn run_scan(
 ) -> anyhow::Result<Run> {
     let t0 = Instant::now();
     let region = region_of(phantom)?;
-    let space = space_of(spec.vars, region, truth.optimum.force_n)?;
     let config = match spec.base {
         Some(mut c) => {
             c.max_evaluations = spec.max_evals;
@@ -352,7 +351,7 @@ pub fn run_scan(
             c
         }
         None => {
-            let mut config = BoConfig::paper(space);
+            let mut config = BoConfig::paper(space_of(spec.vars, region, truth.optimum.force_n)?);
             config.max_evaluations = spec.max_evals;
             config.seed = seed;
             config.xi = spec.strategy.xi;
