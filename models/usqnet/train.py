@@ -85,8 +85,24 @@ def metrics(probs: np.ndarray, labels: np.ndarray, q_true: np.ndarray) -> dict:
     )
 
 
+def ordinal_targets(q_true: torch.Tensor, k: int = 5) -> torch.Tensor:
+    """Soft class targets from q*: the class centres are (c - 1) / (k - 1), and q* between two
+    centres splits its weight between them linearly. Their argmax is the hard label
+    1 + round(4 q*), and their mean class is exactly 1 + 4 q*, so a network trained on them by
+    cross-entropy has q = (sum c p_c - 1) / 4 = q* as its target: it ranks frames within a class
+    (the hard labels teach it that a q* = 0.88 frame and a q* = 1.0 frame are the same)."""
+    pos = q_true.clamp(0.0, 1.0) * (k - 1)
+    lo = pos.floor().clamp(max=k - 2).long()
+    frac = (pos - lo).float()
+    t = torch.zeros(len(q_true), k)
+    t.scatter_(1, lo[:, None], (1.0 - frac)[:, None])
+    t.scatter_add_(1, (lo + 1)[:, None], frac[:, None])
+    return t
+
+
 def train_one(name, multiscale, data, args, log):
-    x_tr, y_tr, x_te, y_te, q_te, mean, std = data
+    x_tr, y_tr, q_tr, x_te, y_te, q_te, mean, std = data
+    t_tr = ordinal_targets(q_tr) if args.soft_labels else None
     seed_everything(args.seed)
     net = USQNet(multiscale=multiscale, **SMALL)
     if args.resume:
@@ -111,10 +127,11 @@ def train_one(name, multiscale, data, args, log):
         for i in range(0, len(perm), args.batch):
             idx = perm[i : i + args.batch]
             xb, yb = x_tr[idx], y_tr[idx]
+            target = t_tr[idx] if t_tr is not None else yb
             flip = torch.rand(len(idx), generator=gen) < 0.5
             xb = torch.where(flip[:, None, None, None], xb.flip(3), xb)
             logits = net(xb)
-            loss = F.cross_entropy(logits, yb)
+            loss = F.cross_entropy(logits, target)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -134,7 +151,7 @@ def train_one(name, multiscale, data, args, log):
     final.update(
         name=name, multiscale=multiscale, parameters=n_params, epochs=args.epochs,
         resumed_from=args.resume, epochs_total=earlier_epochs + args.epochs,
-        batch=args.batch, lr=args.lr, wall_s=round(wall, 1), config=net.config,
+        batch=args.batch, lr=args.lr, soft_labels=args.soft_labels, wall_s=round(wall, 1), config=net.config,
     )
     os.makedirs(args.out, exist_ok=True)
     torch.save(
@@ -159,6 +176,9 @@ def main():
                     help="another `sono-hil dataset` directory (other seed, other phantoms) "
                          "added to the training split only; the held-out split and the "
                          "normalisation stay those of --data (repeatable)")
+    ap.add_argument("--soft-labels", action="store_true",
+                    help="cross-entropy against ordinal soft targets from q* (see "
+                         "ordinal_targets) instead of the hard label 1 + round(4 q*)")
     ap.add_argument("--resume", default=None,
                     help="a --out directory of an earlier run: start from its weights")
     args = ap.parse_args()
@@ -179,16 +199,17 @@ def main():
     log(f"data {args.data}: {len(x)} frames, {len(np.unique(variants))} variants, "
         f"mean {mean}, std {std}, loaded in {time.time() - t0:.0f} s; args {vars(args)}")
     xt = torch.from_numpy((x - mean) / std).unsqueeze(1)
-    x_tr, y_tr = xt[tr], torch.from_numpy(labels[tr])
+    x_tr, y_tr, q_tr = xt[tr], torch.from_numpy(labels[tr]), torch.from_numpy(q[tr])
     for extra in args.extra_train:
         t1 = time.time()
-        xe, le, _, ve, _ = load_dataset(extra)
+        xe, le, qe, ve, _ = load_dataset(extra)
         x_tr = torch.cat([x_tr, torch.from_numpy((xe - mean) / std).unsqueeze(1)])
         y_tr = torch.cat([y_tr, torch.from_numpy(le)])
+        q_tr = torch.cat([q_tr, torch.from_numpy(qe)])
         log(f"extra training data {extra}: {len(xe)} frames, {len(np.unique(ve))} variants, "
             f"loaded in {time.time() - t1:.0f} s")
         del xe
-    data = (x_tr, y_tr, xt[te], torch.from_numpy(labels[te]), q[te], mean, std)
+    data = (x_tr, y_tr, q_tr, xt[te], torch.from_numpy(labels[te]), q[te], mean, std)
     for name in args.variants.split(","):
         res = train_one(name, name == "ms", data, args, log)
         res.update(mean=mean, std=std, data=args.data, extra_train=args.extra_train,

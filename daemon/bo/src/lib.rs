@@ -47,8 +47,8 @@ pub use error::{BoError, ParseError, ParseErrorKind};
 pub use gp::{Gp, HyperBounds, HyperMode, Hyperparameters};
 pub use metrics::{QualityMap, ScanMetrics};
 pub use optimizer::{
-    BoConfig, BoResult, Exploit, Observation, Optimizer, Recommend, Recommendation, Step,
-    Suggestion, Termination,
+    BoConfig, BoResult, Exploit, FirstPose, Observation, Optimizer, Recommend, Recommendation,
+    Step, Suggestion, Termination,
 };
 pub use prior::{Demonstration, ExpertPrior, Prior, Theta, ThetaPrior, parse_demonstrations};
 pub use space::{Bounds, ForceMode, Pose, Region, SearchSpace};

@@ -14,7 +14,7 @@
 //! suggestion is the maximum of the prior mean (the expert's best guess), or the centre of the box
 //! with the zero prior.
 
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -55,6 +55,34 @@ pub struct BoConfig {
     /// older scans.
     #[serde(default)]
     pub recommend: Recommend,
+    /// Where a scan without a prior makes its first probe (EI is flat before any data). Absent
+    /// in logs of older scans.
+    #[serde(default)]
+    pub first_pose: FirstPose,
+}
+
+/// The first probe of a scan with the zero prior: before any observation its posterior is the
+/// same everywhere, so the choice carries no information from the model. With an expert prior
+/// the first probe is always the prior mean's maximum.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FirstPose {
+    /// The centre of the box. Where the operator centred the box on the expected anatomy this
+    /// is already a good guess: knowledge that comes from the operator, not from the model.
+    #[default]
+    Centre,
+    /// Uniform over the box, from the scan's seed (the usual uninformed initial design).
+    Random,
+}
+
+impl FirstPose {
+    /// The name used in config files and on command lines.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Centre => "centre",
+            Self::Random => "random",
+        }
+    }
 }
 
 /// The last `evaluations` of the budget (at most half of it) maximise EI with margin `xi`
@@ -165,6 +193,7 @@ impl BoConfig {
             seed: 0,
             exploit: Exploit::default(),
             recommend: Recommend::BestObserved,
+            first_pose: FirstPose::Centre,
         }
     }
 
@@ -588,7 +617,10 @@ impl Optimizer {
         let mut rng = self.rng(STREAM_ACQUISITION);
         let Some(best) = self.best() else {
             let u = match post.prior {
-                None => vec![0.5; d],
+                None => match self.config.first_pose {
+                    FirstPose::Centre => vec![0.5; d],
+                    FirstPose::Random => (0..d).map(|_| rng.random::<f64>()).collect(),
+                },
                 Some((p, _)) => {
                     let demos: Vec<Vec<f64>> = p
                         .demonstrations()

@@ -4,7 +4,9 @@
 mod common;
 
 use common::*;
-use sono_bo::{BoConfig, BoError, Optimizer, Pose, Prior, SearchSpace, Step, Termination};
+use sono_bo::{
+    BoConfig, BoError, FirstPose, Optimizer, Pose, Prior, SearchSpace, Step, Termination,
+};
 
 fn config() -> BoConfig {
     BoConfig::paper(SearchSpace::xy_at_force(SearchSpace::paper_region(), 14.0).unwrap())
@@ -93,4 +95,38 @@ fn the_first_expert_suggestion_is_the_demonstrated_optimum() {
         s.pose,
         bump.centre
     );
+}
+
+#[test]
+fn the_first_zero_prior_probe_is_the_centre_or_drawn_from_the_seed() {
+    let space = SearchSpace::xyf(SearchSpace::paper_region()).unwrap();
+    let first = |first_pose, seed| {
+        let mut c = BoConfig::paper(space);
+        c.first_pose = first_pose;
+        c.seed = seed;
+        Optimizer::new(c, Prior::Zero).unwrap().suggest().pose
+    };
+    let centre = first(FirstPose::Centre, 3);
+    assert_eq!(centre, first(FirstPose::Centre, 4));
+    assert!((centre.x_m - 0.075).abs() < 1e-12 && (centre.y_m - 0.075).abs() < 1e-12);
+    assert!((centre.force_n - 14.0).abs() < 1e-12, "{centre:?}");
+    let drawn: Vec<Pose> = (0..20).map(|s| first(FirstPose::Random, s)).collect();
+    assert_eq!(
+        drawn[7],
+        first(FirstPose::Random, 7),
+        "the same seed draws the same pose"
+    );
+    for p in &drawn {
+        assert!(
+            (0.0..=0.15).contains(&p.x_m) && (0.0..=0.15).contains(&p.y_m),
+            "{p:?}"
+        );
+        assert!((8.0..=20.0).contains(&p.force_n), "{p:?}");
+    }
+    // Spread over the box, not stuck at one place.
+    let far = drawn
+        .iter()
+        .filter(|p| (p.x_m - 0.075).hypot(p.y_m - 0.075) > 0.03)
+        .count();
+    assert!(far >= 5, "{drawn:?}");
 }

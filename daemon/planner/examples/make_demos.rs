@@ -18,8 +18,16 @@ const PER_SUBJECT: usize = 2;
 const FIRST_SEED: u64 = 7001;
 
 fn main() {
+    // Optional overrides for experiments: make_demos [SUBJECTS [PER_SUBJECT]].
+    let arg = |i: usize, default: usize| {
+        std::env::args()
+            .nth(i)
+            .map(|a| a.parse().expect("a count"))
+            .unwrap_or(default)
+    };
+    let (subjects, per_subject) = (arg(1, SUBJECTS), arg(2, PER_SUBJECT));
     println!(
-        "# Expert demonstrations for the simulated rig: {SUBJECTS} subjects x {PER_SUBJECT} poses."
+        "# Expert demonstrations for the simulated rig: {subjects} subjects x {per_subject} poses."
     );
     println!(
         "# Generated, do not edit: CARGO_TARGET_DIR=/work/target-planner cargo run --release \\"
@@ -29,12 +37,12 @@ fn main() {
     println!("{}", sono_bo::prior::DEMONSTRATIONS_HEADER);
     let mut seed = FIRST_SEED;
     let mut taken = 0;
-    while taken < SUBJECTS {
+    while taken < subjects {
         let phantom = Phantom::random_variant(seed);
         let best = optimum(&phantom);
         let central = |v: f64| (0.04..=0.11).contains(&v);
         if central(best.x_m) && central(best.y_m) && best.q >= 0.8 {
-            for d in expert_demonstrations(&phantom, PER_SUBJECT, seed) {
+            for d in expert_demonstrations(&phantom, per_subject, seed) {
                 println!(
                     "{:.4},{:.4},{:.2},{:.3},variant-{seed}",
                     d.x_m, d.y_m, d.force_n, d.q

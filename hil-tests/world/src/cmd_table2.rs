@@ -16,7 +16,7 @@ use crate::eval::quality::{QualityMethod, load_model, model_path};
 use crate::eval::report::{median_metrics, truth_json};
 use crate::eval::scan::{
     Evaluators, Metrics, PriorChoice, ReturnedPose, Run, ScanSpec, Strategy, Truth, Vars,
-    expert_prior, region_of, run_scan,
+    ZeroStart, expert_prior, region_of, run_scan,
 };
 use crate::util::{default_threads, load_phantom, parallel_map};
 
@@ -122,6 +122,10 @@ pub struct Args {
     /// EI margin of the final exploitation phase.
     #[arg(long, default_value_t = 0.0, value_parser = crate::util::finite_f64)]
     pub exploit_xi: f64,
+    /// First probe of the zero-prior scans: the centre of the box, or uniform over it from the
+    /// scan's seed (an uninformed start; P0-P2 have their optimum 5 mm from the centre).
+    #[arg(long, value_enum, default_value_t = ZeroStart::Centre)]
+    pub zero_start: ZeroStart,
     /// Worker threads (default: all cores); the results do not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
@@ -157,6 +161,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         xi: args.xi,
         exploit_last: args.exploit_last,
         exploit_xi: args.exploit_xi,
+        zero_start: args.zero_start,
     };
     let mut jobs = Vec::new();
     for phantom in 0..phantoms.len() {
@@ -375,6 +380,7 @@ fn table_json(args: &Args, done: &[Done], names: &[&str], truths: &[Truth], wall
         "xi": args.xi,
         "exploit_last": args.exploit_last,
         "exploit_xi": args.exploit_xi,
+        "zero_start": args.zero_start,
         "wall_s": wall_s,
         "truth": names.iter().zip(truths).map(|(n, t)| (n.to_string(), truth_json(t)))
             .collect::<serde_json::Map<_, _>>(),
@@ -422,7 +428,7 @@ fn markdown(
     let _ = writeln!(
         s,
         "`sono-hil table2 --out {} --seeds {} --max-evals {} --renders {} --returned {} \
-         --xi {} --exploit-last {} --exploit-xi {}`: \
+         --xi {} --exploit-last {} --exploit-xi {} --zero-start {}`: \
          {} scans, wall time {:.0} s. Each cell: **median of ours** over phantoms ({}) and \
          seeds, then (the paper's mean over its 3 phantoms x 3 tests). Each evaluation \
          observes the median of {} rendered frames' scores.\n",
@@ -434,6 +440,7 @@ fn markdown(
         args.xi,
         args.exploit_last,
         args.exploit_xi,
+        args.zero_start.name(),
         done.len(),
         wall_s,
         names.join(", "),

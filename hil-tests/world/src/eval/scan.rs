@@ -12,8 +12,8 @@ use sono_bo::metrics::{
     zncc,
 };
 use sono_bo::{
-    BoConfig, Bounds, ExpertPrior, Exploit, Optimizer, Pose, Prior, QualityMap, Recommend, Region,
-    SearchSpace, Step, Termination, Theta, ThetaPrior, parse_demonstrations,
+    BoConfig, Bounds, ExpertPrior, Exploit, FirstPose, Optimizer, Pose, Prior, QualityMap,
+    Recommend, Region, SearchSpace, Step, Termination, Theta, ThetaPrior, parse_demonstrations,
 };
 use sono_phantom::{FORCE_RANGE_N, Phantom, optimum, q_star, truth_map};
 
@@ -107,6 +107,32 @@ impl ReturnedPose {
             Self::PosteriorMax => Recommend::PosteriorMax,
             Self::ObservedPosteriorMax => Recommend::ObservedPosteriorMax,
             Self::PlateauCentre => Recommend::PlateauCentre,
+        }
+    }
+}
+
+/// Where a zero-prior scan makes its first probe (an expert-prior scan starts at the prior
+/// mean's maximum).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ZeroStart {
+    /// The centre of the box (where P0-P2's optimum lies within 5 mm).
+    Centre,
+    /// Uniform over the box from the scan's seed: an uninformed start.
+    Random,
+}
+
+impl ZeroStart {
+    /// The spelling on the command line and in the JSON.
+    pub fn name(self) -> &'static str {
+        self.first_pose().as_str()
+    }
+
+    /// The optimiser's rule.
+    pub fn first_pose(self) -> FirstPose {
+        match self {
+            Self::Centre => FirstPose::Centre,
+            Self::Random => FirstPose::Random,
         }
     }
 }
@@ -205,6 +231,8 @@ pub struct Strategy {
     pub exploit_last: usize,
     /// EI margin of the exploitation phase.
     pub exploit_xi: f64,
+    /// The first probe of a zero-prior scan.
+    pub zero_start: ZeroStart,
 }
 
 /// The search space of `vars` on `region` for a phantom whose best force is `best_force_n`.
@@ -363,6 +391,7 @@ pub fn run_scan(
                 xi: spec.strategy.exploit_xi,
             };
             config.recommend = spec.returned.rule();
+            config.first_pose = spec.strategy.zero_start.first_pose();
             config
         }
     };
