@@ -364,7 +364,12 @@ pub struct Kernel {
     /// Fit the hyperparameters by maximum likelihood (L-BFGS) at every iteration; otherwise
     /// use the values below as they are.
     pub fit: bool,
-    /// RBF length scale on the unit cube.
+    /// One RBF length scale per axis (x, y, f), each fitted (automatic relevance
+    /// determination): quality falls off more slowly along the imaging plane (x) than across
+    /// it, which one shared length scale cannot express. false: the paper's isotropic kernel.
+    /// Needs fit = true; the expert prior's own fit stays isotropic.
+    pub ard: bool,
+    /// RBF length scale on the unit cube (the start value of every axis with ard).
     pub lengthscale: f64,
     /// Signal variance sigma_r.
     pub signal_var: f64,

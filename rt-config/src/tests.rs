@@ -179,6 +179,14 @@ fn cross_section_rules_are_checked() {
             "control.xy.max_speed_m_s",
             "must not exceed safety.max_speed_m_s",
         ),
+        (
+            with(
+                "fit = true                            # maximum-likelihood fit",
+                "fit = false                           # maximum-likelihood fit",
+            ),
+            "planner.kernel.ard",
+            "needs planner.kernel.fit = true",
+        ),
     ];
     for (text, key, expected) in cases {
         let err = error_text(&text);

@@ -487,6 +487,13 @@ fn check_planner(k: &mut Checker, c: &Config) {
     if p.scan_log_dir.is_empty() {
         k.fail("planner.scan_log_dir", "\"\"", "must name a directory");
     }
+    if p.kernel.ard && !p.kernel.fit {
+        k.fail(
+            "planner.kernel.ard",
+            "true",
+            "needs planner.kernel.fit = true (per-axis length scales are fitted, never fixed)",
+        );
+    }
     k.positive("planner.kernel.lengthscale", p.kernel.lengthscale);
     k.positive("planner.kernel.signal_var", p.kernel.signal_var);
     k.positive("planner.kernel.noise_var", p.kernel.noise_var);

@@ -3,7 +3,9 @@
 //! with respect to the log hyperparameters, and the multi-start L-BFGS hyperparameter fit.
 //!
 //! The kernel is `k(u, v) = sigma_r * exp(-|u - v|^2 / (2 l^2)) + sigma_w * [u is v]`, with
-//! `sigma_r` and `sigma_w` variances and an isotropic length scale `l` in unit-cube units. The
+//! `sigma_r` and `sigma_w` variances and an isotropic length scale `l` in unit-cube units (the
+//! paper's), or with one length scale per axis (ARD: `sum_a (u_a - v_a)^2 / l_a^2` in the
+//! exponent; [`Hyperparameters::ard`], fitted with [`HyperMode::Fit`]'s `ard`). The
 //! white-noise term sits on the training diagonal only: [`Gp::predict`] returns the variance of the
 //! latent function, which is what Expected Improvement needs. Duplicate inputs are fine as long as
 //! `sigma_w > 0`; if the factorisation still fails, a growing jitter is added to the diagonal.
@@ -26,9 +28,42 @@ pub struct Hyperparameters {
     pub lengthscale: f64,
     /// `sigma_w`: the observation-noise variance (quality units squared).
     pub noise_variance: f64,
+    /// Per-axis length scales (x, y, f; unit-cube units; the axes a 2-D search does not have are
+    /// ignored) that replace `lengthscale` (automatic relevance determination). `None`: the
+    /// paper's isotropic kernel. Absent in older scan logs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ard: Option<[f64; 3]>,
 }
 
 impl Hyperparameters {
+    /// The isotropic kernel's hyperparameters.
+    pub const fn isotropic(signal_variance: f64, lengthscale: f64, noise_variance: f64) -> Self {
+        Self {
+            signal_variance,
+            lengthscale,
+            noise_variance,
+            ard: None,
+        }
+    }
+
+    /// The length scale of axis `a`.
+    pub fn lengthscale_of(&self, a: usize) -> f64 {
+        self.ard.map_or(self.lengthscale, |l| l[a])
+    }
+
+    /// `1 / l_a^2` for the first `d` axes (at most 3).
+    fn inv_l2(&self, d: usize) -> [f64; 3] {
+        std::array::from_fn(|a| {
+            if a < d {
+                let l = self.lengthscale_of(a);
+                1.0 / (l * l)
+            } else {
+                0.0
+            }
+        })
+    }
+
+    #[cfg(test)]
     fn to_log(self) -> [f64; 3] {
         [
             self.signal_variance.ln(),
@@ -37,19 +72,25 @@ impl Hyperparameters {
         ]
     }
 
+    #[cfg(test)]
     fn from_log(z: [f64; 3]) -> Self {
         Self {
             signal_variance: z[0].exp(),
             lengthscale: z[1].exp(),
             noise_variance: z[2].exp(),
+            ard: None,
         }
     }
 
     fn validate(&self) -> Result<(), BoError> {
+        let ard = self.ard.unwrap_or([self.lengthscale; 3]);
         for (key, value) in [
             ("signal_variance", self.signal_variance),
             ("lengthscale", self.lengthscale),
             ("noise_variance", self.noise_variance),
+            ("ard[0]", ard[0]),
+            ("ard[1]", ard[1]),
+            ("ard[2]", ard[2]),
         ] {
             if !(value.is_finite() && value > 0.0) {
                 return Err(BoError::InvalidConfig {
@@ -101,6 +142,10 @@ pub enum HyperMode {
         max_iters: u64,
         /// Fewest data points for which a fit is attempted.
         min_points: usize,
+        /// Fit one length scale per axis (ARD, each inside `bounds.lengthscale`) instead of one
+        /// for all. Absent in older scan logs (then false, the paper's kernel).
+        #[serde(default)]
+        ard: bool,
     },
 }
 
@@ -193,63 +238,144 @@ impl Factor {
     }
 }
 
-fn sq_dist(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
+/// `sum_a (a_a - b_a)^2 / l_a^2` over the axes of `a`.
+fn scaled_sq_dist(a: &[f64], b: &[f64], inv_l2: &[f64; 3]) -> f64 {
+    a.iter()
+        .zip(b)
+        .zip(inv_l2)
+        .map(|((x, y), w)| w * (x - y) * (x - y))
+        .sum()
 }
 
-/// Squared distances between all pairs of the `n` points stored row by row in `x`.
-fn pairwise_sq_dist(d: usize, x: &[f64]) -> DMatrix<f64> {
+/// Per-axis squared differences between all pairs of the `n` points stored row by row in `x`:
+/// one `n x n` matrix per axis.
+fn pairwise_axis_sq_dist(d: usize, x: &[f64]) -> Vec<DMatrix<f64>> {
     let n = x.len() / d;
-    DMatrix::from_fn(n, n, |i, j| {
-        sq_dist(&x[i * d..(i + 1) * d], &x[j * d..(j + 1) * d])
-    })
+    (0..d)
+        .map(|a| {
+            DMatrix::from_fn(n, n, |i, j| {
+                let t = x[i * d + a] - x[j * d + a];
+                t * t
+            })
+        })
+        .collect()
 }
 
-/// The training kernel matrix `sigma_r * exp(-r2 / 2 l^2) + sigma_w I` from squared distances.
-pub(crate) fn kernel_matrix(r2: &DMatrix<f64>, h: &Hyperparameters) -> DMatrix<f64> {
-    let inv = -0.5 / (h.lengthscale * h.lengthscale);
-    let mut k = r2.map(|v| h.signal_variance * (v * inv).exp());
-    for i in 0..k.nrows() {
+/// The training kernel matrix `sigma_r * exp(-sum_a d2_a / 2 l_a^2) + sigma_w I` from the
+/// per-axis squared differences.
+pub(crate) fn kernel_matrix(d2: &[DMatrix<f64>], h: &Hyperparameters) -> DMatrix<f64> {
+    let inv_l2 = h.inv_l2(d2.len());
+    let n = d2.first().map_or(0, |m| m.nrows());
+    let mut k = DMatrix::from_fn(n, n, |i, j| {
+        let r2: f64 = d2.iter().zip(&inv_l2).map(|(m, w)| w * m[(i, j)]).sum();
+        h.signal_variance * (-0.5 * r2).exp()
+    });
+    for i in 0..n {
         k[(i, i)] += h.noise_variance;
     }
     k
 }
 
 /// The log marginal likelihood of `y` and its gradient with respect to
-/// `(ln sigma_r, ln l, ln sigma_w)`, from precomputed squared distances.
+/// `(ln sigma_r, ln l_0, .., ln l_(d-1), ln sigma_w)` (one length scale per axis; for the
+/// isotropic kernel the gradient with respect to `ln l` is the sum of the axes' entries), from
+/// precomputed per-axis squared differences.
 fn lml_with_gradient(
-    r2: &DMatrix<f64>,
+    d2: &[DMatrix<f64>],
     y: &DVector<f64>,
     h: &Hyperparameters,
-) -> Result<(f64, [f64; 3]), BoError> {
+) -> Result<(f64, Vec<f64>), BoError> {
     let n = y.len();
-    let k = kernel_matrix(r2, h);
+    let d = d2.len();
+    let k = kernel_matrix(d2, h);
     let factor = Factor::new(&k, h.signal_variance)?;
     let alpha = factor.solve(y);
     let lml = -0.5 * y.dot(&alpha)
         - 0.5 * factor.log_det()
         - 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln();
     // d lml / d theta_j = 1/2 tr((alpha alpha^T - K^-1) dK/dtheta_j), with dK/d ln sigma_r the
-    // RBF part of K itself and dK/d ln l = RBF * r^2 / l^2: reuse K's entries (no second exp),
-    // and sum the symmetric off-diagonal terms once.
+    // RBF part of K itself and dK/d ln l_a = RBF * d2_a / l_a^2: reuse K's entries (no second
+    // exp), and sum the symmetric off-diagonal terms once.
     let kinv = factor.inverse();
-    let inv_l2 = 1.0 / (h.lengthscale * h.lengthscale);
-    let mut g = [0.0; 3];
+    let inv_l2 = h.inv_l2(d);
+    let mut g = vec![0.0; d + 2];
+    let mut ga = [0.0; 3];
     for j in 0..n {
-        let (col_k, col_r2, col_inv) = (k.column(j), r2.column(j), kinv.column(j));
-        let (mut g0, mut g1) = (0.0, 0.0);
+        let (col_k, col_inv) = (k.column(j), kinv.column(j));
+        let mut g0 = 0.0;
+        ga.iter_mut().for_each(|v| *v = 0.0);
         for i in 0..j {
-            let w = alpha[i] * alpha[j] - col_inv[i];
-            let e = col_k[i];
-            g0 += w * e;
-            g1 += w * e * col_r2[i];
+            let we = (alpha[i] * alpha[j] - col_inv[i]) * col_k[i];
+            g0 += we;
+            for (a, m) in d2.iter().enumerate() {
+                ga[a] += we * m[(i, j)];
+            }
         }
         let wd = alpha[j] * alpha[j] - col_inv[j];
         g[0] += 2.0 * g0 + wd * h.signal_variance;
-        g[1] += 2.0 * g1 * inv_l2;
-        g[2] += wd * h.noise_variance;
+        for a in 0..d {
+            g[1 + a] += 2.0 * ga[a] * inv_l2[a];
+        }
+        g[d + 1] += wd * h.noise_variance;
     }
-    Ok((lml, g.map(|v| 0.5 * v)))
+    g.iter_mut().for_each(|v| *v *= 0.5);
+    Ok((lml, g))
+}
+
+/// How the fitted log hyperparameters are laid out: `(ln sigma_r, ln l, ln sigma_w)`, or with
+/// ARD `(ln sigma_r, ln l_0, .., ln l_(d-1), ln sigma_w)`.
+#[derive(Debug, Clone, Copy)]
+struct LogLayout {
+    d: usize,
+    ard: bool,
+}
+
+impl LogLayout {
+    fn lengthscales(&self) -> usize {
+        if self.ard { self.d } else { 1 }
+    }
+
+    fn bounds(&self, b: HyperBounds) -> Vec<(f64, f64)> {
+        let [s, l, w] = b.log();
+        let mut v = vec![s];
+        v.extend(std::iter::repeat_n(l, self.lengthscales()));
+        v.push(w);
+        v
+    }
+
+    fn log(&self, h: &Hyperparameters) -> Vec<f64> {
+        let mut v = vec![h.signal_variance.ln()];
+        if self.ard {
+            v.extend((0..self.d).map(|a| h.lengthscale_of(a).ln()));
+        } else {
+            v.push(h.lengthscale.ln());
+        }
+        v.push(h.noise_variance.ln());
+        v
+    }
+
+    fn hyper(&self, z: &[f64]) -> Hyperparameters {
+        let k = self.lengthscales();
+        let mut h = Hyperparameters::isotropic(z[0].exp(), z[1].exp(), z[k + 1].exp());
+        if self.ard {
+            let ls: Vec<f64> = z[1..=k].iter().map(|v| v.exp()).collect();
+            // The overall length scale: the geometric mean (what a 2-D slice would call l).
+            h.lengthscale = (z[1..=k].iter().sum::<f64>() / k as f64).exp();
+            h.ard = Some(std::array::from_fn(|a| {
+                ls.get(a).copied().unwrap_or(h.lengthscale)
+            }));
+        }
+        h
+    }
+
+    /// The per-axis gradient of [`lml_with_gradient`] in this layout.
+    fn gradient(&self, g: &[f64]) -> Vec<f64> {
+        if self.ard {
+            g.to_vec()
+        } else {
+            vec![g[0], g[1..=self.d].iter().sum(), g[self.d + 1]]
+        }
+    }
 }
 
 /// A GP conditioned on data: inputs in the unit cube, zero prior mean.
@@ -296,6 +422,13 @@ impl Gp {
         y: &[f64],
         hyper: Hyperparameters,
     ) -> Result<Self, BoError> {
+        if !(1..=3).contains(&d) {
+            return Err(BoError::InvalidConfig {
+                key: "dimensions",
+                value: d as f64,
+                expected: "1 to 3 (x, y, f)",
+            });
+        }
         let y = DVector::from_column_slice(y);
         if y.is_empty() {
             return Ok(Self {
@@ -307,7 +440,7 @@ impl Gp {
                 alpha: DVector::zeros(0),
             });
         }
-        let k = kernel_matrix(&pairwise_sq_dist(d, &x), &hyper);
+        let k = kernel_matrix(&pairwise_axis_sq_dist(d, &x), &hyper);
         let factor = Factor::new(&k, hyper.signal_variance)?;
         let alpha = factor.solve(&y);
         Ok(Self {
@@ -337,6 +470,7 @@ impl Gp {
             starts,
             max_iters,
             min_points,
+            ard,
         } = *mode
         else {
             return Self::new(d, points, y, mode.initial());
@@ -345,22 +479,25 @@ impl Gp {
             return Self::new(d, points, y, initial);
         }
         let x: Vec<f64> = points.iter().flat_map(|p| p[..d].iter().copied()).collect();
-        let r2 = pairwise_sq_dist(d, &x);
+        let d2 = pairwise_axis_sq_dist(d, &x);
         let yv = DVector::from_column_slice(y);
-        let lb = bounds.log();
+        let layout = LogLayout { d, ard };
+        let lb = layout.bounds(bounds);
+        let m = lb.len();
         // z = lo + (hi - lo) * sigmoid(t), elementwise, z the log hyperparameter.
-        let to_z = |t: &DVector<f64>| -> ([f64; 3], [f64; 3]) {
-            let mut z = [0.0; 3];
-            let mut dz = [0.0; 3];
-            for i in 0..3 {
-                let s = 1.0 / (1.0 + (-t[i]).exp());
-                z[i] = lb[i].0 + (lb[i].1 - lb[i].0) * s;
-                dz[i] = (lb[i].1 - lb[i].0) * s * (1.0 - s);
-            }
-            (z, dz)
+        let to_z = |t: &DVector<f64>| -> (Vec<f64>, Vec<f64>) {
+            (0..m)
+                .map(|i| {
+                    let s = 1.0 / (1.0 + (-t[i]).exp());
+                    (
+                        lb[i].0 + (lb[i].1 - lb[i].0) * s,
+                        (lb[i].1 - lb[i].0) * s * (1.0 - s),
+                    )
+                })
+                .unzip()
         };
-        let to_t = |z: [f64; 3]| -> DVector<f64> {
-            DVector::from_fn(3, |i, _| {
+        let to_t = |z: &[f64]| -> DVector<f64> {
+            DVector::from_fn(m, |i, _| {
                 let (lo, hi) = lb[i];
                 let s = ((z[i] - lo) / (hi - lo)).clamp(1e-4, 1.0 - 1e-4);
                 (s / (1.0 - s)).ln()
@@ -368,27 +505,31 @@ impl Gp {
         };
         let cost = |t: &DVector<f64>| -> (f64, DVector<f64>) {
             let (z, dz) = to_z(t);
-            match lml_with_gradient(&r2, &yv, &Hyperparameters::from_log(z)) {
-                Ok((lml, g)) => (-lml, DVector::from_fn(3, |i, _| -g[i] * dz[i])),
-                Err(_) => (f64::INFINITY, DVector::zeros(3)),
+            match lml_with_gradient(&d2, &yv, &layout.hyper(&z)) {
+                Ok((lml, g)) => {
+                    let g = layout.gradient(&g);
+                    (-lml, DVector::from_fn(m, |i, _| -g[i] * dz[i]))
+                }
+                Err(_) => (f64::INFINITY, DVector::zeros(m)),
             }
         };
-        let mut best: Option<(f64, [f64; 3])> = None;
+        let mut best: Option<(f64, Vec<f64>)> = None;
         for start in 0..starts {
             let t0 = if start == 0 {
-                to_t(initial.to_log())
+                to_t(&layout.log(&initial))
             } else {
-                to_t(std::array::from_fn(|i| {
-                    let u: f64 = rng.random_range(0.05..0.95);
-                    lb[i].0 + (lb[i].1 - lb[i].0) * u
-                }))
+                let z: Vec<f64> = lb
+                    .iter()
+                    .map(|&(lo, hi)| lo + (hi - lo) * rng.random_range(0.05..0.95))
+                    .collect();
+                to_t(&z)
             };
             let (t, c) = minimise(cost, t0, max_iters, LIKELIHOOD_TOLERANCES);
-            if c.is_finite() && best.is_none_or(|(bc, _)| c < bc) {
+            if c.is_finite() && best.as_ref().is_none_or(|(bc, _)| c < *bc) {
                 best = Some((c, to_z(&t).0));
             }
         }
-        let hyper = best.map_or(initial, |(_, z)| Hyperparameters::from_log(z));
+        let hyper = best.map_or(initial, |(_, z)| layout.hyper(&z));
         Self::from_flat(d, x, y, hyper)
     }
 
@@ -418,10 +559,10 @@ impl Gp {
     }
 
     fn cross_kernel(&self, u: &[f64]) -> DVector<f64> {
-        let inv = -0.5 / (self.hyper.lengthscale * self.hyper.lengthscale);
+        let inv_l2 = self.hyper.inv_l2(self.d);
         DVector::from_fn(self.len(), |i, _| {
-            self.hyper.signal_variance
-                * (sq_dist(u, &self.x[i * self.d..(i + 1) * self.d]) * inv).exp()
+            let r2 = scaled_sq_dist(&u[..self.d], &self.x[i * self.d..(i + 1) * self.d], &inv_l2);
+            self.hyper.signal_variance * (-0.5 * r2).exp()
         })
     }
 
@@ -445,11 +586,11 @@ impl Gp {
             return (0.0, grad);
         }
         let k = self.cross_kernel(u);
-        let inv_l2 = 1.0 / (self.hyper.lengthscale * self.hyper.lengthscale);
+        let inv_l2 = self.hyper.inv_l2(self.d);
         for i in 0..self.len() {
-            let w = self.alpha[i] * k[i] * inv_l2;
+            let w = self.alpha[i] * k[i];
             for (a, g) in grad.iter_mut().enumerate() {
-                *g -= w * (u[a] - self.x[i * self.d + a]);
+                *g -= w * inv_l2[a] * (u[a] - self.x[i * self.d + a]);
             }
         }
         (k.dot(&self.alpha), grad)
@@ -470,14 +611,13 @@ impl Gp {
         let v = factor.solve_lower(&k);
         let mut kinv_k = v.clone();
         factor.l.tr_solve_lower_triangular_mut(&mut kinv_k);
-        let inv_l2 = 1.0 / (self.hyper.lengthscale * self.hyper.lengthscale);
+        let inv_l2 = self.hyper.inv_l2(d);
         let mut mean_gradient = vec![0.0; d];
         let mut variance_gradient = vec![0.0; d];
         for i in 0..self.len() {
-            // dk_i/du_a = -k_i (u_a - x_ia) / l^2
-            let s = k[i] * inv_l2;
+            // dk_i/du_a = -k_i (u_a - x_ia) / l_a^2
             for a in 0..d {
-                let dk = -s * (u[a] - self.x[i * d + a]);
+                let dk = -k[i] * inv_l2[a] * (u[a] - self.x[i * d + a]);
                 mean_gradient[a] += self.alpha[i] * dk;
                 variance_gradient[a] -= 2.0 * kinv_k[i] * dk;
             }
@@ -511,13 +651,23 @@ impl Gp {
     }
 
     /// Gradient of [`Self::log_marginal_likelihood`] with respect to
-    /// `(ln sigma_r, ln l, ln sigma_w)`.
+    /// `(ln sigma_r, ln l, ln sigma_w)` (for an ARD kernel, `ln l` scales every axis's length
+    /// scale together).
     pub fn log_marginal_likelihood_gradient(&self) -> [f64; 3] {
+        let g = self.log_marginal_likelihood_gradient_per_axis();
+        let d = self.d;
+        [g[0], g[1..=d].iter().sum(), g[d + 1]]
+    }
+
+    /// Gradient of [`Self::log_marginal_likelihood`] with respect to
+    /// `(ln sigma_r, ln l_0, .., ln l_(d-1), ln sigma_w)`: one length scale per axis.
+    pub fn log_marginal_likelihood_gradient_per_axis(&self) -> Vec<f64> {
         if self.is_empty() {
-            return [0.0; 3];
+            return vec![0.0; self.d + 2];
         }
-        let r2 = pairwise_sq_dist(self.d, &self.x);
-        lml_with_gradient(&r2, &self.y, &self.hyper).map_or([f64::NAN; 3], |(_, g)| g)
+        let d2 = pairwise_axis_sq_dist(self.d, &self.x);
+        lml_with_gradient(&d2, &self.y, &self.hyper)
+            .map_or_else(|_| vec![f64::NAN; self.d + 2], |(_, g)| g)
     }
 }
 
@@ -527,11 +677,7 @@ mod tests {
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
-    const H: Hyperparameters = Hyperparameters {
-        signal_variance: 1.0,
-        lengthscale: 0.5,
-        noise_variance: 0.01,
-    };
+    const H: Hyperparameters = Hyperparameters::isotropic(1.0, 0.5, 0.01);
 
     /// Two points in 1-D at 0 and 0.5 with targets 1 and 0; l = 0.5, sigma_r = 1, sigma_w = 0.01.
     /// k(0, 0.5) = exp(-0.25 / 0.5) = exp(-0.5) = 0.6065306597.
@@ -570,11 +716,7 @@ mod tests {
     #[test]
     fn log_likelihood_gradient_matches_finite_differences() {
         let (pts, y) = data();
-        let h = Hyperparameters {
-            signal_variance: 0.7,
-            lengthscale: 0.3,
-            noise_variance: 0.02,
-        };
+        let h = Hyperparameters::isotropic(0.7, 0.3, 0.02);
         let g = Gp::new(2, &pts, &y, h)
             .unwrap()
             .log_marginal_likelihood_gradient();
@@ -630,6 +772,7 @@ mod tests {
             starts: 3,
             max_iters: 100,
             min_points: 3,
+            ard: false,
         };
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let fitted = Gp::fit(2, &pts, &y, &mode, &mut rng).unwrap();
@@ -643,13 +786,104 @@ mod tests {
     #[test]
     fn duplicate_points_factorise() {
         let pts = vec![vec![0.5, 0.5]; 5];
-        let h = Hyperparameters {
-            signal_variance: 1.0,
-            lengthscale: 0.2,
-            noise_variance: 1e-12,
-        };
+        let h = Hyperparameters::isotropic(1.0, 0.2, 1e-12);
         let gp = Gp::new(2, &pts, &[0.3, 0.31, 0.29, 0.3, 0.3], h).unwrap();
         let (m, _) = gp.predict(&[0.5, 0.5]);
         assert!((m - 0.3).abs() < 1e-3, "mean {m}");
+    }
+
+    #[test]
+    fn ard_with_equal_length_scales_is_the_isotropic_kernel() {
+        let (pts, y) = data();
+        let iso = Gp::new(2, &pts, &y, H).unwrap();
+        let ard = Gp::new(
+            2,
+            &pts,
+            &y,
+            Hyperparameters {
+                ard: Some([0.5, 0.5, 123.0]),
+                ..H
+            },
+        )
+        .unwrap();
+        let u = [0.31, 0.62];
+        let (a, b) = (iso.predict_with_gradient(&u), ard.predict_with_gradient(&u));
+        assert!((a.mean - b.mean).abs() < 1e-12 && (a.variance - b.variance).abs() < 1e-12);
+        assert!((iso.log_marginal_likelihood() - ard.log_marginal_likelihood()).abs() < 1e-10);
+        let (ga, gb) = (
+            iso.log_marginal_likelihood_gradient(),
+            ard.log_marginal_likelihood_gradient(),
+        );
+        for i in 0..3 {
+            assert!((ga[i] - gb[i]).abs() < 1e-9, "{ga:?} vs {gb:?}");
+        }
+    }
+
+    #[test]
+    fn ard_gradients_match_finite_differences() {
+        let (pts, y) = data();
+        let h = Hyperparameters {
+            ard: Some([0.6, 0.2, 1.0]),
+            ..Hyperparameters::isotropic(0.7, 0.3, 0.02)
+        };
+        let gp = Gp::new(2, &pts, &y, h).unwrap();
+        let g = gp.log_marginal_likelihood_gradient_per_axis();
+        assert_eq!(g.len(), 4);
+        let eps: f64 = 1e-6;
+        let lml = |h: Hyperparameters| Gp::new(2, &pts, &y, h).unwrap().log_marginal_likelihood();
+        for a in 0..2 {
+            let with = |f: f64| {
+                let mut l = h.ard.unwrap();
+                l[a] *= f;
+                Hyperparameters { ard: Some(l), ..h }
+            };
+            let fd = (lml(with(eps.exp())) - lml(with((-eps).exp()))) / (2.0 * eps);
+            assert!(
+                (fd - g[1 + a]).abs() < 1e-5 * (1.0 + fd.abs()),
+                "axis {a}: {fd} vs {g:?}"
+            );
+        }
+        let u = [0.31, 0.62];
+        let p = gp.predict_with_gradient(&u);
+        for a in 0..2 {
+            let (mut up, mut dn) = (u, u);
+            up[a] += eps;
+            dn[a] -= eps;
+            let ((mu, vu), (md, vd)) = (gp.predict(&up), gp.predict(&dn));
+            assert!(((mu - md) / (2.0 * eps) - p.mean_gradient[a]).abs() < 1e-6);
+            assert!(((vu - vd) / (2.0 * eps) - p.variance_gradient[a]).abs() < 1e-6);
+            assert!((gp.mean_with_gradient(&u).1[a] - p.mean_gradient[a]).abs() < 1e-12);
+        }
+    }
+
+    /// A function that varies 4x faster along y than along x: the ARD fit finds the longer
+    /// length scale on x, and explains the data better than the isotropic fit.
+    #[test]
+    fn ard_fit_finds_the_anisotropy() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let pts: Vec<Vec<f64>> = (0..40).map(|_| vec![rng.random(), rng.random()]).collect();
+        let y: Vec<f64> = pts
+            .iter()
+            .map(|p| (-((p[0] - 0.5) / 0.4).powi(2) - ((p[1] - 0.5) / 0.1).powi(2)).exp())
+            .collect();
+        let mode = |ard| HyperMode::Fit {
+            initial: Hyperparameters::isotropic(0.3, 0.2, 1e-3),
+            bounds: HyperBounds {
+                signal_variance: Bounds { lo: 1e-3, hi: 10.0 },
+                lengthscale: Bounds { lo: 0.02, hi: 2.0 },
+                noise_variance: Bounds { lo: 1e-6, hi: 0.1 },
+            },
+            starts: 3,
+            max_iters: 100,
+            min_points: 3,
+            ard,
+        };
+        let fit = |ard| Gp::fit(2, &pts, &y, &mode(ard), &mut ChaCha8Rng::seed_from_u64(1));
+        let (iso, ard) = (fit(false).unwrap(), fit(true).unwrap());
+        let h = ard.hyperparameters();
+        let l = h.ard.expect("per-axis length scales");
+        assert!(l[0] > 2.0 * l[1], "{h:?}");
+        assert!(iso.hyperparameters().ard.is_none());
+        assert!(ard.log_marginal_likelihood() > iso.log_marginal_likelihood());
     }
 }

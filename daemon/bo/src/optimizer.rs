@@ -150,11 +150,7 @@ pub struct Recommendation {
 
 /// Default residual-GP hyperparameters, unit-cube units: signal variance 0.1 (quality std
 /// ~0.3), length scale 0.2 of the box, noise variance 0.004 (the paper's `alpha`).
-pub const DEFAULT_HYPERPARAMETERS: Hyperparameters = Hyperparameters {
-    signal_variance: 0.1,
-    lengthscale: 0.2,
-    noise_variance: 0.004,
-};
+pub const DEFAULT_HYPERPARAMETERS: Hyperparameters = Hyperparameters::isotropic(0.1, 0.2, 0.004);
 
 /// Default bounds of the hyperparameter fit. The lower bound of the signal variance (std 0.14)
 /// is domain knowledge, not a numerical guard: qualities span `[0, 1]`, and when most early
@@ -183,6 +179,7 @@ impl BoConfig {
                 starts: 2,
                 max_iters: 40,
                 min_points: 3,
+                ard: false,
             },
             acquisition: AcquisitionConfig {
                 candidates: 256,
@@ -197,18 +194,22 @@ impl BoConfig {
         }
     }
 
-    /// [`Self::paper`] with our improvements (RESULTS.md, "ours"): the last 20 evaluations
-    /// exploit (EI with xi = 0), and the scan returns the centre of the posterior mean's
-    /// plateau.
+    /// [`Self::paper`] with our improvements (RESULTS.md, "ours"): one fitted length scale per
+    /// axis (ARD), the last 20 evaluations exploit (EI with xi = 0), and the scan returns the
+    /// centre of the posterior mean's plateau.
     pub fn ours(space: SearchSpace) -> Self {
-        Self {
+        let mut c = Self {
             exploit: Exploit {
                 evaluations: 20,
                 xi: 0.0,
             },
             recommend: Recommend::PlateauCentre,
             ..Self::paper(space)
+        };
+        if let HyperMode::Fit { ard, .. } = &mut c.hyper {
+            *ard = true;
         }
+        c
     }
 
     /// The EI margin for the next evaluation after `observed` ones.

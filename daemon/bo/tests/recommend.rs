@@ -38,11 +38,7 @@ fn the_exploitation_phase_uses_its_margin_for_the_last_evaluations_only() {
 #[test]
 fn one_over_scored_frame_wins_best_observed_but_not_the_posterior_maximum() {
     let mut c = BoConfig::paper(space());
-    c.hyper = HyperMode::Fixed(Hyperparameters {
-        signal_variance: 0.1,
-        lengthscale: 0.15,
-        noise_variance: 0.01,
-    });
+    c.hyper = HyperMode::Fixed(Hyperparameters::isotropic(0.1, 0.15, 0.01));
     let mut observations = Vec::new();
     for i in 0..6 {
         for j in 0..6 {
@@ -121,11 +117,7 @@ fn the_plateau_centre_finds_the_middle_of_a_saturated_top() {
         q - 0.08 * (q - 0.6).max(0.0) / 0.4 * (0.07 - x) / 0.024
     };
     let mut c = BoConfig::paper(space());
-    c.hyper = HyperMode::Fixed(Hyperparameters {
-        signal_variance: 0.1,
-        lengthscale: 0.15,
-        noise_variance: 0.001,
-    });
+    c.hyper = HyperMode::Fixed(Hyperparameters::isotropic(0.1, 0.15, 0.001));
     c.recommend = Recommend::PlateauCentre;
     let mut bo = Optimizer::new(c, Prior::Zero).unwrap();
     for i in 0..8 {

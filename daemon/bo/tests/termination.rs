@@ -43,11 +43,7 @@ fn stops_once_the_diagnosis_threshold_is_reached() {
 fn stops_when_no_improvement_is_expected() {
     let mut c = config();
     c.ei_tolerance = 1e-3;
-    c.hyper = sono_bo::HyperMode::Fixed(sono_bo::Hyperparameters {
-        signal_variance: 1e-4,
-        lengthscale: 0.3,
-        noise_variance: 1e-6,
-    });
+    c.hyper = sono_bo::HyperMode::Fixed(sono_bo::Hyperparameters::isotropic(1e-4, 0.3, 1e-6));
     let mut bo = Optimizer::new(c, Prior::Zero).unwrap();
     bo.observe(Pose::new(0.07, 0.07, 14.0), 0.9).unwrap();
     assert!(matches!(

@@ -115,11 +115,11 @@ pub fn region(p: &Planner) -> Result<Region, SetupError> {
 /// The kernel hyperparameters of `[planner.kernel]`: fitted (from these values, inside the
 /// optimiser's default bounds) or fixed.
 pub fn hyper_mode(p: &Planner) -> HyperMode {
-    let initial = Hyperparameters {
-        signal_variance: p.kernel.signal_var,
-        lengthscale: p.kernel.lengthscale,
-        noise_variance: p.kernel.noise_var,
-    };
+    let initial = Hyperparameters::isotropic(
+        p.kernel.signal_var,
+        p.kernel.lengthscale,
+        p.kernel.noise_var,
+    );
     if p.kernel.fit {
         HyperMode::Fit {
             initial,
@@ -127,6 +127,7 @@ pub fn hyper_mode(p: &Planner) -> HyperMode {
             starts: 2,
             max_iters: 40,
             min_points: 3,
+            ard: p.kernel.ard,
         }
     } else {
         HyperMode::Fixed(initial)
@@ -250,12 +251,16 @@ pub fn prior_fit_mode(hyper: &HyperMode) -> HyperMode {
             starts,
             max_iters,
             min_points,
+            ard: _,
         } => HyperMode::Fit {
             initial,
             bounds,
             starts: starts.max(PRIOR_FIT_STARTS),
             max_iters,
             min_points,
+            // One length scale: ten demonstrations from several subjects do not determine one
+            // per axis.
+            ard: false,
         },
         fixed => fixed,
     }

@@ -69,6 +69,10 @@ pub struct Args {
     /// scan's seed (an uninformed start; P0-P2 have their optimum 5 mm from the centre).
     #[arg(long, value_enum, default_value_t = ZeroStart::Centre)]
     pub zero_start: ZeroStart,
+    /// One fitted length scale per axis (ARD) for the scans' GPs; false: the paper's isotropic
+    /// RBF.
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    pub ard: bool,
     /// Frames rendered and scored per evaluation (K); the median is observed.
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=64))]
     pub renders: u32,
@@ -158,6 +162,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             exploit_last: args.exploit_last,
             exploit_xi: args.exploit_xi,
             zero_start: args.zero_start,
+            ard: args.ard,
         },
         base,
     };

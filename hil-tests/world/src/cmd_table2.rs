@@ -126,6 +126,10 @@ pub struct Args {
     /// scan's seed (an uninformed start; P0-P2 have their optimum 5 mm from the centre).
     #[arg(long, value_enum, default_value_t = ZeroStart::Centre)]
     pub zero_start: ZeroStart,
+    /// One fitted length scale per axis (ARD) for the scans' GPs; false: the paper's isotropic
+    /// RBF.
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    pub ard: bool,
     /// Worker threads (default: all cores); the results do not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
@@ -162,6 +166,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         exploit_last: args.exploit_last,
         exploit_xi: args.exploit_xi,
         zero_start: args.zero_start,
+        ard: args.ard,
     };
     let mut jobs = Vec::new();
     for phantom in 0..phantoms.len() {
@@ -381,6 +386,7 @@ fn table_json(args: &Args, done: &[Done], names: &[&str], truths: &[Truth], wall
         "exploit_last": args.exploit_last,
         "exploit_xi": args.exploit_xi,
         "zero_start": args.zero_start,
+        "ard": args.ard,
         "wall_s": wall_s,
         "truth": names.iter().zip(truths).map(|(n, t)| (n.to_string(), truth_json(t)))
             .collect::<serde_json::Map<_, _>>(),
@@ -428,7 +434,7 @@ fn markdown(
     let _ = writeln!(
         s,
         "`sono-hil table2 --out {} --seeds {} --max-evals {} --renders {} --returned {} \
-         --xi {} --exploit-last {} --exploit-xi {} --zero-start {}`: \
+         --xi {} --exploit-last {} --exploit-xi {} --zero-start {} --ard {}`: \
          {} scans, wall time {:.0} s. Each cell: **median of ours** over phantoms ({}) and \
          seeds, then (the paper's mean over its 3 phantoms x 3 tests). Each evaluation \
          observes the median of {} rendered frames' scores.\n",
@@ -441,6 +447,7 @@ fn markdown(
         args.exploit_last,
         args.exploit_xi,
         args.zero_start.name(),
+        args.ard,
         done.len(),
         wall_s,
         names.join(", "),

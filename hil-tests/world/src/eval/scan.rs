@@ -12,8 +12,9 @@ use sono_bo::metrics::{
     zncc,
 };
 use sono_bo::{
-    BoConfig, Bounds, ExpertPrior, Exploit, FirstPose, Optimizer, Pose, Prior, QualityMap,
-    Recommend, Region, SearchSpace, Step, Termination, Theta, ThetaPrior, parse_demonstrations,
+    BoConfig, Bounds, ExpertPrior, Exploit, FirstPose, HyperMode, Optimizer, Pose, Prior,
+    QualityMap, Recommend, Region, SearchSpace, Step, Termination, Theta, ThetaPrior,
+    parse_demonstrations,
 };
 use sono_phantom::{FORCE_RANGE_N, Phantom, optimum, q_star, truth_map};
 
@@ -233,6 +234,8 @@ pub struct Strategy {
     pub exploit_xi: f64,
     /// The first probe of a zero-prior scan.
     pub zero_start: ZeroStart,
+    /// One fitted length scale per axis (ARD) for the scan's GP instead of the paper's one.
+    pub ard: bool,
 }
 
 /// The search space of `vars` on `region` for a phantom whose best force is `best_force_n`.
@@ -392,6 +395,9 @@ pub fn run_scan(
             };
             config.recommend = spec.returned.rule();
             config.first_pose = spec.strategy.zero_start.first_pose();
+            if let HyperMode::Fit { ard, .. } = &mut config.hyper {
+                *ard = spec.strategy.ard;
+            }
             config
         }
     };
