@@ -215,13 +215,15 @@ def main():
 
     print("\nOne BO iteration (fit + acquisition maximisation), d = 3, single thread, median ms")
     names = ["sono-bo (expert prior)", "sono-bo (zero prior)", "scikit-optimize", "BoTorch"]
+    sono = list(dict.fromkeys(r["optimizer"] for r in rows if r["optimizer"].startswith("sono-bo")))
+    timed = sono + names[2:]
     sizes = sorted({r["n"] for r in rows})
     by = {(r["optimizer"], r["n"]): r["median_ms"] for r in rows}
-    print(f"{'optimizer':<24}" + "".join(f"{'n = ' + str(n):>12}" for n in sizes))
-    for nm in names:
-        print(f"{nm:<24}" + "".join(f"{by.get((nm, n), float('nan')):12.2f}" for n in sizes))
+    print(f"{'optimizer':<34}" + "".join(f"{'n = ' + str(n):>12}" for n in sizes))
+    for nm in timed:
+        print(f"{nm:<34}" + "".join(f"{by.get((nm, n), float('nan')):12.2f}" for n in sizes))
     for base in ("scikit-optimize", "BoTorch"):
-        for nm in names[:2]:
+        for nm in sono:
             print(f"speed-up {nm} vs {base:<16}" + "".join(
                 f"{by[(base, n)] / by[(nm, n)]:11.1f}x" for n in sizes))
 

@@ -118,7 +118,10 @@ fn qstar(args: QstarArgs) -> anyhow::Result<()> {
 fn iteration(args: IterationArgs) -> anyhow::Result<()> {
     let phantom = load_phantom(&args.phantom)?;
     let region = region_of(&phantom)?;
-    let config = BoConfig::paper(SearchSpace::xyf(region)?);
+    // The shipped kernel (ARD, `BoConfig::ours`) and the paper's isotropic one: the fit of the
+    // per-axis length scales is most of the difference.
+    let ours = BoConfig::ours(SearchSpace::xyf(region)?);
+    let config = BoConfig::paper(ours.space);
     let expert = expert_prior(&args.demos, region)?;
     let mut histories = serde_json::Map::new();
     let mut rows = Vec::new();
@@ -146,7 +149,13 @@ fn iteration(args: IterationArgs) -> anyhow::Result<()> {
             ),
         );
         let (past, last) = obs.split_at(n - 1);
-        for (name, prior) in [("expert", expert.clone()), ("zero", Prior::Zero)] {
+        let runs = [
+            ("expert prior", ours, expert.clone()),
+            ("zero prior", ours, Prior::Zero),
+            ("expert prior, isotropic", config, expert.clone()),
+            ("zero prior, isotropic", config, Prior::Zero),
+        ];
+        for (name, config, prior) in runs {
             let base = Optimizer::restore(config, prior, past)?;
             let mut total = Vec::with_capacity(args.reps);
             for _ in 0..args.reps.max(1) {
@@ -159,7 +168,7 @@ fn iteration(args: IterationArgs) -> anyhow::Result<()> {
             let mut sorted = total.clone();
             sorted.sort_by(f64::total_cmp);
             rows.push(json!({
-                "optimizer": format!("sono-bo ({name} prior)"),
+                "optimizer": format!("sono-bo ({name})"),
                 "n": n,
                 "median_ms": median(&mut total),
                 "min_ms": sorted[0],
