@@ -151,7 +151,7 @@ def train_one(name, multiscale, data, args, log):
     final.update(
         name=name, multiscale=multiscale, parameters=n_params, epochs=args.epochs,
         resumed_from=args.resume, epochs_total=earlier_epochs + args.epochs,
-        batch=args.batch, lr=args.lr, soft_labels=args.soft_labels, wall_s=round(wall, 1), config=net.config,
+        batch=args.batch, lr=args.lr, soft_labels=args.soft_labels, train_frames=int(len(x_tr)), wall_s=round(wall, 1), config=net.config,
     )
     os.makedirs(args.out, exist_ok=True)
     torch.save(
