@@ -226,9 +226,23 @@ impl Factor {
 
     /// `K^-1`.
     fn inverse(&self) -> DMatrix<f64> {
+        // L^-1 is lower triangular: column j of it solves L x = e_j from row j down only, a
+        // third of the work of a dense triangular solve against the identity.
         let n = self.l.nrows();
-        let mut linv = DMatrix::identity(n, n);
-        self.l.solve_lower_triangular_mut(&mut linv);
+        let l = self.l.as_slice(); // column-major: column k is l[k * n..(k + 1) * n]
+        let mut linv = DMatrix::<f64>::zeros(n, n);
+        for (j, x) in linv.as_mut_slice().chunks_exact_mut(n).enumerate() {
+            // Forward substitution by columns of L (contiguous in memory).
+            x[j] = 1.0;
+            for k in j..n {
+                let col = &l[k * n..(k + 1) * n];
+                x[k] /= col[k];
+                let xk = x[k];
+                for (xi, lik) in x[k + 1..].iter_mut().zip(&col[k + 1..]) {
+                    *xi -= lik * xk;
+                }
+            }
+        }
         linv.tr_mul(&linv)
     }
 
@@ -276,6 +290,12 @@ pub(crate) fn kernel_matrix(d2: &[DMatrix<f64>], h: &Hyperparameters) -> DMatrix
     k
 }
 
+/// Column `j` of a square matrix above its diagonal, straight from the column-major storage.
+fn column_above(m: &DMatrix<f64>, j: usize) -> &[f64] {
+    let n = m.nrows();
+    &m.as_slice()[j * n..j * n + j]
+}
+
 /// The log marginal likelihood of `y` and its gradient with respect to
 /// `(ln sigma_r, ln l_0, .., ln l_(d-1), ln sigma_w)` (one length scale per axis; for the
 /// isotropic kernel the gradient with respect to `ln l` is the sum of the axes' entries), from
@@ -301,17 +321,19 @@ fn lml_with_gradient(
     let mut g = vec![0.0; d + 2];
     let mut ga = [0.0; 3];
     for j in 0..n {
-        let (col_k, col_inv) = (k.column(j), kinv.column(j));
+        // Column j above the diagonal, straight from the column-major storage.
+        let (col_k, col_inv) = (column_above(&k, j), column_above(&kinv, j));
+        let cols: Vec<&[f64]> = d2.iter().map(|m| column_above(m, j)).collect();
         let mut g0 = 0.0;
         ga.iter_mut().for_each(|v| *v = 0.0);
         for i in 0..j {
             let we = (alpha[i] * alpha[j] - col_inv[i]) * col_k[i];
             g0 += we;
-            for (a, m) in d2.iter().enumerate() {
-                ga[a] += we * m[(i, j)];
+            for (a, c) in cols.iter().enumerate() {
+                ga[a] += we * c[i];
             }
         }
-        let wd = alpha[j] * alpha[j] - col_inv[j];
+        let wd = alpha[j] * alpha[j] - kinv[(j, j)];
         g[0] += 2.0 * g0 + wd * h.signal_variance;
         for a in 0..d {
             g[1 + a] += 2.0 * ga[a] * inv_l2[a];
