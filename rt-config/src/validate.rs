@@ -491,7 +491,8 @@ fn check_planner(k: &mut Checker, c: &Config) {
         k.fail(
             "planner.kernel.ard",
             "true",
-            "needs planner.kernel.fit = true (per-axis length scales are fitted, never fixed)",
+            "needs planner.kernel.fit = true (per-axis length scales are fitted, never fixed), \
+             or set ard = false",
         );
     }
     k.positive("planner.kernel.lengthscale", p.kernel.lengthscale);

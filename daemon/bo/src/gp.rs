@@ -24,7 +24,8 @@ use crate::space::Bounds;
 pub struct Hyperparameters {
     /// `sigma_r`: the signal variance (quality units squared).
     pub signal_variance: f64,
-    /// `l`: the RBF length scale in unit-cube units (1 = the width of the box).
+    /// `l`: the RBF length scale in unit-cube units (1 = the width of the box). With `ard` the
+    /// kernel uses the per-axis values instead (an ARD fit stores their geometric mean here).
     pub lengthscale: f64,
     /// `sigma_w`: the observation-noise variance (quality units squared).
     pub noise_variance: f64,
@@ -227,7 +228,8 @@ impl Factor {
     /// `K^-1`.
     fn inverse(&self) -> DMatrix<f64> {
         // L^-1 is lower triangular: column j of it solves L x = e_j from row j down only, a
-        // third of the work of a dense triangular solve against the identity.
+        // third of the work of a dense triangular solve against the identity (the product
+        // L^-T L^-1 after it is a full one).
         let n = self.l.nrows();
         let l = self.l.as_slice(); // column-major: column k is l[k * n..(k + 1) * n]
         let mut linv = DMatrix::<f64>::zeros(n, n);
@@ -323,14 +325,15 @@ fn lml_with_gradient(
     for j in 0..n {
         // Column j above the diagonal, straight from the column-major storage.
         let (col_k, col_inv) = (column_above(&k, j), column_above(&kinv, j));
-        let cols: Vec<&[f64]> = d2.iter().map(|m| column_above(m, j)).collect();
+        let cols: [&[f64]; 3] =
+            std::array::from_fn(|a| d2.get(a).map_or(&[][..], |m| column_above(m, j)));
         let mut g0 = 0.0;
         ga.iter_mut().for_each(|v| *v = 0.0);
         for i in 0..j {
             let we = (alpha[i] * alpha[j] - col_inv[i]) * col_k[i];
             g0 += we;
-            for (a, c) in cols.iter().enumerate() {
-                ga[a] += we * c[i];
+            for (g, c) in ga.iter_mut().zip(&cols).take(d) {
+                *g += we * c[i];
             }
         }
         let wd = alpha[j] * alpha[j] - kinv[(j, j)];
@@ -381,7 +384,8 @@ impl LogLayout {
         let mut h = Hyperparameters::isotropic(z[0].exp(), z[1].exp(), z[k + 1].exp());
         if self.ard {
             let ls: Vec<f64> = z[1..=k].iter().map(|v| v.exp()).collect();
-            // The overall length scale: the geometric mean (what a 2-D slice would call l).
+            // `lengthscale` holds the geometric mean; an axis the search does not have gets it
+            // too (unused by the kernel).
             h.lengthscale = (z[1..=k].iter().sum::<f64>() / k as f64).exp();
             h.ard = Some(std::array::from_fn(|a| {
                 ls.get(a).copied().unwrap_or(h.lengthscale)
@@ -497,7 +501,8 @@ impl Gp {
         else {
             return Self::new(d, points, y, mode.initial());
         };
-        if y.len() < min_points.max(1) {
+        if y.len() < min_points.max(1) || !(1..=3).contains(&d) {
+            // (Self::new reports a dimension outside 1..=3.)
             return Self::new(d, points, y, initial);
         }
         let x: Vec<f64> = points.iter().flat_map(|p| p[..d].iter().copied()).collect();
@@ -865,6 +870,23 @@ mod tests {
                 "axis {a}: {fd} vs {g:?}"
             );
         }
+        let scaled = |f: f64, noise: bool| {
+            let mut s = h;
+            if noise {
+                s.noise_variance *= f;
+            } else {
+                s.signal_variance *= f;
+            }
+            s
+        };
+        for (i, noise) in [(0, false), (3, true)] {
+            let fd =
+                (lml(scaled(eps.exp(), noise)) - lml(scaled((-eps).exp(), noise))) / (2.0 * eps);
+            assert!(
+                (fd - g[i]).abs() < 1e-5 * (1.0 + fd.abs()),
+                "entry {i}: {fd} vs {g:?}"
+            );
+        }
         let u = [0.31, 0.62];
         let p = gp.predict_with_gradient(&u);
         for a in 0..2 {
@@ -905,6 +927,7 @@ mod tests {
         let h = ard.hyperparameters();
         let l = h.ard.expect("per-axis length scales");
         assert!(l[0] > 2.0 * l[1], "{h:?}");
+        assert!(l[..2].iter().all(|v| (0.02..=2.0).contains(v)), "{h:?}");
         assert!(iso.hyperparameters().ard.is_none());
         assert!(ard.log_marginal_likelihood() > iso.log_marginal_likelihood());
     }

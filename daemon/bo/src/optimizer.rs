@@ -11,8 +11,8 @@
 //! theta is re-estimated under the fitted kernel, and the residual GP is conditioned on the final
 //! residuals (with the zero prior only the fit runs). [`Optimizer::suggest`] maximises EI of the
 //! total posterior (prior mean plus residual GP) over the box. Before the first observation, the
-//! suggestion is the maximum of the prior mean (the expert's best guess), or the centre of the box
-//! with the zero prior.
+//! suggestion is the maximum of the prior mean (the expert's best guess), or with the zero prior
+//! the centre of the box or a seeded uniform draw ([`FirstPose`]).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

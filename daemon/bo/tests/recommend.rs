@@ -1,7 +1,8 @@
 //! The final exploitation phase and the recommended pose of a finished scan.
 
 use sono_bo::{
-    BoConfig, Exploit, HyperMode, Hyperparameters, Optimizer, Pose, Prior, Recommend, SearchSpace,
+    BoConfig, Exploit, FirstPose, HyperMode, Hyperparameters, Optimizer, Pose, Prior, Recommend,
+    SearchSpace,
 };
 
 fn space() -> SearchSpace {
@@ -98,9 +99,19 @@ fn configs_logged_before_these_fields_existed_still_load_as_the_paper_loop() {
     let map = v.as_object_mut().unwrap();
     map.remove("exploit");
     map.remove("recommend");
+    map.remove("first_pose");
+    // The kernel's ARD switch and per-axis length scales are newer still.
+    let fit = map["hyper"]["fit"].as_object_mut().unwrap();
+    assert_eq!(fit.remove("ard"), Some(serde_json::Value::Bool(true)));
+    assert!(
+        fit["initial"].get("ard").is_none(),
+        "isotropic start values omit ard"
+    );
     let old: BoConfig = serde_json::from_value(v).unwrap();
     assert_eq!(old.exploit, Exploit::default());
     assert_eq!(old.recommend, Recommend::BestObserved);
+    assert_eq!(old.first_pose, FirstPose::Centre);
+    assert!(matches!(old.hyper, HyperMode::Fit { ard: false, .. }));
     let ours = serde_json::to_value(c).unwrap();
     assert_eq!(ours["recommend"], "plateau-centre");
 }

@@ -40,3 +40,24 @@ fn the_shipped_prior_is_the_same_whatever_the_seed() {
         );
     }
 }
+
+#[test]
+fn the_scans_kernel_follows_planner_kernel_ard_and_the_priors_stays_isotropic() {
+    use sono_bo::HyperMode;
+    use sono_planner::setup::{hyper_mode, prior_fit_mode};
+    let mut config = shipped();
+    assert!(
+        config.planner.kernel.ard,
+        "the shipped planner fits per-axis length scales"
+    );
+    let scan = hyper_mode(&config.planner);
+    assert!(matches!(scan, HyperMode::Fit { ard: true, .. }), "{scan:?}");
+    let prior = prior_fit_mode(&scan);
+    assert!(
+        matches!(prior, HyperMode::Fit { ard: false, .. }),
+        "{prior:?}"
+    );
+    config.planner.kernel.ard = false;
+    let iso = hyper_mode(&config.planner);
+    assert!(matches!(iso, HyperMode::Fit { ard: false, .. }), "{iso:?}");
+}

@@ -26,7 +26,7 @@ pub const DEFAULT_DEMOS: &str = "config/demos.csv";
 Each evaluation observes the median of --renders frames' scores (different speckle seeds).
 Every scan spends all --max-evals evaluations (no quality threshold, no stop on negligible EI,
 so that D_n and ZNCC see the whole budget): EI with --xi, then the last --exploit-last with
---exploit-xi. The paper's loop: --exploit-last 0 --returned best-observed. Metrics follow DESIGN.md \"Metrics\": top_quality is the
+--exploit-xi. The paper's loop: --exploit-last 0 --returned best-observed --ard false. Metrics follow DESIGN.md \"Metrics\": top_quality is the
 largest true q* among acquired poses; `returned` the pose the scan returns (--returned) with
 its true q*; ZNCC between q* on 31 x 31 at f* and the posterior mean at the returned force;
 evals_to_q90 null when never reached. Runs of different seeds go in parallel.")]
@@ -91,7 +91,7 @@ pub struct Args {
     /// Run the planner's own optimiser set-up from this deployment file's `[planner]` (BO
     /// settings, quality threshold and EI stop, kernel, E(theta), the expert prior fitted as
     /// the planner fits it) instead of the harness's: what `sono-planner` would do on this
-    /// phantom (with --vars xyf; --xi/--exploit-*/--returned are then the file's). The BO seed
+    /// phantom (with --vars xyf; --xi/--exploit-*/--returned/--ard/--zero-start are then the file's). The BO seed
     /// of each scan is planner.seed + the scan's seed.
     #[arg(long)]
     pub planner_config: Option<PathBuf>,
