@@ -33,6 +33,20 @@ pub struct Args {
     json: bool,
 }
 
+/// `base`, or `base-2`, `base-3`, ... : the first that does not exist yet.
+fn fresh_dir(base: &Path) -> PathBuf {
+    (1..)
+        .map(|k| {
+            if k == 1 {
+                base.to_path_buf()
+            } else {
+                PathBuf::from(format!("{}-{k}", base.display()))
+            }
+        })
+        .find(|p| !p.exists())
+        .expect("some suffix is free")
+}
+
 /// Runs a workspace binary installed next to sonoctl, passing its exit code on.
 pub fn exec_sibling(name: &str, args: &[&str]) -> Result<(), Exit> {
     let status = Command::new(sibling(name)?)
@@ -275,7 +289,9 @@ fn drive(config: &Path, args: &Args, out: &Path, procs: &mut Processes) -> Resul
         },
     )?;
     std::thread::sleep(Duration::from_millis(300));
-    let frame_dir = out.join("best-frame");
+    // One recording per scan: a recording is never overwritten, and the demo may run again
+    // into the same folder (the scan log's numbering continues there).
+    let frame_dir = fresh_dir(&out.join("best-frame").join(format!("scan-{}", end.scan_id)));
     frames::capture(
         &link,
         &frame_dir,
@@ -393,4 +409,22 @@ fn true_quality(phantom: &Path, best: [f64; 3]) -> Result<(f64, [f64; 4]), Exit>
         v["at"]["q"].as_f64().unwrap_or(f64::NAN),
         [f("x_m"), f("y_m"), f("force_n"), f("q")],
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::fresh_dir;
+
+    #[test]
+    fn a_second_demo_into_the_same_folder_gets_a_fresh_recording_folder() {
+        let root = std::env::temp_dir().join(format!("sonoctl-fresh-{}", std::process::id()));
+        let base = root.join("best-frame").join("scan-1");
+        assert_eq!(fresh_dir(&base), base);
+        std::fs::create_dir_all(&base).unwrap();
+        let second = fresh_dir(&base);
+        assert_eq!(second, root.join("best-frame").join("scan-1-2"));
+        std::fs::create_dir_all(&second).unwrap();
+        assert_eq!(fresh_dir(&base), root.join("best-frame").join("scan-1-3"));
+        std::fs::remove_dir_all(&root).unwrap();
+    }
 }
