@@ -282,10 +282,16 @@ fn pairwise_axis_sq_dist(d: usize, x: &[f64]) -> Vec<DMatrix<f64>> {
 pub(crate) fn kernel_matrix(d2: &[DMatrix<f64>], h: &Hyperparameters) -> DMatrix<f64> {
     let inv_l2 = h.inv_l2(d2.len());
     let n = d2.first().map_or(0, |m| m.nrows());
-    let mut k = DMatrix::from_fn(n, n, |i, j| {
-        let r2: f64 = d2.iter().zip(&inv_l2).map(|(m, w)| w * m[(i, j)]).sum();
-        h.signal_variance * (-0.5 * r2).exp()
-    });
+    // Symmetric: one exp per pair (the squared differences are exactly symmetric).
+    let mut k = DMatrix::zeros(n, n);
+    for j in 0..n {
+        for i in 0..=j {
+            let r2: f64 = d2.iter().zip(&inv_l2).map(|(m, w)| w * m[(i, j)]).sum();
+            let v = h.signal_variance * (-0.5 * r2).exp();
+            k[(i, j)] = v;
+            k[(j, i)] = v;
+        }
+    }
     for i in 0..n {
         k[(i, i)] += h.noise_variance;
     }
