@@ -1,4 +1,5 @@
-"""Shape and build tests of the architectures (run: python -m unittest test_model)."""
+"""Shape and build tests of the architectures, and the soft training targets (run: python -m
+unittest test_model)."""
 
 import unittest
 
@@ -32,6 +33,20 @@ class Builds(unittest.TestCase):
 
     def test_multiscale_has_fewer_parameters_than_plain_at_the_same_width(self):
         self.assertLess(parameter_count(usqnet_small(True)), parameter_count(usqnet_small(False)))
+
+
+
+class SoftTargets(unittest.TestCase):
+    def test_ordinal_targets_keep_the_hard_label_and_have_mean_class_1_plus_4q(self):
+        from train import ordinal_targets
+
+        q = torch.tensor([0.0, 0.1, 0.37, 0.38, 0.5, 0.85, 0.88, 1.0], dtype=torch.float64)
+        t = ordinal_targets(q)
+        self.assertTrue(torch.allclose(t.sum(1), torch.ones(len(q))))
+        self.assertTrue((t >= 0).all())
+        self.assertEqual((t.argmax(1) + 1).tolist(), [1, 1, 2, 3, 3, 4, 5, 5])
+        mean_class = t @ torch.arange(1.0, 6.0)
+        self.assertTrue(torch.allclose(mean_class, (1 + 4 * q).float(), atol=1e-6))
 
 
 if __name__ == "__main__":

@@ -731,9 +731,10 @@ impl Optimizer {
     fn mean_grid(&self) -> MeanGrid {
         let space = self.config.space;
         let post = self.posterior();
-        let (n, nf) = match space.force {
-            ForceMode::Fixed(_) => (MeanGrid::N, 1),
-            ForceMode::Free => (MeanGrid::N, MeanGrid::NF),
+        let n = MeanGrid::N;
+        let nf = match space.force {
+            ForceMode::Fixed(_) => 1,
+            ForceMode::Free => MeanGrid::NF,
         };
         let mut grid = MeanGrid {
             space,
@@ -779,14 +780,18 @@ impl Optimizer {
         if w > 0.0 && self.posterior().mean_std(&space.normalise(&centre)).0 >= cut {
             centre
         } else {
-            self.posterior_max()
+            self.refine_max(&grid)
         }
     }
 
     /// The maximum of the posterior mean over the box: the best point of the grid, then a
     /// compass search from it down to steps of 10 um.
     pub fn posterior_max(&self) -> Pose {
-        let grid = self.mean_grid();
+        self.refine_max(&self.mean_grid())
+    }
+
+    /// The compass search of [`Self::posterior_max`] from the best point of `grid`.
+    fn refine_max(&self, grid: &MeanGrid) -> Pose {
         let space = &self.config.space;
         let r = space.region;
         let post = self.posterior();
@@ -834,9 +839,11 @@ impl Optimizer {
         let mut top = self.observations.clone();
         top.sort_by(|a, b| b.quality.total_cmp(&a.quality));
         top.truncate(top_k);
+        // One recommendation (each is a grid of ~22000 posterior means in a 3-D search).
+        let recommendation = self.recommendation();
         let force_n = match self.config.space.force {
             ForceMode::Fixed(f) => f,
-            ForceMode::Free => self.recommendation().map_or(
+            ForceMode::Free => recommendation.map_or(
                 0.5 * (self.config.space.region.force_n.lo + self.config.space.region.force_n.hi),
                 |r| r.pose.force_n,
             ),
@@ -847,7 +854,7 @@ impl Optimizer {
             theta: self.theta(),
             hyperparameters: self.hyperparameters(),
             evaluations: self.observations.len(),
-            recommendation: self.recommendation(),
+            recommendation,
         }
     }
 }

@@ -8,9 +8,9 @@
 //! `score_timeout` from settling) -> [`Action::Record`] the median. The driver appends the
 //! record to the scan log (fsync'ed) and only then calls [`ScanMachine::commit`], which feeds the
 //! optimiser and decides the next step. When the optimiser stops, [`Action::Finish`] asks the
-//! driver to log the result and move to the returned pose (`Optimizer::recommendation`: the
-//! posterior-mean maximum by default, the best observed pose in the paper's loop); the scan is
-//! Done once the controller has settled there.
+//! driver to log the result and move to the returned pose (`Optimizer::recommendation`, by
+//! `planner.recommend`: the plateau centre as shipped, the best observed pose in the paper's
+//! loop); the scan is Done once the controller has settled there.
 //!
 //! A timeout is retried once (same pose, new target sequence number); a second timeout, a
 //! controller fault, or a controller that is not enabled aborts the scan with [`Action::Hold`]:

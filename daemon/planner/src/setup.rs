@@ -244,26 +244,14 @@ pub const PRIOR_FIT_STARTS: usize = 8;
 /// noise 1e-6, whose mean peaks at 1.03 between the subjects' clusters, and scans of P1 then
 /// missed the bladder in 4 of 12 seeds); 8 starts find the same optimum for every seed tried.
 pub fn prior_fit_mode(hyper: &HyperMode) -> HyperMode {
-    match *hyper {
-        HyperMode::Fit {
-            initial,
-            bounds,
-            starts,
-            max_iters,
-            min_points,
-            ard: _,
-        } => HyperMode::Fit {
-            initial,
-            bounds,
-            starts: starts.max(PRIOR_FIT_STARTS),
-            max_iters,
-            min_points,
-            // One length scale: ten demonstrations from several subjects do not determine one
-            // per axis.
-            ard: false,
-        },
-        fixed => fixed,
+    let mut mode = *hyper;
+    if let HyperMode::Fit { starts, ard, .. } = &mut mode {
+        *starts = (*starts).max(PRIOR_FIT_STARTS);
+        // One length scale: ten demonstrations from several subjects do not determine one per
+        // axis.
+        *ard = false;
     }
+    mode
 }
 
 /// FNV-1a, 64 bits, as 16 hex digits: identifies a demonstrations file's content in the log.

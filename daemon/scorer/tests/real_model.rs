@@ -74,14 +74,12 @@ fn tract_reproduces_the_pytorch_logits_of_the_reference_inputs() {
         .logits_bp
         .as_ref()
         .expect("usqnet-reference.json holds the ablation's logits (logits_bp)");
-    {
-        let worst = worst_logit_difference(&mut Model::load(&bp, 1).unwrap(), &r.inputs, logits);
-        println!("parity usqnet-bp.onnx: worst logit difference {worst:.2e}");
-        assert!(
-            worst <= tolerance,
-            "usqnet-bp: worst logit difference {worst:e}"
-        );
-    }
+    let worst = worst_logit_difference(&mut Model::load(&bp, 1).unwrap(), &r.inputs, logits);
+    println!("parity usqnet-bp.onnx: worst logit difference {worst:.2e}");
+    assert!(
+        worst <= tolerance,
+        "usqnet-bp: worst logit difference {worst:e}"
+    );
 }
 
 #[test]

@@ -12,8 +12,8 @@ use serde_json::json;
 use crate::eval::quality::{QualityMethod, model_path};
 use crate::eval::report::{median_metrics, table, truth_json};
 use crate::eval::scan::{
-    Evaluators, PriorChoice, ReturnedPose, Run, ScanSpec, Strategy, Truth, Vars, ZeroStart,
-    expert_prior, region_of, run_scan,
+    Evaluators, PriorChoice, ReturnedPose, Run, ScanSpec, Strategy, Truth, Vars, expert_prior,
+    region_of, run_scan,
 };
 use crate::util::{default_threads, load_phantom, parallel_map};
 
@@ -55,24 +55,9 @@ pub struct Args {
     /// The first seed.
     #[arg(long, default_value_t = 0)]
     pub first_seed: u64,
-    /// EI exploration margin xi (the paper's 0.1).
-    #[arg(long, default_value_t = 0.1, value_parser = crate::util::finite_f64)]
-    pub xi: f64,
-    /// Evaluations at the end of the budget spent exploiting, EI with --exploit-xi (at most
-    /// half the budget; 0 = the paper's loop).
-    #[arg(long, default_value_t = 20)]
-    pub exploit_last: usize,
-    /// EI margin of the final exploitation phase.
-    #[arg(long, default_value_t = 0.0, value_parser = crate::util::finite_f64)]
-    pub exploit_xi: f64,
-    /// First probe of the zero-prior scans: the centre of the box, or uniform over it from the
-    /// scan's seed (an uninformed start; P0-P2 have their optimum 5 mm from the centre).
-    #[arg(long, value_enum, default_value_t = ZeroStart::Centre)]
-    pub zero_start: ZeroStart,
-    /// One fitted length scale per axis (ARD) for the scans' GPs; false: the paper's isotropic
-    /// RBF.
-    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
-    pub ard: bool,
+    /// How the BO spends its budget (shared with `table2`).
+    #[command(flatten)]
+    pub strategy: Strategy,
     /// Frames rendered and scored per evaluation (K); the median is observed.
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=64))]
     pub renders: u32,
@@ -157,13 +142,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         prior: args.prior,
         max_evals: args.max_evals as usize,
         returned: args.returned,
-        strategy: Strategy {
-            xi: args.xi,
-            exploit_last: args.exploit_last,
-            exploit_xi: args.exploit_xi,
-            zero_start: args.zero_start,
-            ard: args.ard,
-        },
+        strategy: args.strategy,
         base,
     };
     let model = model_path(&args.model);

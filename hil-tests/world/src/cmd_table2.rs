@@ -16,7 +16,7 @@ use crate::eval::quality::{QualityMethod, load_model, model_path};
 use crate::eval::report::{median_metrics, truth_json};
 use crate::eval::scan::{
     Evaluators, Metrics, PriorChoice, ReturnedPose, Run, ScanSpec, Strategy, Truth, Vars,
-    ZeroStart, expert_prior, region_of, run_scan,
+    expert_prior, region_of, run_scan,
 };
 use crate::util::{default_threads, load_phantom, parallel_map};
 
@@ -112,24 +112,9 @@ pub struct Args {
     /// The first seed.
     #[arg(long, default_value_t = 0)]
     pub first_seed: u64,
-    /// EI exploration margin xi (the paper's 0.1).
-    #[arg(long, default_value_t = 0.1, value_parser = crate::util::finite_f64)]
-    pub xi: f64,
-    /// Evaluations at the end of the budget spent exploiting, EI with --exploit-xi (at most
-    /// half the budget; 0 = the paper's loop).
-    #[arg(long, default_value_t = 20)]
-    pub exploit_last: usize,
-    /// EI margin of the final exploitation phase.
-    #[arg(long, default_value_t = 0.0, value_parser = crate::util::finite_f64)]
-    pub exploit_xi: f64,
-    /// First probe of the zero-prior scans: the centre of the box, or uniform over it from the
-    /// scan's seed (an uninformed start; P0-P2 have their optimum 5 mm from the centre).
-    #[arg(long, value_enum, default_value_t = ZeroStart::Centre)]
-    pub zero_start: ZeroStart,
-    /// One fitted length scale per axis (ARD) for the scans' GPs; false: the paper's isotropic
-    /// RBF.
-    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
-    pub ard: bool,
+    /// How the BO spends its budget (shared with `eval`).
+    #[command(flatten)]
+    pub strategy: Strategy,
     /// Worker threads (default: all cores); the results do not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
@@ -161,13 +146,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.qualities.contains(&QualityMethod::Learned) {
         load_model(&model)?;
     }
-    let strategy = Strategy {
-        xi: args.xi,
-        exploit_last: args.exploit_last,
-        exploit_xi: args.exploit_xi,
-        zero_start: args.zero_start,
-        ard: args.ard,
-    };
+    let strategy = args.strategy;
     let mut jobs = Vec::new();
     for phantom in 0..phantoms.len() {
         for &quality in &args.qualities {
@@ -382,11 +361,11 @@ fn table_json(args: &Args, done: &[Done], names: &[&str], truths: &[Truth], wall
         "max_evals": args.max_evals,
         "renders_per_evaluation": args.renders,
         "returned_pose": args.returned,
-        "xi": args.xi,
-        "exploit_last": args.exploit_last,
-        "exploit_xi": args.exploit_xi,
-        "zero_start": args.zero_start,
-        "ard": args.ard,
+        "xi": args.strategy.xi,
+        "exploit_last": args.strategy.exploit_last,
+        "exploit_xi": args.strategy.exploit_xi,
+        "zero_start": args.strategy.zero_start,
+        "ard": args.strategy.ard,
         "wall_s": wall_s,
         "truth": names.iter().zip(truths).map(|(n, t)| (n.to_string(), truth_json(t)))
             .collect::<serde_json::Map<_, _>>(),
@@ -443,11 +422,11 @@ fn markdown(
         args.max_evals,
         args.renders,
         args.returned.name(),
-        args.xi,
-        args.exploit_last,
-        args.exploit_xi,
-        args.zero_start.name(),
-        args.ard,
+        args.strategy.xi,
+        args.strategy.exploit_last,
+        args.strategy.exploit_xi,
+        args.strategy.zero_start.name(),
+        args.strategy.ard,
         done.len(),
         wall_s,
         names.join(", "),

@@ -224,17 +224,26 @@ pub struct ScanSpec {
 /// `exploit_last` evaluations (at most half the budget), EI with margin `exploit_xi` (a final
 /// exploitation phase around the best region found; 0 evaluations is the paper's loop): the
 /// optimiser's [`sono_bo::Exploit`], as the planner runs it.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+/// Also the command-line options of `sono-hil eval` and `table2` (flattened into both).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, clap::Args)]
 pub struct Strategy {
-    /// EI margin of the exploration phase.
+    /// EI exploration margin xi (the paper's 0.1).
+    #[arg(long, default_value_t = 0.1, value_parser = crate::util::finite_f64)]
     pub xi: f64,
-    /// Evaluations at the end of the budget that use `exploit_xi`.
+    /// Evaluations at the end of the budget spent exploiting, EI with --exploit-xi (at most
+    /// half the budget; 0 = the paper's loop).
+    #[arg(long, default_value_t = 20)]
     pub exploit_last: usize,
-    /// EI margin of the exploitation phase.
+    /// EI margin of the final exploitation phase.
+    #[arg(long, default_value_t = 0.0, value_parser = crate::util::finite_f64)]
     pub exploit_xi: f64,
-    /// The first probe of a zero-prior scan.
+    /// First probe of the zero-prior scans: the centre of the box, or uniform over it from the
+    /// scan's seed (an uninformed start; P0-P2 have their optimum 5 mm from the centre).
+    #[arg(long, value_enum, default_value_t = ZeroStart::Centre)]
     pub zero_start: ZeroStart,
-    /// One fitted length scale per axis (ARD) for the scan's GP instead of the paper's one.
+    /// One fitted length scale per axis (ARD) for the scans' GPs; false: the paper's isotropic
+    /// RBF.
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     pub ard: bool,
 }
 
