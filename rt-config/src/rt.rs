@@ -185,3 +185,17 @@ pub fn setup_current_thread(rt: &Realtime, policy: RtPolicy) -> Result<RtReport,
     }
     Ok(report)
 }
+
+/// Makes a write to a closed pipe end the process quietly (the default Unix disposition of
+/// SIGPIPE), as `sono-hil truth | head` expects of a command-line tool. Rust starts every
+/// program with SIGPIPE ignored, so without this `println!` panics with "failed printing to
+/// stdout: Broken pipe" and a backtrace. Process-wide: call it first thing in `main`, only for
+/// commands that print a report and own nothing to clean up (not for a daemon, a supervisor
+/// of child processes or a long-running server, which must see the `EPIPE` instead).
+pub fn exit_quietly_on_closed_pipe() {
+    // SAFETY: `signal` with `SIG_DFL` only resets a disposition; it runs before the caller
+    // starts any thread, so no handler is being replaced under another thread's feet.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}

@@ -244,6 +244,14 @@ fn config_path(cli: &Cli) -> std::path::PathBuf {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // Reports end quietly when their reader goes (`sonoctl status --watch | head`); the demo
+    // supervises its processes and a recording finishes its files, so they see the EPIPE.
+    if !matches!(
+        cli.command,
+        Command::Demo { action: None, .. } | Command::Record { .. }
+    ) {
+        sono_rt_config::rt::exit_quietly_on_closed_pipe();
+    }
     let open = || {
         link::Link::open(
             &config_path(&cli),

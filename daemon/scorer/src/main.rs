@@ -69,7 +69,11 @@ enum Method {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
-        Some(Command::Score(args)) => score(args),
+        Some(Command::Score(args)) => {
+            // A report: `sono-scorer score *.png | head` ends quietly.
+            sono_rt_config::rt::exit_quietly_on_closed_pipe();
+            score(args)
+        }
         None => run(&cli),
     };
     match result {

@@ -47,7 +47,13 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
-    util::exit(match Cli::parse().command {
+    let command = Cli::parse().command;
+    // The report commands end quietly when their reader goes (`sono-hil truth ... | head`);
+    // the rig and the q* server run until stopped and handle a closed pipe themselves.
+    if !matches!(command, Command::World(_) | Command::BenchBo(_)) {
+        sono_rt_config::rt::exit_quietly_on_closed_pipe();
+    }
+    util::exit(match command {
         Command::Truth(args) => cmd_truth::run(args),
         Command::Render(args) => cmd_render::run(args),
         Command::Dataset(args) => cmd_dataset::run(args),

@@ -267,3 +267,25 @@ fn a_negative_force_is_rejected() {
     assert!(!out.status.success());
     assert!(stderr(&out).contains(">= 0 N"), "{}", stderr(&out));
 }
+
+#[test]
+fn a_report_whose_reader_has_gone_ends_quietly_not_with_a_panic() {
+    // `sono-hil truth ... | head -1`: the reader closes the pipe before the report is written
+    // (the optimum search takes milliseconds; the read end is closed right after the spawn).
+    let mut child = Command::new(env!("CARGO_BIN_EXE_sono-hil"))
+        .args(["truth", "--phantom", &phantom("P1.toml")])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("the sono-hil binary runs");
+    drop(child.stdout.take());
+    let out = child.wait_with_output().expect("sono-hil ends");
+    let err = stderr(&out);
+    assert!(!err.contains("panicked"), "{err}");
+    use std::os::unix::process::ExitStatusExt;
+    assert!(
+        out.status.success() || out.status.signal() == Some(libc::SIGPIPE),
+        "{:?}: {err}",
+        out.status
+    );
+}
