@@ -186,14 +186,7 @@ pub fn run(config: &Path, args: &Args) -> Result<(), Exit> {
     let stopped = procs.stop();
     drop(procs);
     let cleaned = Ipc::remove_namespace_files(&settings);
-    let prefix = settings.namespace.file_prefix();
-    let left: Vec<String> = std::fs::read_dir("/dev/shm")
-        .map(|d| {
-            d.filter_map(|e| e.ok()?.file_name().into_string().ok())
-                .filter(|n| n.starts_with(&prefix))
-                .collect()
-        })
-        .unwrap_or_default();
+    let left = Ipc::shm_files(&settings.namespace);
     eprintln!(
         "sonoctl demo: stopped {stopped} processes; {}",
         if left.is_empty() && cleaned.is_ok() {

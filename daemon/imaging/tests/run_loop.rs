@@ -75,13 +75,7 @@ fn a_stalled_source_is_reported_once_and_publishing_goes_on() {
     assert_eq!(log.matches("stalled").count(), 1, "{log}");
     assert_eq!(log.matches("resumed").count(), 1, "{log}");
     drop(ipc);
-    Ipc::remove_namespace_files(&settings).unwrap();
-    let prefix = settings.namespace.file_prefix();
-    let left: Vec<_> = std::fs::read_dir("/dev/shm")
-        .unwrap()
-        .filter_map(|e| e.ok()?.file_name().into_string().ok())
-        .filter(|name| name.starts_with(&prefix))
-        .collect();
+    let left = Ipc::end_namespace(&settings).unwrap();
     assert!(left.is_empty(), "shared-memory files left behind: {left:?}");
     let _ = std::fs::remove_dir_all(&root);
 }

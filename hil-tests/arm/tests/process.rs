@@ -54,13 +54,7 @@ impl Rig {
 impl Drop for Rig {
     fn drop(&mut self) {
         if !std::thread::panicking() {
-            Ipc::remove_namespace_files(&self.settings).unwrap();
-            let prefix = self.settings.namespace.file_prefix();
-            let left: Vec<_> = std::fs::read_dir("/dev/shm")
-                .unwrap()
-                .filter_map(|e| e.ok()?.file_name().into_string().ok())
-                .filter(|n| n.starts_with(&prefix))
-                .collect();
+            let left = Ipc::end_namespace(&self.settings).unwrap();
             assert!(left.is_empty(), "left in /dev/shm: {left:?}");
         }
         let _ = std::fs::remove_dir_all(&self.dir);

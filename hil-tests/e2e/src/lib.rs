@@ -394,16 +394,10 @@ impl Drop for Rig {
             namespace: Namespace::new(&self.namespace).unwrap(),
             root_dir: None,
         };
-        let prefix = settings.namespace.file_prefix();
         // Our own node has to go before the namespace can be cleaned.
         drop(self.link.take());
         if !std::thread::panicking() {
-            Ipc::remove_namespace_files(&settings).unwrap();
-            let left: Vec<_> = std::fs::read_dir("/dev/shm")
-                .unwrap()
-                .filter_map(|e| e.ok()?.file_name().into_string().ok())
-                .filter(|n| n.starts_with(&prefix))
-                .collect();
+            let left = Ipc::end_namespace(&settings).unwrap();
             assert!(left.is_empty(), "shared-memory files left behind: {left:?}");
             let _ = std::fs::remove_dir_all(&self.dir);
         }

@@ -3,7 +3,8 @@
 use std::time::Duration;
 
 use sono_hil_e2e::{Rig, binary, summary};
-use sono_ipc_types::ControlMode;
+use sono_ipc::Ipc;
+use sono_ipc_types::{ControlMode, Namespace};
 
 #[test]
 fn config_check_accepts_the_shipped_files_and_explains_a_bad_one() {
@@ -166,11 +167,7 @@ fn the_demo_runs_a_scan_end_to_end_and_leaves_nothing_behind() {
         .nth(1)
         .and_then(|s| s.split(',').next())
         .unwrap();
-    let left: Vec<_> = std::fs::read_dir("/dev/shm")
-        .unwrap()
-        .filter_map(|e| e.ok()?.file_name().into_string().ok())
-        .filter(|n| n.starts_with(&format!("sono_demo-{pid}_")))
-        .collect();
+    let left = Ipc::shm_files(&Namespace::new(&format!("demo-{pid}")).unwrap());
     assert!(left.is_empty(), "{left:?}");
 }
 

@@ -189,6 +189,29 @@ impl Ipc {
             .map_err(|e| node_error(&what, e))
     }
 
+    /// The shared-memory files of `namespace` (`/dev/shm/sono_<ns>_*`, sorted): after its
+    /// processes stopped and [`Self::remove_namespace_files`], none should be left. Empty when
+    /// `/dev/shm` cannot be read.
+    pub fn shm_files(namespace: &Namespace) -> Vec<String> {
+        let prefix = namespace.file_prefix();
+        let mut files: Vec<String> = std::fs::read_dir("/dev/shm")
+            .map(|dir| {
+                dir.filter_map(|e| e.ok()?.file_name().into_string().ok())
+                    .filter(|name| name.starts_with(&prefix))
+                    .collect()
+            })
+            .unwrap_or_default();
+        files.sort();
+        files
+    }
+
+    /// Ends a namespace whose processes have all stopped: [`Self::remove_namespace_files`],
+    /// then the files still left ([`Self::shm_files`]; empty when it ended cleanly).
+    pub fn end_namespace(settings: &IpcSettings) -> Result<Vec<String>, IpcError> {
+        Self::remove_namespace_files(settings)?;
+        Ok(Self::shm_files(&settings.namespace))
+    }
+
     /// What the start-up cleanup of dead nodes did.
     pub fn cleanup_report(&self) -> CleanupReport {
         self.cleanup

@@ -35,15 +35,6 @@ impl ShmRig {
             endpoints: 0,
         }
     }
-
-    pub fn shm_files(&self) -> Vec<String> {
-        let prefix = self.settings.namespace.file_prefix();
-        std::fs::read_dir("/dev/shm")
-            .unwrap()
-            .filter_map(|e| e.ok()?.file_name().into_string().ok())
-            .filter(|name| name.starts_with(&prefix))
-            .collect()
-    }
 }
 
 impl BusFactory for ShmRig {
@@ -57,8 +48,7 @@ impl BusFactory for ShmRig {
 impl Drop for ShmRig {
     fn drop(&mut self) {
         if !std::thread::panicking() {
-            Ipc::remove_namespace_files(&self.settings).unwrap();
-            let left = self.shm_files();
+            let left = Ipc::end_namespace(&self.settings).unwrap();
             assert!(left.is_empty(), "shared-memory files left behind: {left:?}");
         }
         let _ = std::fs::remove_dir_all(&self.dir);
