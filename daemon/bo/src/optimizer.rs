@@ -65,6 +65,7 @@ pub struct BoConfig {
 /// same everywhere, so the choice carries no information from the model. With an expert prior
 /// the first probe is always the prior mean's maximum.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum FirstPose {
     /// The centre of the box. Where the operator centred the box on the expected anatomy this
@@ -99,6 +100,7 @@ pub struct Exploit {
 
 /// Which pose a finished scan recommends ([`Optimizer::recommendation`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Recommend {
     /// The pose of the best observation (the paper's). A single over-scored frame wins.
@@ -109,10 +111,10 @@ pub enum Recommend {
     /// scan, where only the prior mean is high).
     PosteriorMax,
     /// The probed pose with the highest posterior mean: robust to one over-scored frame like
-    /// [`Self::PosteriorMax`], and always a pose the scan has seen.
+    /// the posterior maximum, and always a pose the scan has seen.
     ObservedPosteriorMax,
     /// The centre of the posterior mean's plateau: the mean-weighted centroid of the connected
-    /// region, around the maximum, where the mean is within [`PLATEAU_DEPTH`] of it. A scorer
+    /// region, around the maximum, where the mean is within 0.03 (`PLATEAU_DEPTH`) of it. A scorer
     /// that saturates (every frame of the top class scores ~1) makes the top of the mean flat,
     /// and its argmax lands anywhere on it; the plateau's centre is where the quality falls off
     /// least in every direction.

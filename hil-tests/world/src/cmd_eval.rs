@@ -8,12 +8,13 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use serde_json::json;
+use sono_bo::Recommend;
 
 use crate::eval::quality::{QualityMethod, model_path};
 use crate::eval::report::{median_metrics, table, truth_json};
 use crate::eval::scan::{
-    Evaluators, PriorChoice, ReturnedPose, Run, ScanSpec, Strategy, Truth, Vars, expert_prior,
-    region_of, run_scan,
+    Evaluators, PriorChoice, Run, ScanSpec, Strategy, Truth, Vars, expert_prior, region_of,
+    run_scan,
 };
 use crate::util::{default_threads, load_phantom, parallel_map};
 
@@ -62,8 +63,8 @@ pub struct Args {
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=64))]
     pub renders: u32,
     /// Which pose a scan returns as best (the paper's planner: best-observed).
-    #[arg(long, value_enum, default_value_t = ReturnedPose::PlateauCentre)]
-    pub returned: ReturnedPose,
+    #[arg(long, value_enum, default_value_t = Recommend::PlateauCentre)]
+    pub returned: Recommend,
     /// The network (ONNX; its sidecar .json next to it) for --quality learned.
     #[arg(long)]
     pub model: Option<PathBuf>,
@@ -198,7 +199,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.renders,
             args.vars.name(),
             args.max_evals,
-            args.returned.name(),
+            args.returned.as_str(),
             spec.strategy
         );
         print!("{}", table(&runs, &median));

@@ -9,14 +9,15 @@ use std::time::Instant;
 
 use anyhow::Context;
 use serde_json::{Value, json};
+use sono_bo::Recommend;
 
 use crate::cmd_eval::DEFAULT_DEMOS;
 use crate::eval::plot::{ForceGroup, five_numbers, force_figure, map_figure};
 use crate::eval::quality::{QualityMethod, load_model, model_path};
 use crate::eval::report::{median_metrics, truth_json};
 use crate::eval::scan::{
-    Evaluators, Metrics, PriorChoice, ReturnedPose, Run, ScanSpec, Strategy, Truth, Vars,
-    expert_prior, region_of, run_scan,
+    Evaluators, Metrics, PriorChoice, Run, ScanSpec, Strategy, Truth, Vars, expert_prior,
+    region_of, run_scan,
 };
 use crate::util::{default_threads, load_phantom, parallel_map};
 
@@ -107,8 +108,8 @@ pub struct Args {
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=64))]
     pub renders: u32,
     /// Which pose a scan returns as best (the paper's planner: best-observed).
-    #[arg(long, value_enum, default_value_t = ReturnedPose::PlateauCentre)]
-    pub returned: ReturnedPose,
+    #[arg(long, value_enum, default_value_t = Recommend::PlateauCentre)]
+    pub returned: Recommend,
     /// The first seed.
     #[arg(long, default_value_t = 0)]
     pub first_seed: u64,
@@ -421,11 +422,11 @@ fn markdown(
         args.seeds,
         args.max_evals,
         args.renders,
-        args.returned.name(),
+        args.returned.as_str(),
         args.strategy.xi,
         args.strategy.exploit_last,
         args.strategy.exploit_xi,
-        args.strategy.zero_start.name(),
+        args.strategy.zero_start.as_str(),
         args.strategy.ard,
         done.len(),
         wall_s,

@@ -81,63 +81,6 @@ impl PriorChoice {
     }
 }
 
-/// Which pose a scan returns as its best.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum ReturnedPose {
-    /// The acquired pose with the highest observed quality (what the planner moves to).
-    BestObserved,
-    /// The maximum of the posterior mean over the box.
-    PosteriorMax,
-    /// The acquired pose with the highest posterior mean.
-    ObservedPosteriorMax,
-    /// The centre of the posterior mean's plateau around its maximum.
-    PlateauCentre,
-}
-
-impl ReturnedPose {
-    /// The spelling on the command line and in the JSON.
-    pub fn name(self) -> &'static str {
-        self.rule().as_str()
-    }
-
-    /// The optimiser's rule.
-    pub fn rule(self) -> Recommend {
-        match self {
-            Self::BestObserved => Recommend::BestObserved,
-            Self::PosteriorMax => Recommend::PosteriorMax,
-            Self::ObservedPosteriorMax => Recommend::ObservedPosteriorMax,
-            Self::PlateauCentre => Recommend::PlateauCentre,
-        }
-    }
-}
-
-/// Where a zero-prior scan makes its first probe (an expert-prior scan starts at the prior
-/// mean's maximum).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum ZeroStart {
-    /// The centre of the box (where P0-P2's optimum lies within 5 mm).
-    Centre,
-    /// Uniform over the box from the scan's seed: an uninformed start.
-    Random,
-}
-
-impl ZeroStart {
-    /// The spelling on the command line and in the JSON.
-    pub fn name(self) -> &'static str {
-        self.first_pose().as_str()
-    }
-
-    /// The optimiser's rule.
-    pub fn first_pose(self) -> FirstPose {
-        match self {
-            Self::Centre => FirstPose::Centre,
-            Self::Random => FirstPose::Random,
-        }
-    }
-}
-
 /// The phantom's reference: its optimum and the GT map q* on 31 x 31 at f*.
 #[derive(Debug, Clone)]
 pub struct Truth {
@@ -212,7 +155,7 @@ pub struct ScanSpec {
     /// N_max.
     pub max_evals: usize,
     /// Which pose is returned.
-    pub returned: ReturnedPose,
+    pub returned: Recommend,
     /// The search's strategy.
     pub strategy: Strategy,
     /// The planner's own configuration (`--planner-config`): used as it is, with the budget
@@ -239,8 +182,8 @@ pub struct Strategy {
     pub exploit_xi: f64,
     /// First probe of the zero-prior scans: the centre of the box, or uniform over it from the
     /// scan's seed (an uninformed start; P0-P2 have their optimum 5 mm from the centre).
-    #[arg(long, value_enum, default_value_t = ZeroStart::Centre)]
-    pub zero_start: ZeroStart,
+    #[arg(long, value_enum, default_value_t = FirstPose::Centre)]
+    pub zero_start: FirstPose,
     /// One fitted length scale per axis (ARD) for the scans' GPs; false: the paper's isotropic
     /// RBF.
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
@@ -402,8 +345,8 @@ pub fn run_scan(
                 evaluations: spec.strategy.exploit_last,
                 xi: spec.strategy.exploit_xi,
             };
-            config.recommend = spec.returned.rule();
-            config.first_pose = spec.strategy.zero_start.first_pose();
+            config.recommend = spec.returned;
+            config.first_pose = spec.strategy.zero_start;
             if let HyperMode::Fit { ard, .. } = &mut config.hyper {
                 *ard = spec.strategy.ard;
             }
