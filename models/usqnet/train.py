@@ -104,7 +104,7 @@ def train_one(name, multiscale, data, args, log):
     x_tr, y_tr, q_tr, x_te, y_te, q_te, mean, std = data
     t_tr = ordinal_targets(q_tr) if args.soft_labels else None
     seed_everything(args.seed)
-    net = USQNet(multiscale=multiscale, **SMALL)
+    net = USQNet(multiscale=multiscale, **{**SMALL, "width": args.width})
     if args.resume:
         # A warm restart (SGDR): the weights of an earlier run, a fresh cosine cycle.
         ckpt = torch.load(os.path.join(args.resume, f"{name}.pt"), map_location="cpu",
@@ -172,6 +172,10 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--variants", default="ms,bp", help="which to train: ms (MS + BP), bp")
+    ap.add_argument("--width", type=int, default=SMALL["width"],
+                    help="channels of the stem (the stages widen from it); the shipped size is "
+                         "16, and MS + BP at 20 has BP-at-16's parameter count (a multiple of 4: "
+                         "the multi-scale block splits into 4 groups)")
     ap.add_argument("--extra-train", action="append", default=[],
                     help="another `sono-hil dataset` directory (other seed, other phantoms) "
                          "added to the training split only; the held-out split and the "
