@@ -64,6 +64,18 @@ pub enum DatasetError {
         /// Draws made.
         tries: usize,
     },
+    /// Too few poses near the optimum reach the quality floor (a phantom that never shows well).
+    #[error("{got} of {wanted} poses near the optimum reached q* >= {min_q} after {tries} draws")]
+    TooFewGood {
+        /// Poses found at or above the floor.
+        got: usize,
+        /// Poses wanted.
+        wanted: usize,
+        /// The quality floor.
+        min_q: f64,
+        /// Draws made.
+        tries: usize,
+    },
     /// The force range is empty, reversed or not finite.
     #[error("force range [{lo}, {hi}] N: expected finite 0 <= lo < hi")]
     BadForceRange {

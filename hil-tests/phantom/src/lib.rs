@@ -25,4 +25,6 @@ pub use truth::{
     FORCE_RANGE_N, Grid, Optimum, QualityBreakdown, breakdown, local_maximum, optimum,
     optimum_at_force, q_star, truth_map,
 };
-pub use variant::{LabelledPose, balanced_dataset, expert_demonstrations, label};
+pub use variant::{
+    LabelledPose, balanced_dataset, expert_demonstrations, label, near_optimum_dataset,
+};

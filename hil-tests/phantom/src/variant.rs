@@ -3,8 +3,9 @@
 //!
 //! This module owns everything drawn at random from a seed: [`Phantom::random_variant`] (a valid
 //! phantom around the paper's), [`balanced_dataset`] (poses whose 5-level labels
-//! `1 + round(4 q*)` are balanced) and [`expert_demonstrations`] (good poses, as an expert would
-//! show them).
+//! `1 + round(4 q*)` are balanced), [`near_optimum_dataset`] (poses around the optimum, where a
+//! scan ends and the scorer must rank fine differences) and [`expert_demonstrations`] (good
+//! poses, as an expert would show them).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -193,6 +194,54 @@ pub fn balanced_dataset(
             label: i as u8 + 1,
             got,
             wanted: per_label,
+            tries,
+        });
+    }
+    Ok(out)
+}
+
+/// `n` poses around the optimum (sd 10 mm, 10 mm, 3 N, within `force_range_n`) with
+/// q* >= `min_q`, in the order drawn from `seed`: the top of the quality map, where a scan ends and
+/// where a scorer must rank differences of a few hundredths to put its peak on the true one.
+/// Labels are not balanced (mostly 4 and 5). Fails if fewer than `n` reach `min_q` in
+/// `2000 * n` draws.
+pub fn near_optimum_dataset(
+    phantom: &Phantom,
+    n: usize,
+    force_range_n: (f64, f64),
+    min_q: f64,
+    seed: u64,
+) -> Result<Vec<LabelledPose>, DatasetError> {
+    let (lo, hi) = force_range_n;
+    if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && lo < hi) {
+        return Err(DatasetError::BadForceRange { lo, hi });
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let best = optimum(phantom);
+    let mut out = Vec::with_capacity(n);
+    let max_tries = 2000 * n.max(1);
+    let mut tries = 0;
+    while out.len() < n && tries < max_tries {
+        tries += 1;
+        let x = (best.x_m + 0.010 * normal(&mut rng)).clamp(0.0, phantom.region_m[0]);
+        let y = (best.y_m + 0.010 * normal(&mut rng)).clamp(0.0, phantom.region_m[1]);
+        let f = (best.force_n + 3.0 * normal(&mut rng)).clamp(lo, hi);
+        let q = q_star(phantom, x, y, f);
+        if q >= min_q {
+            out.push(LabelledPose {
+                x_m: x,
+                y_m: y,
+                force_n: f,
+                q,
+                label: label(q),
+            });
+        }
+    }
+    if out.len() < n {
+        return Err(DatasetError::TooFewGood {
+            got: out.len(),
+            wanted: n,
+            min_q,
             tries,
         });
     }

@@ -3,7 +3,8 @@
 use std::path::Path;
 
 use sono_phantom::{
-    FORCE_RANGE_N, Phantom, balanced_dataset, expert_demonstrations, label, optimum, q_star,
+    FORCE_RANGE_N, Phantom, balanced_dataset, expert_demonstrations, label, near_optimum_dataset,
+    optimum, q_star,
 };
 
 #[test]
@@ -72,6 +73,33 @@ fn balanced_dataset_rejects_a_bad_force_range() {
     let p = Phantom::random_variant(0);
     assert!(balanced_dataset(&p, 5, (20.0, 8.0), 0).is_err());
     assert!(balanced_dataset(&p, 5, (f64::NAN, 8.0), 0).is_err());
+}
+
+#[test]
+fn near_optimum_dataset_keeps_true_poses_above_the_floor_around_the_optimum() {
+    let p =
+        Phantom::load(Path::new(env!("CARGO_MANIFEST_DIR")).join("../phantoms/P1.toml")).unwrap();
+    let best = optimum(&p);
+    let set = near_optimum_dataset(&p, 100, FORCE_RANGE_N, 0.7, 5).expect("P1 shows well");
+    assert_eq!(set.len(), 100);
+    for s in &set {
+        assert_eq!(s.q, q_star(&p, s.x_m, s.y_m, s.force_n));
+        assert!(s.q >= 0.7, "q* {} below the floor", s.q);
+        assert_eq!(s.label, label(s.q));
+        assert!((FORCE_RANGE_N.0..=FORCE_RANGE_N.1).contains(&s.force_n));
+        assert!((s.x_m - best.x_m).abs() < 0.06 && (s.y_m - best.y_m).abs() < 0.06);
+    }
+    // Not a single point: the set spreads over the top region, on both sides of f*.
+    assert!(set.iter().any(|s| s.force_n < best.force_n - 1.0));
+    assert!(set.iter().any(|s| s.force_n > best.force_n + 1.0));
+    assert_eq!(
+        set,
+        near_optimum_dataset(&p, 100, FORCE_RANGE_N, 0.7, 5).unwrap()
+    );
+    // A floor no pose reaches is an error that says so, not a short set.
+    let e = near_optimum_dataset(&p, 5, FORCE_RANGE_N, 1.01, 5).unwrap_err();
+    assert!(e.to_string().contains("q* >= 1.01"), "{e}");
+    assert!(near_optimum_dataset(&p, 5, (20.0, 8.0), 0.7, 5).is_err());
 }
 
 #[test]

@@ -3,8 +3,10 @@
 //!
 //! Each variant ([`Phantom::random_variant`]: bladder position, size, depth and yaw, gel layers,
 //! distractors, contact and gain) contributes `frames_per_variant` frames, equally many for each
-//! label 1..=5 ([`balanced_dataset`] over the force range 8-20 N). A variant whose labels cannot
-//! be balanced (e.g. a bladder too deep to ever reach label 5) is skipped and counted. Every
+//! label 1..=5 ([`balanced_dataset`] over the force range 8-20 N), or with `--poses near-optimum`
+//! frames around its optimum with q* >= `--min-q` ([`near_optimum_dataset`]: the top of the map,
+//! where the scorer must rank small differences). A variant whose labels cannot be balanced (e.g.
+//! a bladder too deep to ever reach label 5), or that is too rarely good, is skipped and counted. Every
 //! phantom, pose set and frame draws from its own seed mixed from `--seed` and its index, so the
 //! output is the same for a seed whatever the thread count.
 
@@ -15,7 +17,8 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use serde_json::json;
 use sono_phantom::{
-    FORCE_RANGE_N, LabelledPose, Phantom, Pose, RenderConfig, Renderer, balanced_dataset,
+    DatasetError, FORCE_RANGE_N, LabelledPose, Phantom, Pose, RenderConfig, Renderer,
+    balanced_dataset, near_optimum_dataset,
 };
 
 use crate::util::{default_threads, mix_seed, parallel_map};
@@ -32,14 +35,26 @@ const STREAM_VARIANT: u64 = 1;
 const STREAM_POSES: u64 = 2;
 const STREAM_FRAME: u64 = 3;
 
+/// How each variant's poses are drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Poses {
+    /// Equally many frames for each label 1..=5 (half uniform over the box, half around the
+    /// optimum).
+    Balanced,
+    /// Around the variant's optimum (sd 10 mm, 10 mm, 3 N) with q* >= --min-q: labels mostly 4
+    /// and 5.
+    NearOptimum,
+}
+
 /// Arguments of `sono-hil dataset`.
 #[derive(Debug, clap::Args)]
 #[command(after_help = "\
 Writes DIR/<index>_v<variant>.png (8-bit grey) and DIR/labels.csv with the columns
-file,x_m,y_m,force_n,q_true,label (label = 1 + round(4 q*)), N/5 frames per label, plus
-DIR/dataset.json (arguments, variant seeds, skipped variants). N must be a multiple of 5.")]
+file,x_m,y_m,force_n,q_true,label (label = 1 + round(4 q*)), N/5 frames per label (balanced
+poses; N and --frames-per-variant multiples of 5), plus DIR/dataset.json (arguments, variant
+seeds, skipped variants, label counts).")]
 pub struct Args {
-    /// Number of frames (a multiple of 5: N/5 per label).
+    /// Number of frames (balanced poses: a multiple of 5, N/5 per label).
     #[arg(long)]
     pub n: usize,
     /// Output directory (created if missing; must be empty unless --overwrite).
@@ -48,9 +63,15 @@ pub struct Args {
     /// Seed of the whole set.
     #[arg(long)]
     pub seed: u64,
-    /// Frames per phantom variant (a multiple of 5); N / this variants are drawn.
+    /// Frames per phantom variant (balanced poses: a multiple of 5); N / this variants are drawn.
     #[arg(long, default_value_t = 10)]
     pub frames_per_variant: usize,
+    /// How each variant's poses are drawn.
+    #[arg(long, value_enum, default_value_t = Poses::Balanced)]
+    pub poses: Poses,
+    /// With `--poses near-optimum`: the lowest q* kept, in [0, 1].
+    #[arg(long, default_value_t = 0.6)]
+    pub min_q: f64,
     /// Frame width, pixels.
     #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(2..=1024))]
     pub width: u32,
@@ -76,7 +97,9 @@ struct Variant {
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let t0 = Instant::now();
-    if args.n == 0 || !args.n.is_multiple_of(5) {
+    let k = args.frames_per_variant;
+    let balanced = args.poses == Poses::Balanced;
+    if args.n == 0 || (balanced && !args.n.is_multiple_of(5)) {
         bail!(
             "--n {}: a set balanced over the 5 labels needs a positive multiple of 5 frames \
              (N/5 per label); try --n {}",
@@ -84,19 +107,29 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             (args.n / 5 + 1) * 5
         );
     }
-    let k = args.frames_per_variant;
-    if k == 0 || !k.is_multiple_of(5) {
+    if k == 0 || (balanced && !k.is_multiple_of(5)) {
         bail!("--frames-per-variant {k}: expected a positive multiple of 5 (k/5 per label)");
+    }
+    if !(0.0..=1.0).contains(&args.min_q) {
+        bail!("--min-q {}: expected a quality in [0, 1]", args.min_q);
     }
     let threads = args.threads.unwrap_or_else(default_threads).max(1);
     prepare_dir(&args.out, args.overwrite)?;
 
     let wanted = args.n.div_ceil(k);
-    let (mut variants, skipped) = plan_variants(args.seed, wanted, k / 5, threads)?;
-    // The last variant gives only what is still missing, equally for every label.
-    let rest_per_label = (args.n - (wanted - 1) * k) / 5;
+    let draw = |phantom: &Phantom, seed: u64| match args.poses {
+        Poses::Balanced => balanced_dataset(phantom, k / 5, FORCE_RANGE_N, seed),
+        Poses::NearOptimum => near_optimum_dataset(phantom, k, FORCE_RANGE_N, args.min_q, seed),
+    };
+    let (mut variants, skipped) = plan_variants(args.seed, wanted, threads, draw)?;
+    // The last variant gives only what is still missing (balanced: equally for every label).
+    let rest = args.n - (wanted - 1) * k;
     if let Some(last) = variants.last_mut() {
-        last.poses = take_per_label(&last.poses, rest_per_label);
+        last.poses = if balanced {
+            take_per_label(&last.poses, rest / 5)
+        } else {
+            last.poses[..rest].to_vec()
+        };
     }
     let jobs: Vec<(usize, LabelledPose)> = variants
         .iter()
@@ -154,6 +187,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "n": args.n,
         "seed": args.seed,
         "frames_per_variant": k,
+        "poses": if balanced { "balanced" } else { "near-optimum" },
+        "min_q": if balanced { None } else { Some(args.min_q) },
         "width": args.width,
         "height": args.height,
         "force_range_n": [FORCE_RANGE_N.0, FORCE_RANGE_N.1],
@@ -175,13 +210,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     .with_context(|| format!("cannot write {}", manifest_path.display()))?;
 
     println!(
-        "{} frames ({} per label: {:?}) from {} phantom variants ({} skipped: labels could not \
-         be balanced) -> {} in {:.1} s on {threads} threads",
+        "{} frames (per label: {:?}) from {} phantom variants ({} skipped: {}) -> {} in {:.1} s \
+         on {threads} threads",
         args.n,
-        args.n / 5,
         counts,
         variants.len(),
         skipped.len(),
+        if balanced {
+            "labels could not be balanced"
+        } else {
+            "too rarely good"
+        },
         args.out.display(),
         t0.elapsed().as_secs_f64()
     );
@@ -220,13 +259,13 @@ fn prepare_dir(dir: &Path, overwrite: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Draws candidate variants until `wanted` of them have `per_label` poses for every label;
-/// returns them in candidate order and the indices of the skipped candidates.
+/// Draws candidate variants until `wanted` of them have their poses (`draw` succeeds); returns
+/// them in candidate order and the indices of the skipped candidates.
 fn plan_variants(
     seed: u64,
     wanted: usize,
-    per_label: usize,
     threads: usize,
+    draw: impl Fn(&Phantom, u64) -> Result<Vec<LabelledPose>, DatasetError> + Sync,
 ) -> anyhow::Result<(Vec<Variant>, Vec<usize>)> {
     let max_candidates = 4 * wanted + 100;
     let mut found = Vec::with_capacity(wanted);
@@ -235,8 +274,8 @@ fn plan_variants(
     while found.len() < wanted {
         if next >= max_candidates {
             bail!(
-                "only {} of {wanted} phantom variants gave balanced labels after {next} \
-                 candidates; cannot build a balanced set",
+                "only {} of {wanted} phantom variants gave their poses after {next} \
+                 candidates; cannot build the set",
                 found.len()
             );
         }
@@ -252,12 +291,7 @@ fn plan_variants(
                 let index = start + j;
                 let vseed = mix_seed(seed, STREAM_VARIANT, index as u64);
                 let phantom = Phantom::random_variant(vseed);
-                let poses = balanced_dataset(
-                    &phantom,
-                    per_label,
-                    FORCE_RANGE_N,
-                    mix_seed(seed, STREAM_POSES, index as u64),
-                );
+                let poses = draw(&phantom, mix_seed(seed, STREAM_POSES, index as u64));
                 (index, vseed, phantom, poses)
             },
         );

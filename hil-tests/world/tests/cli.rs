@@ -142,6 +142,69 @@ fn dataset_writes_n_frames_and_balanced_labels() {
 }
 
 #[test]
+fn dataset_near_the_optimum_keeps_only_frames_above_the_floor() {
+    let dir = scratch("dataset-near");
+    let out = sono_hil(&[
+        "dataset",
+        "--n",
+        "13",
+        "--seed",
+        "3",
+        "--poses",
+        "near-optimum",
+        "--min-q",
+        "0.7",
+        "--frames-per-variant",
+        "4",
+        "--width",
+        "32",
+        "--height",
+        "32",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let csv = std::fs::read_to_string(dir.join("labels.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(rows.len(), 13, "N need not be a multiple of 5 here");
+    for cols in &rows {
+        assert!(dir.join(cols[0]).is_file(), "{cols:?}");
+        let q: f64 = cols[4].parse().unwrap();
+        assert!(q >= 0.7, "q* {q} below --min-q");
+        assert!(cols[5] == "4" || cols[5] == "5", "{cols:?}");
+    }
+    // 4 variants: 4 + 4 + 4 + the 1 still missing.
+    let variants: std::collections::BTreeSet<&str> = rows
+        .iter()
+        .map(|c| c[0].split('_').nth(1).unwrap())
+        .collect();
+    assert_eq!(variants.len(), 4);
+    let manifest = std::fs::read_to_string(dir.join("dataset.json")).unwrap();
+    assert!(manifest.contains("\"near-optimum\""), "{manifest}");
+
+    let bad = sono_hil(&[
+        "dataset",
+        "--n",
+        "5",
+        "--seed",
+        "3",
+        "--poses",
+        "near-optimum",
+        "--min-q",
+        "1.5",
+        "--out",
+        dir.to_str().unwrap(),
+        "--overwrite",
+    ]);
+    assert!(!bad.status.success());
+    assert!(stderr(&bad).contains("--min-q 1.5"), "{}", stderr(&bad));
+}
+
+#[test]
 fn dataset_is_the_same_for_a_seed_whatever_the_thread_count() {
     let (a, b) = (scratch("dataset-a"), scratch("dataset-b"));
     for (dir, threads) in [(&a, "1"), (&b, "2")] {
