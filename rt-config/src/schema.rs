@@ -307,6 +307,8 @@ pub enum RecommendRule {
     ObservedPosteriorMax,
     /// The centre of the posterior mean's plateau around its maximum (for saturating scorers).
     PlateauCentre,
+    /// The plateau centre's (x, y), at the force where the posterior mean peaks there.
+    PlateauForcePeak,
     /// The best observed pose (the paper's).
     BestObserved,
 }
@@ -329,7 +331,8 @@ pub struct Planner {
     /// EI margin of the exploitation phase (0: refine the best region found).
     pub exploit_xi: f64,
     /// The pose a finished scan returns and holds: `plateau-centre` (the centre of the
-    /// posterior mean's top, for a scorer that saturates), `posterior-max` (the maximum of the
+    /// posterior mean's top, for a scorer that saturates), `plateau-force-peak` (that centre's
+    /// x, y at the force where the mean peaks there), `posterior-max` (the maximum of the
     /// posterior mean), `observed-posterior-max` (the probed pose with the highest posterior
     /// mean) or `best-observed` (the paper's).
     pub recommend: RecommendRule,

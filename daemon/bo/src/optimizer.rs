@@ -119,6 +119,12 @@ pub enum Recommend {
     /// and its argmax lands anywhere on it; the plateau's centre is where the quality falls off
     /// least in every direction.
     PlateauCentre,
+    /// The plateau centre's (x, y), at the force where the posterior mean peaks there
+    /// ([`Optimizer::force_peak_at`]). The centroid suits the flat, elongated directions of the
+    /// map (x, along the imaging plane); along force the quality rises and falls unevenly (more
+    /// slowly above the best force, where the bladder is compressed), so that axis's centroid
+    /// leans toward the slow side, and the 1-D maximum does not.
+    PlateauForcePeak,
 }
 
 /// Depth below the posterior-mean maximum that [`Recommend::PlateauCentre`] counts as the
@@ -133,6 +139,7 @@ impl Recommend {
             Self::PosteriorMax => "posterior-max",
             Self::ObservedPosteriorMax => "observed-posterior-max",
             Self::PlateauCentre => "plateau-centre",
+            Self::PlateauForcePeak => "plateau-force-peak",
         }
     }
 }
@@ -198,14 +205,14 @@ impl BoConfig {
 
     /// [`Self::paper`] with our improvements (RESULTS.md, "ours"): one fitted length scale per
     /// axis (ARD), the last 20 evaluations exploit (EI with xi = 0), and the scan returns the
-    /// centre of the posterior mean's plateau.
+    /// centre of the posterior mean's plateau at the force where the mean peaks there.
     pub fn ours(space: SearchSpace) -> Self {
         let mut c = Self {
             exploit: Exploit {
                 evaluations: 20,
                 xi: 0.0,
             },
-            recommend: Recommend::PlateauCentre,
+            recommend: Recommend::PlateauForcePeak,
             ..Self::paper(space)
         };
         if let HyperMode::Fit { ard, .. } = &mut c.hyper {
@@ -712,6 +719,7 @@ impl Optimizer {
             Recommend::BestObserved => best.pose,
             Recommend::PosteriorMax => self.posterior_max(),
             Recommend::PlateauCentre => self.plateau_centre(PLATEAU_DEPTH),
+            Recommend::PlateauForcePeak => self.force_peak_at(self.plateau_centre(PLATEAU_DEPTH)),
             Recommend::ObservedPosteriorMax => {
                 let mean = |o: &Observation| self.predict(&o.pose).0;
                 self.observations
@@ -784,6 +792,47 @@ impl Optimizer {
         } else {
             self.refine_max(&grid)
         }
+    }
+
+    /// `pose` with its force moved to where the posterior mean peaks at its (x, y): the best of
+    /// a 0.1 N grid over the force range (and `pose`'s own force), then a compass search down to
+    /// steps of 1 mN. `pose` itself when the force is fixed.
+    pub fn force_peak_at(&self, pose: Pose) -> Pose {
+        let space = &self.config.space;
+        if !matches!(space.force, ForceMode::Free) {
+            return pose;
+        }
+        let range = space.region.force_n;
+        let post = self.posterior();
+        let mean = |f: f64| {
+            post.mean_std(&space.normalise(&Pose::new(pose.x_m, pose.y_m, f)))
+                .0
+        };
+        let cells = ((range.width() / 0.1).ceil() as usize).max(1);
+        let spacing = range.width() / cells as f64;
+        let (mut f, mut m) = (pose.force_n, mean(pose.force_n));
+        for i in 0..=cells {
+            let g = range.lo + spacing * i as f64;
+            let v = mean(g);
+            if v > m {
+                (f, m) = (g, v);
+            }
+        }
+        let mut step = spacing / 2.0;
+        while step > 1e-3 {
+            let mut improved = false;
+            for g in [f - step, f + step] {
+                let g = g.clamp(range.lo, range.hi);
+                let v = mean(g);
+                if v > m {
+                    (f, m, improved) = (g, v, true);
+                }
+            }
+            if !improved {
+                step *= 0.5;
+            }
+        }
+        Pose::new(pose.x_m, pose.y_m, f)
     }
 
     /// The maximum of the posterior mean over the box: the best point of the grid, then a

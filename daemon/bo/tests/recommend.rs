@@ -81,7 +81,9 @@ fn one_over_scored_frame_wins_best_observed_but_not_the_posterior_maximum() {
                 );
                 assert!(off_peak < 0.015, "{r:?}: {off_peak} m from the peak");
             }
-            Recommend::PlateauCentre => unreachable!("not in this list"),
+            Recommend::PlateauCentre | Recommend::PlateauForcePeak => {
+                unreachable!("not in this list")
+            }
         }
     }
 }
@@ -113,7 +115,7 @@ fn configs_logged_before_these_fields_existed_still_load_as_the_paper_loop() {
     assert_eq!(old.first_pose, FirstPose::Centre);
     assert!(matches!(old.hyper, HyperMode::Fit { ard: false, .. }));
     let ours = serde_json::to_value(c).unwrap();
-    assert_eq!(ours["recommend"], "plateau-centre");
+    assert_eq!(ours["recommend"], "plateau-force-peak");
 }
 
 #[test]
@@ -142,4 +144,51 @@ fn the_plateau_centre_finds_the_middle_of_a_saturated_top() {
     assert!(off < 0.006, "{r:?}: {off} m from the plateau's centre");
     assert!(r.mean > 0.9, "{r:?}");
     assert_eq!(r.rule.as_str(), "plateau-centre");
+}
+
+#[test]
+fn the_force_peak_takes_the_lean_out_of_the_plateau_centre_on_an_uneven_force_curve() {
+    // A smooth force curve that peaks at 14 N and falls faster below it than above (as on the
+    // phantoms, where a compressed bladder degrades slowly): u e^(1 - u), u = (f - 8) / 6.
+    // The plateau's force centroid leans above 14 N (a little on this clean curve; 0.3-0.6 N
+    // on the scans' noisy posterior means, RESULTS.md); the force where the mean peaks at the
+    // plateau centre's x, y does not.
+    let force_curve = |f: f64| {
+        let u = (f - 8.0) / 6.0;
+        u * (1.0 - u).exp()
+    };
+    let space = SearchSpace::xyf(SearchSpace::paper_region()).unwrap();
+    let mut c = BoConfig::paper(space);
+    // One length scale per axis, as the shipped kernel fits them: long along x and y, 1.2 N
+    // along force.
+    c.hyper = HyperMode::Fixed(Hyperparameters {
+        ard: Some([0.15, 0.15, 0.1]),
+        ..Hyperparameters::isotropic(0.1, 0.15, 1e-6)
+    });
+    let mut recommended = Vec::new();
+    for rule in [Recommend::PlateauCentre, Recommend::PlateauForcePeak] {
+        c.recommend = rule;
+        let mut bo = Optimizer::new(c, Prior::Zero).unwrap();
+        for i in 0..3 {
+            for j in 0..3 {
+                let (x, y) = (0.06 + 0.01 * i as f64, 0.07 + 0.01 * j as f64);
+                for k in 0..25 {
+                    let f = 8.0 + 0.5 * k as f64;
+                    bo.observe(Pose::new(x, y, f), bump(x, y) * force_curve(f))
+                        .unwrap();
+                }
+            }
+        }
+        let r = bo.recommendation().unwrap();
+        assert_eq!(r.rule, rule);
+        recommended.push(r.pose);
+    }
+    let (centre, peak) = (recommended[0], recommended[1]);
+    assert!(centre.force_n > 14.02, "the centroid leans: {centre:?}");
+    assert!((peak.force_n - 14.0).abs() < 0.01, "{peak:?}");
+    assert_eq!((peak.x_m, peak.y_m), (centre.x_m, centre.y_m));
+    assert!(
+        (peak.x_m - 0.07).abs() < 0.003 && (peak.y_m - 0.08).abs() < 0.003,
+        "{peak:?}"
+    );
 }

@@ -167,6 +167,7 @@ pub fn bo_config(p: &Planner, request: &ScanRequest) -> Result<BoConfig, SetupEr
         RecommendRule::PosteriorMax => Recommend::PosteriorMax,
         RecommendRule::ObservedPosteriorMax => Recommend::ObservedPosteriorMax,
         RecommendRule::PlateauCentre => Recommend::PlateauCentre,
+        RecommendRule::PlateauForcePeak => Recommend::PlateauForcePeak,
         RecommendRule::BestObserved => Recommend::BestObserved,
     };
     c.validate()?;

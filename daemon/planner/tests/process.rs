@@ -396,7 +396,7 @@ fn full_scan(name: &str, prior: PriorKind, vars: SearchVars) {
             reason(&done)
         );
         assert!(
-            reason(&done).contains("holding the returned (plateau-centre) pose"),
+            reason(&done).contains("holding the returned (plateau-force-peak) pose"),
             "{}",
             reason(&done)
         );

@@ -63,7 +63,7 @@ pub struct Args {
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=64))]
     pub renders: u32,
     /// Which pose a scan returns as best (the paper's planner: best-observed).
-    #[arg(long, value_enum, default_value_t = Recommend::PlateauCentre)]
+    #[arg(long, value_enum, default_value_t = Recommend::PlateauForcePeak)]
     pub returned: Recommend,
     /// The network (ONNX; its sidecar .json next to it) for --quality learned.
     #[arg(long)]
