@@ -120,7 +120,7 @@ pub enum Recommend {
     /// least in every direction.
     PlateauCentre,
     /// The plateau centre's (x, y), at the force where the posterior mean peaks there
-    /// ([`Optimizer::force_peak_at`]). The centroid suits the flat, elongated directions of the
+    /// (`Optimizer::force_peak_at`). The centroid suits the flat, elongated directions of the
     /// map (x, along the imaging plane); along force the quality rises and falls unevenly (more
     /// slowly above the best force, where the bladder is compressed), so that axis's centroid
     /// leans toward the slow side, and the 1-D maximum does not.
