@@ -156,12 +156,14 @@ class USQNet(nn.Module):
         return self.head(self.pool(self.reduce(self.body(self.stem(x)))))
 
 
-# The shipped size: 128 x 128 input, 3 stages, width 16, N' = 32 (trains on 2 CPU cores).
+# The shipped size: 128 x 128 input, 3 stages, N' = 32 (trains on 2 CPU cores); width 16 as
+# shipped for BP. MS + BP ships at width 20 (`train.py --width 20`), BP's parameter count.
 SMALL = dict(stages=(2, 2, 2), width=16, reduce_to=32)
 
 
 def usqnet_small(multiscale: bool = True) -> USQNet:
-    """The shipped network (MS + BP), or with `multiscale=False` the "ResNet + BP" ablation."""
+    """The shipped size (width 16) of MS + BP, or with `multiscale=False` the shipped "ResNet +
+    BP" ablation; the shipped MS + BP is `USQNet(multiscale=True, **{**SMALL, "width": 20})`."""
     return USQNet(multiscale=multiscale, **SMALL)
 
 

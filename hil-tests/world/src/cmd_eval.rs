@@ -63,8 +63,9 @@ pub struct Args {
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=64))]
     pub renders: u32,
     /// Which pose a scan returns as best (the paper's planner: best-observed).
-    #[arg(long, value_enum, default_value_t = Recommend::PlateauForcePeak)]
-    pub returned: Recommend,
+    /// [default: plateau-force-peak for learned and truth, plateau-centre for segmentation]
+    #[arg(long, value_enum)]
+    pub returned: Option<Recommend>,
     /// The network (ONNX; its sidecar .json next to it) for --quality learned.
     #[arg(long)]
     pub model: Option<PathBuf>,
@@ -142,7 +143,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         quality: args.quality,
         prior: args.prior,
         max_evals: args.max_evals as usize,
-        returned: args.returned,
+        returned: args.returned.unwrap_or(args.quality.default_returned()),
         strategy: args.strategy,
         base,
     };
@@ -175,7 +176,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "quality": args.quality.name(),
             "vars": args.vars.name(),
             "renders_per_evaluation": args.renders,
-            "returned_pose": args.returned,
+            "returned_pose": spec.returned,
             "strategy": spec.strategy,
             "truth": truth_json(&truth),
             "runs": runs,
@@ -199,7 +200,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.renders,
             args.vars.name(),
             args.max_evals,
-            args.returned.as_str(),
+            spec.returned.as_str(),
             spec.strategy
         );
         print!("{}", table(&runs, &median));

@@ -108,8 +108,9 @@ pub struct Args {
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=64))]
     pub renders: u32,
     /// Which pose a scan returns as best (the paper's planner: best-observed).
-    #[arg(long, value_enum, default_value_t = Recommend::PlateauForcePeak)]
-    pub returned: Recommend,
+    /// [default: plateau-force-peak for learned and truth, plateau-centre for segmentation]
+    #[arg(long, value_enum)]
+    pub returned: Option<Recommend>,
     /// The first seed.
     #[arg(long, default_value_t = 0)]
     pub first_seed: u64,
@@ -161,7 +162,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                                 quality,
                                 prior,
                                 max_evals: args.max_evals as usize,
-                                returned: args.returned,
+                                returned: args.returned.unwrap_or(quality.default_returned()),
                                 strategy,
                                 base: None,
                             },
@@ -361,7 +362,7 @@ fn table_json(args: &Args, done: &[Done], names: &[&str], truths: &[Truth], wall
         "first_seed": args.first_seed,
         "max_evals": args.max_evals,
         "renders_per_evaluation": args.renders,
-        "returned_pose": args.returned,
+        "returned_pose": args.returned.map_or("per-quality", Recommend::as_str),
         "xi": args.strategy.xi,
         "exploit_last": args.strategy.exploit_last,
         "exploit_xi": args.strategy.exploit_xi,
@@ -413,16 +414,17 @@ fn markdown(
     let _ = writeln!(s, "# Table II on the HIL phantoms\n");
     let _ = writeln!(
         s,
-        "`sono-hil table2 --out {} --seeds {} --max-evals {} --renders {} --returned {} \
+        "`sono-hil table2 --out {} --seeds {} --max-evals {} --renders {}{} \
          --xi {} --exploit-last {} --exploit-xi {} --zero-start {} --ard {}`: \
          {} scans, wall time {:.0} s. Each cell: **median of ours** over phantoms ({}) and \
          seeds, then (the paper's mean over its 3 phantoms x 3 tests). Each evaluation \
-         observes the median of {} rendered frames' scores.\n",
+         observes the median of {} rendered frames' scores. Returned pose: {}.\n",
         args.out.display(),
         args.seeds,
         args.max_evals,
         args.renders,
-        args.returned.as_str(),
+        args.returned
+            .map_or(String::new(), |r| format!(" --returned {}", r.as_str())),
         args.strategy.xi,
         args.strategy.exploit_last,
         args.strategy.exploit_xi,
@@ -431,7 +433,11 @@ fn markdown(
         done.len(),
         wall_s,
         names.join(", "),
-        args.renders
+        args.renders,
+        args.returned.map_or(
+            "learned: plateau-force-peak, segmentation: plateau-centre (each method's default)",
+            Recommend::as_str
+        )
     );
     for (n, t) in names.iter().zip(truths) {
         let _ = writeln!(

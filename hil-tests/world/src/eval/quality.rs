@@ -5,6 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use sono_bo::Recommend;
 use sono_phantom::{Phantom, Pose as ImagePose, RenderConfig, Renderer, q_star};
 use sono_scorer::{Model, Segmentation, SegmentationParams};
 
@@ -34,6 +35,18 @@ impl QualityMethod {
             Self::Learned => "learned",
             Self::Segmentation => "segmentation",
             Self::Truth => "truth",
+        }
+    }
+
+    /// The pose a scan returns unless told otherwise: the plateau centre at the force where the
+    /// posterior mean peaks for a scorer that regresses q* (the network, q* itself); the plain
+    /// plateau centre for the segmentation baseline, which saturates (its mean is flat along
+    /// force at the top, so a 1-D maximum there lands anywhere: returned q* 0.937 -> 0.911 in
+    /// Table II's q_S (x, y, f) expert row).
+    pub fn default_returned(self) -> Recommend {
+        match self {
+            Self::Learned | Self::Truth => Recommend::PlateauForcePeak,
+            Self::Segmentation => Recommend::PlateauCentre,
         }
     }
 }
