@@ -150,10 +150,7 @@ pub fn balanced_dataset(
     force_range_n: (f64, f64),
     seed: u64,
 ) -> Result<Vec<LabelledPose>, DatasetError> {
-    let (lo, hi) = force_range_n;
-    if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && lo < hi) {
-        return Err(DatasetError::BadForceRange { lo, hi });
-    }
+    let (lo, hi) = checked_force_range(force_range_n)?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let best = optimum(phantom);
     let mut counts = [0usize; 5];
@@ -212,10 +209,7 @@ pub fn near_optimum_dataset(
     min_q: f64,
     seed: u64,
 ) -> Result<Vec<LabelledPose>, DatasetError> {
-    let (lo, hi) = force_range_n;
-    if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && lo < hi) {
-        return Err(DatasetError::BadForceRange { lo, hi });
-    }
+    let (lo, hi) = checked_force_range(force_range_n)?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let best = optimum(phantom);
     let mut out = Vec::with_capacity(n);
@@ -274,6 +268,15 @@ pub fn expert_demonstrations(phantom: &Phantom, n: usize, seed: u64) -> Vec<Labe
         }
     }
     out
+}
+
+/// The force range `(lo, hi)` if it is finite with `0 <= lo < hi`.
+fn checked_force_range((lo, hi): (f64, f64)) -> Result<(f64, f64), DatasetError> {
+    if lo.is_finite() && hi.is_finite() && lo >= 0.0 && lo < hi {
+        Ok((lo, hi))
+    } else {
+        Err(DatasetError::BadForceRange { lo, hi })
+    }
 }
 
 /// A standard normal draw (Box-Muller).
