@@ -12,7 +12,7 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
 
 use sono_ipc::{Ipc, IpcSettings, Publisher, now_ns};
@@ -54,6 +54,12 @@ struct Link {
     _ipc: Ipc,
 }
 
+/// Held by every live [`Rig`] of a test binary: one rig at a time. A deployment runs one
+/// controller per machine; nine real-time controllers (SCHED_FIFO, all on the last CPU) and their
+/// fake arms at once on a 2-core VM starve each other, and the controller then rightly latches
+/// FeedbackStale (seen in a CI run: 'holds 16 N' timed out with fault 0x2).
+static ONE_RIG_AT_A_TIME: Mutex<()> = Mutex::new(());
+
 /// One running deployment in a private namespace.
 pub struct Rig {
     /// The namespace.
@@ -67,6 +73,8 @@ pub struct Rig {
     trace: Arc<Mutex<Trace>>,
     stop_watch: Arc<AtomicBool>,
     watcher: Option<std::thread::JoinHandle<()>>,
+    /// Released last, after `Drop` has stopped every process.
+    _one_at_a_time: MutexGuard<'static, ()>,
 }
 
 fn repo_root() -> PathBuf {
@@ -79,6 +87,10 @@ fn repo_root() -> PathBuf {
 impl Rig {
     /// A rig named `name` (unique per test), with the shipped config adapted by `edit`.
     pub fn new(name: &str, edit: impl FnOnce(String) -> String) -> Self {
+        // A test that failed (panicked) with its rig still frees the lock for the next one.
+        let one_at_a_time = ONE_RIG_AT_A_TIME
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner);
         let namespace = format!("e{}-{name}", std::process::id());
         let dir = std::env::temp_dir().join(format!("sono-e2e-{namespace}"));
         let _ = std::fs::remove_dir_all(&dir);
@@ -126,6 +138,7 @@ impl Rig {
             trace,
             stop_watch,
             watcher,
+            _one_at_a_time: one_at_a_time,
         }
     }
 
