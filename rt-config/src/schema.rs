@@ -297,10 +297,26 @@ pub struct Scorer {
     pub threads: usize,
 }
 
+impl ScorerMethod {
+    /// The return rule that suits this scorer (what `recommend = "auto"` means): for the
+    /// network, which regresses q*, the plateau centre at the force where the posterior mean
+    /// peaks; for the segmentation baseline, which saturates (its mean is flat along force at
+    /// the top, so a 1-D maximum there lands anywhere), the plain plateau centre.
+    /// Never `Auto`.
+    pub fn return_rule(self) -> RecommendRule {
+        match self {
+            Self::Learned => RecommendRule::PlateauForcePeak,
+            Self::Segmentation => RecommendRule::PlateauCentre,
+        }
+    }
+}
+
 /// The pose a finished scan returns and moves to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum RecommendRule {
+    /// The rule that suits `[scorer] method` ([`ScorerMethod::return_rule`]).
+    Auto,
     /// The maximum of the posterior mean (weighs every observation).
     PosteriorMax,
     /// The probed pose with the highest posterior mean (robust, and always a pose seen).
@@ -330,8 +346,9 @@ pub struct Planner {
     pub exploit_evals: u32,
     /// EI margin of the exploitation phase (0: refine the best region found).
     pub exploit_xi: f64,
-    /// The pose a finished scan returns and holds: `plateau-centre` (the centre of the
-    /// posterior mean's top, for a scorer that saturates), `plateau-force-peak` (that centre's
+    /// The pose a finished scan returns and holds: `auto` (the rule that suits `[scorer]
+    /// method`: `plateau-force-peak` for `learned`, `plateau-centre` for `segmentation`),
+    /// `plateau-centre` (the centre of the posterior mean's top, for a scorer that saturates), `plateau-force-peak` (that centre's
     /// x, y at the force where the mean peaks there), `posterior-max` (the maximum of the
     /// posterior mean), `observed-posterior-max` (the probed pose with the highest posterior
     /// mean) or `best-observed` (the paper's).

@@ -52,6 +52,8 @@ struct Active {
 
 struct Planner<'a> {
     cfg: &'a sono_rt_config::Planner,
+    /// Where the quality scores come from (it picks the return rule under `recommend = "auto"`).
+    scorer: sono_rt_config::ScorerMethod,
     log_dir: PathBuf,
     ipc: Ipc,
     targets: Publisher<ProbeTarget>,
@@ -127,6 +129,7 @@ pub fn run(config: &Config, options: &Options) -> anyhow::Result<()> {
     let ipc = Ipc::open(&settings, "sono-planner")?;
     let mut p = Planner {
         cfg: &config.planner,
+        scorer: config.scorer.method,
         log_dir: PathBuf::from(&config.planner.scan_log_dir),
         targets: ipc.publisher(topics::TARGET)?,
         commands: ipc.publisher(topics::COMMAND)?,
@@ -438,7 +441,8 @@ impl Planner<'_> {
         request: ScanRequest,
         timing: Timing,
     ) -> Result<Option<Action>, String> {
-        let bo_config = setup::bo_config(self.cfg, &request).map_err(|e| e.to_string())?;
+        let bo_config =
+            setup::bo_config(self.cfg, self.scorer, &request).map_err(|e| e.to_string())?;
         let theta_prior = setup::theta_prior(self.cfg);
         let demos = match &request.demos_path {
             Some(path) => {

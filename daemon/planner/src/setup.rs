@@ -9,7 +9,7 @@ use sono_bo::{
     SearchSpace, Theta, ThetaPrior, optimizer::DEFAULT_HYPER_BOUNDS, parse_demonstrations,
 };
 use sono_ipc_types::{PriorKind, SearchVars};
-use sono_rt_config::{Planner, RecommendRule};
+use sono_rt_config::{Planner, RecommendRule, ScorerMethod};
 
 /// Which prior a scan uses (the log's spelling of [`PriorKind`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -144,8 +144,26 @@ pub fn theta_prior(p: &Planner) -> ThetaPrior {
     })
 }
 
-/// The optimiser's configuration for `request` under `[planner]`.
-pub fn bo_config(p: &Planner, request: &ScanRequest) -> Result<BoConfig, SetupError> {
+/// The optimiser's return rule for `[planner] recommend`, with `auto` resolved for the
+/// deployment's `[scorer] method`.
+pub fn recommend(rule: RecommendRule, scorer: ScorerMethod) -> Recommend {
+    match rule {
+        RecommendRule::Auto => recommend(scorer.return_rule(), scorer),
+        RecommendRule::PosteriorMax => Recommend::PosteriorMax,
+        RecommendRule::ObservedPosteriorMax => Recommend::ObservedPosteriorMax,
+        RecommendRule::PlateauCentre => Recommend::PlateauCentre,
+        RecommendRule::PlateauForcePeak => Recommend::PlateauForcePeak,
+        RecommendRule::BestObserved => Recommend::BestObserved,
+    }
+}
+
+/// The optimiser's configuration for `request` under `[planner]`, for a deployment whose
+/// quality scores come from `scorer`.
+pub fn bo_config(
+    p: &Planner,
+    scorer: ScorerMethod,
+    request: &ScanRequest,
+) -> Result<BoConfig, SetupError> {
     let region = region(p)?;
     let space = match (request.vars, request.fixed_force_n) {
         (VarsChoice::Xy, Some(f)) => SearchSpace::xy_at_force(region, f)?,
@@ -163,13 +181,7 @@ pub fn bo_config(p: &Planner, request: &ScanRequest) -> Result<BoConfig, SetupEr
         evaluations: p.exploit_evals as usize,
         xi: p.exploit_xi,
     };
-    c.recommend = match p.recommend {
-        RecommendRule::PosteriorMax => Recommend::PosteriorMax,
-        RecommendRule::ObservedPosteriorMax => Recommend::ObservedPosteriorMax,
-        RecommendRule::PlateauCentre => Recommend::PlateauCentre,
-        RecommendRule::PlateauForcePeak => Recommend::PlateauForcePeak,
-        RecommendRule::BestObserved => Recommend::BestObserved,
-    };
+    c.recommend = recommend(p.recommend, scorer);
     c.validate()?;
     Ok(c)
 }

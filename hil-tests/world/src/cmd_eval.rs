@@ -103,7 +103,7 @@ fn planner_setup(
         fixed_force_n: None,
         demos_path: Some(args.demos.display().to_string()),
     };
-    let bo = setup::bo_config(p, &request)?;
+    let bo = setup::bo_config(p, config.scorer.method, &request)?;
     let prior = match args.prior {
         PriorChoice::Zero => None,
         PriorChoice::Expert => {

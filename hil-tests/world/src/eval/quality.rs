@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use sono_bo::Recommend;
 use sono_phantom::{Phantom, Pose as ImagePose, RenderConfig, Renderer, q_star};
+use sono_rt_config::{RecommendRule, ScorerMethod};
 use sono_scorer::{Model, Segmentation, SegmentationParams};
 
 use crate::util::mix_seed;
@@ -38,16 +39,17 @@ impl QualityMethod {
         }
     }
 
-    /// The pose a scan returns unless told otherwise: the plateau centre at the force where the
-    /// posterior mean peaks for a scorer that regresses q* (the network, q* itself); the plain
-    /// plateau centre for the segmentation baseline, which saturates (its mean is flat along
-    /// force at the top, so a 1-D maximum there lands anywhere: returned q* 0.937 -> 0.911 in
-    /// Table II's q_S (x, y, f) expert row).
+    /// The pose a scan returns unless told otherwise: the deployment's `recommend = "auto"`
+    /// for this scorer ([`ScorerMethod::return_rule`]); q* itself, which the network regresses,
+    /// takes the network's rule. (For the segmentation baseline, the plateau-force-peak rule
+    /// gave returned q* 0.911 against the plateau centre's 0.937 in Table II's q_S (x, y, f)
+    /// expert row.)
     pub fn default_returned(self) -> Recommend {
-        match self {
-            Self::Learned | Self::Truth => Recommend::PlateauForcePeak,
-            Self::Segmentation => Recommend::PlateauCentre,
-        }
+        let scorer = match self {
+            Self::Learned | Self::Truth => ScorerMethod::Learned,
+            Self::Segmentation => ScorerMethod::Segmentation,
+        };
+        sono_planner::setup::recommend(RecommendRule::Auto, scorer)
     }
 }
 
