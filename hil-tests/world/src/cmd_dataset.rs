@@ -187,7 +187,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "n": args.n,
         "seed": args.seed,
         "frames_per_variant": k,
-        "poses": if balanced { "balanced" } else { "near-optimum" },
+        "poses": clap::ValueEnum::to_possible_value(&args.poses).map(|v| v.get_name().to_owned()),
         "min_q": if balanced { None } else { Some(args.min_q) },
         "width": args.width,
         "height": args.height,
