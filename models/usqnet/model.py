@@ -28,9 +28,12 @@ import torch
 from torch import nn
 
 
-def conv_bn_relu(cin: int, cout: int, k: int, stride: int = 1) -> nn.Sequential:
+def conv_bn_relu(
+    cin: int, cout: int, k: int, stride: int = 1, padding: int | None = None
+) -> nn.Sequential:
     return nn.Sequential(
-        nn.Conv2d(cin, cout, k, stride=stride, padding=k // 2, bias=False),
+        nn.Conv2d(cin, cout, k, stride=stride, padding=k // 2 if padding is None else padding,
+                  bias=False),
         nn.BatchNorm2d(cout),
         nn.ReLU(inplace=True),
     )
@@ -126,16 +129,26 @@ class USQNet(nn.Module):
         reduce_to: int = 32,
         in_channels: int = 1,
         classes: int = 5,
+        stem: str = "resnet",
     ):
         super().__init__()
         self.config = dict(
             stages=list(stages), width=width, multiscale=multiscale, reduce_to=reduce_to,
             in_channels=in_channels, classes=classes,
         )
-        self.stem = nn.Sequential(
-            conv_bn_relu(in_channels, width, 7, stride=2),
-            nn.MaxPool2d(3, stride=2, padding=1),
-        )
+        if stem == "resnet":
+            # ResNet's: 7x7/2 conv, BN, ReLU, 3x3/2 max-pool (what every shipped file has).
+            self.stem = nn.Sequential(
+                conv_bn_relu(in_channels, width, 7, stride=2),
+                nn.MaxPool2d(3, stride=2, padding=1),
+            )
+        elif stem == "patch":
+            # A 4x4/4 "patchify" conv, BN, ReLU: the same /4 resolution at a fraction of the
+            # cost (explored for inference speed in arch_speed.py; not trained).
+            self.config["stem"] = stem
+            self.stem = conv_bn_relu(in_channels, width, 4, stride=4, padding=0)
+        else:
+            raise ValueError(f"unknown stem {stem!r} (resnet or patch)")
         blocks = []
         cin = width
         for s, depth in enumerate(stages):

@@ -34,6 +34,15 @@ class Builds(unittest.TestCase):
     def test_multiscale_has_fewer_parameters_than_plain_at_the_same_width(self):
         self.assertLess(parameter_count(usqnet_small(True)), parameter_count(usqnet_small(False)))
 
+    def test_the_patch_stem_reaches_the_resnet_stems_resolution(self):
+        x = torch.randn(1, 1, 128, 128)
+        for stem in ("resnet", "patch"):
+            net = USQNet(width=20, stem=stem).eval()
+            with torch.no_grad():
+                self.assertEqual(tuple(net.stem(x).shape), (1, 20, 32, 32), stem)
+        with self.assertRaises(ValueError):
+            USQNet(stem="conv")
+
 
 
 class SoftTargets(unittest.TestCase):
