@@ -818,21 +818,12 @@ impl Optimizer {
                 (f, m) = (g, v);
             }
         }
-        let mut step = spacing / 2.0;
-        while step > 1e-3 {
-            let mut improved = false;
-            for g in [f - step, f + step] {
-                let g = g.clamp(range.lo, range.hi);
-                let v = mean(g);
-                if v > m {
-                    (f, m, improved) = (g, v, true);
-                }
-            }
-            if !improved {
-                step *= 0.5;
-            }
-        }
-        Pose::new(pose.x_m, pose.y_m, f)
+        self.climb(
+            Pose::new(pose.x_m, pose.y_m, f),
+            &[2],
+            [0.0, 0.0, spacing / 2.0],
+            1e-3,
+        )
     }
 
     /// The maximum of the posterior mean over the box: the best point of the grid, then a
@@ -843,25 +834,33 @@ impl Optimizer {
 
     /// The compass search of [`Self::posterior_max`] from the best point of `grid`.
     fn refine_max(&self, grid: &MeanGrid) -> Pose {
-        let space = &self.config.space;
-        let r = space.region;
-        let post = self.posterior();
-        let mean = |p: &Pose| post.mean_std(&space.normalise(p)).0;
-        let axes = if matches!(space.force, ForceMode::Free) {
-            3
+        let r = self.config.space.region;
+        let axes: &[usize] = if matches!(self.config.space.force, ForceMode::Free) {
+            &[0, 1, 2]
         } else {
-            2
+            &[0, 1]
         };
-        let mut step = [
+        let step = [
             r.x_m.width() / 80.0,
             r.y_m.width() / 80.0,
             r.force_n.width() / 24.0,
         ];
-        let top = grid.argmax();
-        let (mut m, mut p) = (grid.values[top], grid.pose(top));
-        while step[0] > 1e-5 {
+        self.climb(grid.pose(grid.argmax()), axes, step, 1e-5)
+    }
+
+    /// Compass search for a maximum of the posterior mean from `start` along `axes` (0: x,
+    /// 1: y, 2: force) within the box: each round steps every axis both ways from the best
+    /// pose so far, and halves all steps when none improves, until the first axis's step is
+    /// at most `min_step`.
+    fn climb(&self, start: Pose, axes: &[usize], mut step: [f64; 3], min_step: f64) -> Pose {
+        let space = &self.config.space;
+        let r = space.region;
+        let post = self.posterior();
+        let mean = |p: &Pose| post.mean_std(&space.normalise(p)).0;
+        let (mut m, mut p) = (mean(&start), start);
+        while step[axes[0]] > min_step {
             let mut improved = false;
-            for axis in 0..axes {
+            for &axis in axes {
                 for sign in [-1.0, 1.0] {
                     let mut q = p;
                     match axis {
