@@ -179,9 +179,24 @@ mod tests {
     }
 
     proptest::proptest! {
+        /// E[max(Y - best - xi, 0)] for Y ~ N(mean, std^2): at least the improvement of the mean
+        /// (Jensen) and at most that plus std * phi(0) (the gap is largest at zero improvement),
+        /// and it grows with the mean and with the uncertainty (its partials are Phi(z) and
+        /// phi(z)). The clamp at 0 in the code meets none of these by itself.
         #[test]
-        fn ei_is_never_negative(mean in -2.0f64..2.0, std in 0.0f64..2.0, best in -2.0f64..2.0) {
-            proptest::prop_assert!(expected_improvement(mean, std, best, 0.1) >= 0.0);
+        fn ei_lies_between_the_mean_improvement_and_it_plus_std_phi0_and_grows_with_both(
+            mean in -2.0f64..2.0,
+            std in 0.0f64..2.0,
+            best in -2.0f64..2.0,
+            d in 1e-3f64..0.5,
+        ) {
+            let xi = 0.1;
+            let ei = expected_improvement(mean, std, best, xi);
+            let imp = (mean - best - xi).max(0.0);
+            proptest::prop_assert!(ei >= imp - 1e-12, "EI {ei} below the mean's improvement {imp}");
+            proptest::prop_assert!(ei <= imp + std * 0.398_942_280_401_432_7 + 1e-12, "EI {ei}");
+            proptest::prop_assert!(expected_improvement(mean + d, std, best, xi) >= ei - 1e-12);
+            proptest::prop_assert!(expected_improvement(mean, std + d, best, xi) >= ei - 1e-12);
         }
     }
 }

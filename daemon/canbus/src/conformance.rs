@@ -266,11 +266,27 @@ pub fn an_overrun_drops_the_oldest_frames_and_says_how_many<F: BusFactory>(
 
 /// Defines one `#[test]` per conformance case in module `$module`. `$factory` is an
 /// `Option<impl BusFactory>` built fresh for each case (`None` skips the case; print why);
-/// `overrun_queue` is the receive queue depth for the overrun case, `None` to skip it (buses
-/// that cannot tell how many frames they lost).
+/// `overrun_queue` is the receive queue depth for the overrun case, `None` for a bus that
+/// cannot tell how many frames it lost (then the case is not defined at all, rather than
+/// passing without checking anything).
 #[macro_export]
 macro_rules! conformance_suite {
-    ($module:ident, $factory:expr, overrun_queue = $queue:expr) => {
+    ($module:ident, $factory:expr, overrun_queue = None) => {
+        $crate::conformance_suite!(@module $module, $factory, {});
+    };
+    ($module:ident, $factory:expr, overrun_queue = Some($queue:expr)) => {
+        $crate::conformance_suite!(@module $module, $factory, {
+            #[test]
+            fn an_overrun_drops_the_oldest_frames_and_says_how_many() {
+                if let Some(mut f) = $factory {
+                    $crate::conformance::an_overrun_drops_the_oldest_frames_and_says_how_many(
+                        &mut f, $queue,
+                    );
+                }
+            }
+        });
+    };
+    (@module $module:ident, $factory:expr, { $($extra:tt)* }) => {
         mod $module {
             #[allow(unused_imports)]
             use super::*;
@@ -324,13 +340,7 @@ macro_rules! conformance_suite {
                     c::endpoints_work_from_other_threads(&mut f);
                 }
             }
-            #[test]
-            fn an_overrun_drops_the_oldest_frames_and_says_how_many() {
-                let queue: Option<usize> = $queue;
-                if let (Some(mut f), Some(queue)) = ($factory, queue) {
-                    c::an_overrun_drops_the_oldest_frames_and_says_how_many(&mut f, queue);
-                }
-            }
+            $($extra)*
         }
     };
 }

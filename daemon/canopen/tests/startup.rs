@@ -202,17 +202,34 @@ fn a_silent_drive_fails_the_startup_with_a_timeout_and_an_abort_frame() {
 fn restart_runs_the_sequence_again_from_pre_operational() {
     let mut driver = StartupDriver::new(&cfg());
     let mut od = RecordingOd::default();
-    drive(&mut driver, &mut od, 10);
-    assert_eq!(driver.restart(), None);
-    assert_eq!(driver.status(), StartupStatus::NotStarted);
-    let nmt = drive(&mut driver, &mut od, 10);
-    assert_eq!(nmt.len(), 2);
-    assert_eq!(driver.status(), StartupStatus::Done);
+    let first = drive(&mut driver, &mut od, 10);
+    let plan: Vec<_> = driver
+        .plan()
+        .as_slice()
+        .iter()
+        .map(|w| {
+            let (b, n) = w.value.to_le();
+            (w.index, w.sub, b[..n].to_vec())
+        })
+        .collect();
     assert!(
         driver
             .plan()
             .as_slice()
             .iter()
-            .any(|w| w.value == SdoValue::I8(8))
+            .any(|w| w.value == SdoValue::I8(8)),
+        "the plan sets CSP mode"
     );
+    assert_eq!(od.writes, plan);
+    assert_eq!(driver.restart(), None);
+    assert_eq!(driver.status(), StartupStatus::NotStarted);
+    let again = drive(&mut driver, &mut od, 10);
+    assert_eq!(driver.status(), StartupStatus::Done);
+    // The same NMT sequence (pre-operational, then start) and the whole plan written again.
+    assert_eq!(again, first);
+    assert_eq!(
+        again.iter().map(|r| r.command).collect::<Vec<_>>(),
+        [NmtCommand::EnterPreOperational, NmtCommand::Start]
+    );
+    assert_eq!(od.writes, [plan.clone(), plan].concat());
 }

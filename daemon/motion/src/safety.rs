@@ -1062,9 +1062,13 @@ mod tests {
 
     #[test]
     fn nan_dt_uses_the_nominal_tick() {
-        let mut s = shaper();
-        let out = s.shape(&ok_input(Vector3::new(0.0, 0.0, -0.000_5), 16.0), f64::NAN);
+        let input = ok_input(Vector3::new(0.0, 0.0, -0.000_5), 16.0);
+        let out = shaper().shape(&input, f64::NAN);
+        let nominal = shaper().shape(&input, DT);
         assert!(finite3(&out.setpoint_m) && finite3(&out.velocity_m_s));
+        assert_eq!(out.setpoint_m, nominal.setpoint_m);
+        assert_eq!(out.velocity_m_s, nominal.velocity_m_s);
+        assert_eq!(out.action, nominal.action);
     }
 
     fn target(x: f64, y: f64, force: f64, stamp_ns: u64) -> TargetRequest {
@@ -1135,9 +1139,11 @@ mod tests {
     #[test]
     fn fault_bits_have_distinct_names() {
         let mut all = FaultBits::NONE;
+        let mut names = std::collections::BTreeSet::new();
         for (bit, name) in FaultBits::NAMED {
             assert_eq!(bit.bits().count_ones(), 1, "{name}");
             assert!(!all.intersects(bit), "{name} reused");
+            assert!(names.insert(name), "two bits are named {name}");
             all |= bit;
         }
         assert!(FaultBits::QUICK_STOP.contains(FaultBits::ESTOP));

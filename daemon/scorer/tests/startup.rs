@@ -45,9 +45,33 @@ fn the_tiny_fixture_loads_with_its_checksum_id_and_input_size() {
 
 #[test]
 fn a_model_with_symbolic_input_dimensions_is_fixed_to_the_sidecar_size() {
-    let mut model = Model::load(fixture("symbolic.onnx"), 1).unwrap();
-    let score = model.score_pixels(&vec![128; 256 * 256], 256, 256).unwrap();
-    assert!((0.0..=1.0).contains(&score.q));
+    // symbolic.onnx is tiny.onnx (same weights) with its input declared [batch, 1, height,
+    // width]: loaded, it takes the sidecar's 128 x 128 and computes what the fixed one does.
+    let mut symbolic = Model::load(fixture("symbolic.onnx"), 1).unwrap();
+    let mut fixed = Model::load(fixture("tiny.onnx"), 1).unwrap();
+    assert_eq!(symbolic.input_size(), (128, 128));
+    // A frame with structure (a diagonal ramp and a bright square), so that mean and max pooling
+    // both see something that depends on the resize.
+    let (w, h) = (256, 200);
+    let pixels: Vec<u8> = (0..w * h)
+        .map(|i| {
+            let (x, y) = (i % w, i / w);
+            if (40..90).contains(&x) && (120..170).contains(&y) {
+                250
+            } else {
+                ((x + y) / 2 % 256) as u8
+            }
+        })
+        .collect();
+    let a = symbolic.score_pixels(&pixels, w, h).unwrap();
+    let b = fixed.score_pixels(&pixels, w, h).unwrap();
+    for (p, q) in a.probs.iter().zip(&b.probs) {
+        assert!((p - q).abs() < 1e-6, "{:?} vs {:?}", a.probs, b.probs);
+    }
+    assert!((a.q - b.q).abs() < 1e-6);
+    // An input of another size is refused, not run at that size.
+    let other = vec![0.0f32; 64 * 64];
+    assert!(symbolic.logits_of_input(&other).is_err());
 }
 
 #[test]

@@ -561,10 +561,16 @@ mod tests {
     #[test]
     fn a_valid_pdo_keeps_its_cob_id() {
         let mut o = od();
+        let mut before = [0u8; 4];
+        assert_eq!(o.read(0x1800, 1, &mut before), Ok(4));
         assert_eq!(
             o.write(0x1800, 1, &0x185u32.to_le_bytes()),
             Err(AbortCode::InvalidValue)
         );
+        let mut after = [0u8; 4];
+        assert_eq!(o.read(0x1800, 1, &mut after), Ok(4));
+        assert_eq!(after, before, "the refused write left the COB-ID as it was");
+        assert_ne!(u32::from_le_bytes(after), 0x185);
     }
 
     #[test]

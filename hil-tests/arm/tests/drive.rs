@@ -216,7 +216,7 @@ fn pdos_flow_only_after_nmt_start() {
 }
 
 #[test]
-fn the_cia402_drive_master_enables_the_drive_in_three_cycles() {
+fn the_cia402_drive_master_enables_the_drive_with_three_controlwords_after_one_status_cycle() {
     let mut b = Bench::new(params());
     b.start_up(&drive_config());
     b.master.set_goal(Goal::Enabled);
