@@ -271,3 +271,50 @@ fn the_real_arm_template_keeps_the_designs_safety_policy() {
     assert_eq!((c.safety.force_max_n, c.safety.force_trip_n), (20.0, 25.0));
     assert_eq!(c.arm.bus, BusKind::Socketcan);
 }
+
+#[test]
+fn a_nan_or_infinite_safety_number_is_refused_not_let_through_by_a_comparison() {
+    // TOML spells them `nan` and `inf`; every comparison with NaN is false, so a check written
+    // as `if max <= min { fail }` lets one through to the controller (f64::clamp panics on it).
+    for (replace, by, key) in [
+        (
+            "force_max_n = 20.0",
+            "force_max_n = nan",
+            "safety.force_max_n",
+        ),
+        (
+            "force_max_n = 20.0",
+            "force_max_n = inf",
+            "safety.force_max_n",
+        ),
+        (
+            "force_trip_n = 25.0",
+            "force_trip_n = nan",
+            "safety.force_trip_n",
+        ),
+        (
+            "stale_quick_stop_ms = 250.0",
+            "stale_quick_stop_ms = nan",
+            "safety.stale_quick_stop_ms",
+        ),
+    ] {
+        let err = error_text(&with(replace, by));
+        assert!(err.contains(key), "{by}: {err}");
+    }
+}
+
+#[test]
+fn a_quick_stop_delay_that_would_never_come_is_refused() {
+    for by in ["stale_quick_stop_ms = inf", "stale_quick_stop_ms = 1e9"] {
+        let err = error_text(&with("stale_quick_stop_ms = 250.0", by));
+        assert!(
+            err.contains("safety.stale_quick_stop_ms") && err.contains("at most 1000 ms"),
+            "{by}: {err}"
+        );
+    }
+    let ok = with(
+        "stale_quick_stop_ms = 250.0",
+        "stale_quick_stop_ms = 1000.0",
+    );
+    assert!(Config::from_toml("sono.toml", &ok).is_ok());
+}

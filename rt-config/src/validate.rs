@@ -45,9 +45,9 @@ impl Checker {
         }
     }
 
-    /// `inner` lies within `outer`.
+    /// `inner` lies within `outer` (a NaN anywhere fails).
     fn within(&mut self, key: &str, inner: [f64; 2], outer_key: &str, outer: [f64; 2]) {
-        if inner[0] < outer[0] || inner[1] > outer[1] {
+        if !(inner[0] >= outer[0] && inner[1] <= outer[1]) {
             self.fail(
                 key,
                 format!("{inner:?}"),
@@ -68,6 +68,9 @@ impl Checker {
         }
     }
 }
+
+/// The longest `safety.stale_quick_stop_ms` accepted.
+const MAX_STALE_QUICK_STOP_MS: f64 = 1000.0;
 
 /// Runs every check.
 pub(crate) fn check(c: &Config) -> Result<(), Vec<Problem>> {
@@ -359,7 +362,8 @@ fn check_kinematics(k: &mut Checker, c: &Config) {
 
 fn check_safety(k: &mut Checker, s: &Safety, rate_hz: f64) {
     k.positive("safety.force_min_n", s.force_min_n);
-    if s.force_max_n <= s.force_min_n {
+    // Written so that a NaN fails too: every comparison with NaN is false.
+    if !(s.force_max_n.is_finite() && s.force_max_n > s.force_min_n) {
         k.fail(
             "safety.force_max_n",
             s.force_max_n,
@@ -369,7 +373,7 @@ fn check_safety(k: &mut Checker, s: &Safety, rate_hz: f64) {
             ),
         );
     }
-    if s.force_trip_n <= s.force_max_n {
+    if s.force_trip_n.is_nan() || s.force_trip_n <= s.force_max_n {
         k.fail(
             "safety.force_trip_n",
             s.force_trip_n,
@@ -401,6 +405,13 @@ fn check_safety(k: &mut Checker, s: &Safety, rate_hz: f64) {
     let retract_ms = f64::from(s.stale_retract_ticks) * 1000.0 / rate_hz;
     if s.stale_quick_stop_ms.is_nan() || s.stale_quick_stop_ms <= retract_ms {
         k.fail("safety.stale_quick_stop_ms", s.stale_quick_stop_ms, format!("must be longer than safety.stale_retract_ticks at control.rate_hz ({retract_ms} ms)"));
+    } else if s.stale_quick_stop_ms > MAX_STALE_QUICK_STOP_MS {
+        // A huge value (or inf) would switch the quick stop after lost feedback off.
+        k.fail(
+            "safety.stale_quick_stop_ms",
+            s.stale_quick_stop_ms,
+            format!("must be at most {MAX_STALE_QUICK_STOP_MS} ms (the quick stop after lost feedback must come)"),
+        );
     }
     k.positive("safety.force_ramp_down_n_s", s.force_ramp_down_n_s);
 }

@@ -99,6 +99,15 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
             limits
                 .check(*x_m, *y_m, *force_n, 0.0)
                 .map_err(|e| Exit::BadInput(format!("goto {x_m} {y_m} {force_n}: {e}")))?;
+            // Checked before anything is sent: the wait must not fail once the arm moves.
+            let timeout = Duration::try_from_secs_f64(*timeout_s)
+                .ok()
+                .filter(|d| !d.is_zero())
+                .ok_or_else(|| {
+                    Exit::BadInput(format!(
+                        "--timeout-s {timeout_s}: must be a positive number of seconds"
+                    ))
+                })?;
             require_enabled(link, &states, "goto")?;
             let seq = send(link, CommandKind::Goto, Some((*x_m, *y_m, *force_n)))?;
             let accepted = wait_for(
@@ -117,13 +126,9 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
                 )));
             }
             if *wait {
-                wait_for(
-                    link,
-                    &states,
-                    Duration::from_secs_f64(*timeout_s),
-                    "settled",
-                    |s| s.target_seq == seq && s.settled == 1,
-                )?;
+                wait_for(link, &states, timeout, "settled", |s| {
+                    s.target_seq == seq && s.settled == 1
+                })?;
             }
             Ok(())
         }

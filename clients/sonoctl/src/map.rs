@@ -44,15 +44,28 @@ pub fn read(scan: &str, log_dir: &str) -> Result<ScanMap, Exit> {
         .map_err(|e| Exit::BadInput(format!("scan log {path}: {e}")))?;
     let mut points = Vec::new();
     let mut done = None;
-    for (i, line) in text.lines().enumerate() {
-        let Ok(v) = serde_json::from_str::<Value>(line) else {
-            continue; // a truncated last line of a killed planner
+    let lines: Vec<&str> = text.lines().collect();
+    for (i, line) in lines.iter().enumerate() {
+        let v = match serde_json::from_str::<Value>(line) {
+            Ok(v) => v,
+            // Only the last line may be cut short (a planner killed mid-write, which the
+            // planner itself also tolerates); anything else is damage to report, not to skip.
+            Err(_) if i + 1 == lines.len() && !text.ends_with('\n') => continue,
+            Err(e) => {
+                return Err(Exit::BadInput(format!(
+                    "{path}:{}: not a scan-log line: {e}",
+                    i + 1
+                )));
+            }
         };
         if let Some(obs) = v.get("observation") {
             let p = obs.get("pose").and_then(pose).ok_or_else(|| {
                 Exit::BadInput(format!("{path}:{}: observation without a pose", i + 1))
             })?;
-            points.push((p, num(obs, "quality").unwrap_or(f64::NAN)));
+            let q = num(obs, "quality").ok_or_else(|| {
+                Exit::BadInput(format!("{path}:{}: observation without a quality", i + 1))
+            })?;
+            points.push((p, q));
         } else if let Some(d) = v.get("done") {
             done = Some(d.clone());
         }

@@ -100,3 +100,49 @@ fn config_explain_refuses_an_invalid_file_with_its_problems() {
         stderr(&out)
     );
 }
+
+#[test]
+fn a_damaged_scan_log_line_is_reported_not_skipped() {
+    let dir = std::env::temp_dir().join(format!("sonoctl-map-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = dir.join("scan-7.jsonl");
+    let png = dir.join("map.png");
+    let observation =
+        r#"{"observation":{"pose":{"x_m":0.08,"y_m":0.07,"force_n":15.0},"quality":0.9}}"#;
+    // A damaged line in the middle: the map would silently lose that observation.
+    std::fs::write(
+        &log,
+        format!("{observation}\n{{\"observation\": {{\"pose\n{observation}\n{{\"done\":{{}}}}\n"),
+    )
+    .unwrap();
+    let args = |log: &std::path::Path| {
+        let mut a = vec!["--config".to_owned(), shipped_config()];
+        a.extend(["map", "export"].map(str::to_owned));
+        a.push(log.display().to_string());
+        a.extend(["--png".to_owned(), png.display().to_string()]);
+        a
+    };
+    let run = |a: Vec<String>| sonoctl(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let out = run(args(&log));
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("scan-7.jsonl:2: not a scan-log line"),
+        "{}",
+        stderr(&out)
+    );
+    // An observation without its quality is bad input too (it used to become NaN).
+    std::fs::write(
+        &log,
+        "{\"observation\":{\"pose\":{\"x_m\":0.08,\"y_m\":0.07,\"force_n\":15.0}}}\n{\"done\":{}}\n",
+    )
+    .unwrap();
+    let out = run(args(&log));
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("scan-7.jsonl:1: observation without a quality"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(!png.exists(), "no map written from a damaged log");
+    std::fs::remove_dir_all(&dir).ok();
+}

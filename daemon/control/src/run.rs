@@ -89,7 +89,10 @@ pub fn run(config: &Config, options: &Options) -> anyhow::Result<()> {
         .name("sono-rt".into())
         .stack_size(stack)
         .spawn(move || {
-            let result = rt_loop(
+            // Set on every way out, a panic included: the supervisor waits for it, and a
+            // panicking loop must end the process with an error, not leave it hanging.
+            let _finished = MarkFinished(&loop_shared.finished);
+            rt_loop(
                 settings,
                 ipc_settings,
                 bus_kind,
@@ -98,14 +101,21 @@ pub fn run(config: &Config, options: &Options) -> anyhow::Result<()> {
                 policy,
                 loop_events,
                 &loop_shared,
-            );
-            loop_shared.finished.store(true, Ordering::SeqCst);
-            result
+            )
         })?;
     supervise(config, &events, &shared);
     rt_thread
         .join()
         .map_err(|_| anyhow::anyhow!("the real-time thread panicked"))?
+}
+
+/// Marks the real-time loop finished when dropped (on return or unwind).
+struct MarkFinished<'a>(&'a AtomicBool);
+
+impl Drop for MarkFinished<'_> {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::SeqCst);
+    }
 }
 
 fn open_bus(ipc: &Ipc, kind: BusKind, interface: Option<&str>) -> anyhow::Result<Box<dyn CanBus>> {

@@ -23,7 +23,7 @@ use sono_ipc_types::{
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Seconds of steady 16 N contact to measure.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, value_parser = crate::util::seconds, default_value_t = 10.0)]
     seconds: f64,
     /// Print one JSON object.
     #[arg(long)]

@@ -50,10 +50,10 @@ pub struct Args {
     #[arg(long)]
     corrupt_frame_every: Option<u64>,
     /// Fault injection: the frame source stalls (publishes nothing) from this many seconds after start...
-    #[arg(long, value_parser = util::finite_f64)]
+    #[arg(long, value_parser = util::seconds)]
     stall_frames_after_s: Option<f64>,
     /// ...for this many seconds.
-    #[arg(long, value_parser = util::finite_f64, default_value_t = 5.0)]
+    #[arg(long, value_parser = util::seconds, default_value_t = 5.0)]
     stall_frames_for_s: f64,
 }
 

@@ -20,6 +20,16 @@ pub fn finite_f64(s: &str) -> Result<f64, String> {
     }
 }
 
+/// Clap value parser for a duration in seconds: finite and >= 0 (at most about 30 years).
+pub fn seconds(s: &str) -> Result<f64, String> {
+    let v = finite_f64(s)?;
+    if (0.0..=1e9).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("{v} s: expected a duration of 0 to 1e9 seconds"))
+    }
+}
+
 /// Clap value parser for a finite, non-negative force in newtons.
 pub fn force_n(s: &str) -> Result<f64, String> {
     let v = finite_f64(s)?;

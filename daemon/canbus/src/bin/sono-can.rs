@@ -176,6 +176,9 @@ fn parse_frame(text: &str) -> anyhow::Result<CanFrame> {
     };
     let id = u32::from_str_radix(id, 16).with_context(|| format!("{text:?}: id {id:?}"))?;
     let data = data.replace('.', "");
+    if !data.is_ascii() {
+        bail!("{text:?}: data must be hex digits");
+    }
     if data.len() % 2 != 0 {
         bail!("{text:?}: data must be whole bytes (pairs of hex digits)");
     }
@@ -219,7 +222,13 @@ fn receive_loop(
     mut each: impl FnMut(&mut dyn CanBus, &CanFrame, &mut dyn Write) -> anyhow::Result<()>,
 ) -> anyhow::Result<bool> {
     let start = Instant::now();
-    let limit = timeout_s.map(Duration::from_secs_f64);
+    let limit = timeout_s
+        .map(|s| {
+            Duration::try_from_secs_f64(s).map_err(|_| {
+                anyhow::anyhow!("--timeout-s {s}: must be a non-negative number of seconds")
+            })
+        })
+        .transpose()?;
     let mut seen = 0u64;
     loop {
         if count.is_some_and(|n| seen >= n) {
@@ -298,8 +307,10 @@ fn run(cmd: Cmd, out: &mut impl Write) -> anyhow::Result<bool> {
                 .iter()
                 .map(|f| parse_frame(f))
                 .collect::<anyhow::Result<Vec<_>>>()?;
+            let pause = Duration::try_from_secs_f64(interval_ms / 1000.0).map_err(|_| {
+                anyhow::anyhow!("--interval-ms {interval_ms}: must be a non-negative number")
+            })?;
             let mut opened = open(&bus, "send")?;
-            let pause = Duration::from_secs_f64(interval_ms.max(0.0) / 1000.0);
             for _ in 0..repeat {
                 for frame in &frames {
                     opened

@@ -91,7 +91,14 @@ fn listen<T: Message, E: std::fmt::Display>(
 ) -> anyhow::Result<()> {
     let mut seen = 0;
     let mut out = std::io::stdout().lock();
-    let idle_limit = args.timeout_s.map(Duration::from_secs_f64);
+    let idle_limit = args
+        .timeout_s
+        .map(|s| {
+            Duration::try_from_secs_f64(s).map_err(|_| {
+                anyhow::anyhow!("--timeout-s {s}: must be a non-negative number of seconds")
+            })
+        })
+        .transpose()?;
     let mut idle = Duration::ZERO;
     while args.count.is_none_or(|count| seen < count) {
         let step = Duration::from_millis(100);
