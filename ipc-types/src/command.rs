@@ -49,11 +49,14 @@ pub struct ProbeTarget {
     pub y_m: f64,
     /// Contact force set-point along the probe axis.
     pub force_n: f64,
-    /// Speed limit for this move (0 = the controller's configured speed).
+    /// Speed limit for this move (0 = the controller's configured speed). `sono-control`
+    /// follows its configured speed only, and refuses a target with another value
+    /// (`RejectReason::OtherInvalid`) rather than move faster than asked.
     pub max_speed_m_s: f64,
     /// Requested orientation (w, x, y, z) when `has_orientation` is 1; otherwise ignored.
     pub orientation_wxyz: [f64; 4],
     /// 1 when `orientation_wxyz` is set, 0 to keep the configured surface-normal orientation.
+    /// `sono-control` holds the probe along the surface normal and refuses 1.
     pub has_orientation: u32,
     /// Reserved, zero.
     pub reserved: u32,
@@ -139,7 +142,7 @@ pub struct ControlCommand {
     pub y_m: f64,
     /// Goto: contact force set-point.
     pub force_n: f64,
-    /// Goto: speed limit (0 = configured speed).
+    /// Goto: speed limit (0 = configured speed; `sono-control` refuses any other value).
     pub max_speed_m_s: f64,
 }
 

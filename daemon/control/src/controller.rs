@@ -335,6 +335,12 @@ impl Controller {
         {
             return self.reject_validation(&e);
         }
+        if target.max_speed_m_s != 0.0 || target.has_orientation != 0 {
+            // Valid on the wire, but this controller moves at its configured speed with the
+            // probe along the surface normal: refused rather than followed faster or at
+            // another orientation than asked.
+            return self.reject(RejectReason::OtherInvalid);
+        }
         self.accept_target(
             target.x_m,
             target.y_m,
@@ -412,6 +418,10 @@ impl Controller {
             CommandKind::Hold => self.pending_law = Some(LawCommand::Hold),
             CommandKind::Retract => self.pending_law = Some(LawCommand::Retract),
             CommandKind::ClearFault => self.clear_faults(),
+            // As for targets: a per-move speed this controller would not honour is refused.
+            CommandKind::Goto if command.max_speed_m_s != 0.0 => {
+                self.reject(RejectReason::OtherInvalid)
+            }
             CommandKind::Goto => self.accept_target(
                 command.x_m,
                 command.y_m,

@@ -157,6 +157,8 @@ struct WorldLog {
     holds: AtomicU64,
     /// Set by a test: the controller reports a latched force trip.
     fault: AtomicBool,
+    /// Stamp of the newest state published without a fault (0: none yet).
+    clean_state_ns: AtomicU64,
 }
 
 /// The fake controller and scorer, until `stop`.
@@ -200,6 +202,7 @@ fn fake_world(
                 s.mode = ControlMode::Faulted as u32;
                 s.fault_bits = 1;
             }
+            let clean = s.fault_bits == 0;
             s.phase = ContactPhase::Hold as u32;
             s.settled = u32::from(settled);
             s.target_seq = target_seq;
@@ -208,7 +211,10 @@ fn fake_world(
             s.target_x_m = pose.x_m;
             s.target_y_m = pose.y_m;
             s.target_force_n = pose.force_n;
-            let _ = states.publish(&s);
+            if states.publish(&s).is_ok() && clean {
+                // Read after publishing: a status stamped later was published after the state.
+                seen.clean_state_ns.store(now_ns(), Ordering::Relaxed);
+            }
             if seq % 4 == 0 {
                 frame += 1;
                 let score = QualityScore {
@@ -679,7 +685,21 @@ fn a_controller_fault_aborts_with_hold_and_the_next_start_resumes_the_scan() {
             "no target while faulted"
         );
         seen.fault.store(false, Ordering::Relaxed);
-        std::thread::sleep(Duration::from_millis(50));
+        // The planner reads commands before states in each poll and publishes its status after
+        // each poll, so a Start sent too early meets the old fault and is refused again. Two
+        // statuses stamped after a fault-free state was published bracket a poll that took it
+        // in; after them the Start meets the cleared fault.
+        let before = seen.clean_state_ns.load(Ordering::Relaxed);
+        eventually("a fault-free state", || {
+            seen.clean_state_ns.load(Ordering::Relaxed) > before
+        });
+        let clean_at = seen.clean_state_ns.load(Ordering::Relaxed);
+        let first = client.wait_for(&planner, "a status after the cleared fault", |s| {
+            s.header.stamp_ns > clean_at
+        });
+        client.wait_for(&planner, "the status after that", |s| {
+            s.header.seq > first.header.seq
+        });
         client.send(start(PriorKind::Zero, SearchVars::Xy, 30));
         let done = client.wait_for(&planner, "Done", |s| s.state == ScanState::Done as u32);
         assert_eq!(

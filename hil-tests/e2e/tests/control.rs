@@ -1,6 +1,7 @@
 //! The controller as a real process on the fake arm (shared-memory CAN bus): contact, moves,
 //! retract, EStop, and each fault of the safety table. Every test also checks that the contact
-//! force never exceeded the 20 N limit by more than 2 N.
+//! force never exceeded the 20 N limit by more than 2 N, except the force-spike one, whose
+//! injected spike is itself above the limit (it checks the trip and the retract instead).
 
 use std::time::Duration;
 
@@ -112,8 +113,9 @@ fn estop_quick_stops_and_latches_until_clear_fault() {
     assert!(stopped.fault_bits & ESTOP != 0);
     // A target is refused while stopped.
     rig.target(0.05, 0.05, 12.0);
-    std::thread::sleep(Duration::from_millis(200));
-    let still = rig.state().unwrap();
+    let still = rig.wait_for("the target rejected", Duration::from_secs(5), |s| {
+        s.rejected[RejectReason::NotEnabled as usize] >= 1
+    });
     assert_eq!(
         still.mode,
         ControlMode::EStopped as u32,
@@ -133,7 +135,7 @@ fn estop_quick_stops_and_latches_until_clear_fault() {
 }
 
 #[test]
-fn rejects_nan_and_out_of_workspace_targets_and_keeps_holding() {
+fn rejects_nan_out_of_workspace_and_unsupported_targets_and_keeps_holding() {
     let rig = rig("reject");
     let before = rig.enable_and_settle(0.075, 0.075, 16.0);
     let mut nan = ProbeTarget::new(Header::new(1, sono_ipc::now_ns()), f64::NAN, 0.05, 16.0);
@@ -146,10 +148,20 @@ fn rejects_nan_and_out_of_workspace_targets_and_keeps_holding() {
         0.05,
         35.0,
     ));
-    let after = rig.wait_for("three rejections", Duration::from_secs(2), |s| {
+    // Valid on the wire, but asking for what this controller does not do (its own speed, the
+    // surface normal): refused, not followed at another speed or orientation than asked.
+    let mut slow = ProbeTarget::new(Header::new(4, sono_ipc::now_ns()), 0.05, 0.05, 14.0);
+    slow.max_speed_m_s = 0.005;
+    rig.raw_target(&slow);
+    let mut tilted = ProbeTarget::new(Header::new(5, sono_ipc::now_ns()), 0.05, 0.05, 14.0);
+    tilted.has_orientation = 1;
+    tilted.orientation_wxyz = [0.0, 1.0, 0.0, 0.0];
+    rig.raw_target(&tilted);
+    let after = rig.wait_for("five rejections", Duration::from_secs(2), |s| {
         s.rejected[RejectReason::NonFinite as usize] >= 1
             && s.rejected[RejectReason::OutsideWorkspace as usize] >= 1
             && s.rejected[RejectReason::ForceOutOfRange as usize] >= 1
+            && s.rejected[RejectReason::OtherInvalid as usize] >= 2
     });
     assert_eq!(after.target_seq, before.target_seq, "the old target stays");
     assert_eq!(after.mode, ControlMode::Enabled as u32);
@@ -240,4 +252,5 @@ fn sigterm_retracts_and_disables_before_exiting() {
         summary(&last)
     );
     assert_ne!(last.mode, ControlMode::Enabled as u32, "{}", summary(&last));
+    assert_force_stayed_bounded(&rig);
 }
