@@ -100,6 +100,9 @@ def ordinal_targets(q_true: torch.Tensor, k: int = 5) -> torch.Tensor:
     return t
 
 
+CLASS_POS = torch.arange(1, 6, dtype=torch.float32)
+
+
 def train_one(name, multiscale, data, args, log):
     x_tr, y_tr, q_tr, x_te, y_te, q_te, mean, std = data
     t_tr = ordinal_targets(q_tr) if args.soft_labels else None
@@ -132,6 +135,12 @@ def train_one(name, multiscale, data, args, log):
             xb = torch.where(flip[:, None, None, None], xb.flip(3), xb)
             logits = net(xb)
             loss = F.cross_entropy(logits, target)
+            if args.q_weight > 0:
+                # The score the scorer publishes, q = (sum c p_c - 1) / 4, regressed on q*
+                # directly: cross-entropy fits the shape of p, this its mean, which is what
+                # the planner's optimum (and so the returned pose) depends on.
+                q_pred = (F.softmax(logits, dim=1) @ CLASS_POS - 1.0) / 4.0
+                loss = loss + args.q_weight * F.mse_loss(q_pred, q_tr[idx].float())
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -151,7 +160,7 @@ def train_one(name, multiscale, data, args, log):
     final.update(
         name=name, multiscale=multiscale, parameters=n_params, epochs=args.epochs,
         resumed_from=args.resume, epochs_total=earlier_epochs + args.epochs,
-        batch=args.batch, lr=args.lr, soft_labels=args.soft_labels, train_frames=int(len(x_tr)), wall_s=round(wall, 1), config=net.config,
+        batch=args.batch, lr=args.lr, soft_labels=args.soft_labels, q_weight=args.q_weight, train_frames=int(len(x_tr)), wall_s=round(wall, 1), config=net.config,
     )
     os.makedirs(args.out, exist_ok=True)
     torch.save(
@@ -183,6 +192,9 @@ def main():
     ap.add_argument("--soft-labels", action="store_true",
                     help="cross-entropy against ordinal soft targets from q* (see "
                          "ordinal_targets) instead of the hard label 1 + round(4 q*)")
+    ap.add_argument("--q-weight", type=float, default=0.0,
+                    help="add this times the mean squared error of q against q* to the loss "
+                         "(0: cross-entropy alone, the paper's)")
     ap.add_argument("--resume", default=None,
                     help="a --out directory of an earlier run: start from its weights")
     args = ap.parse_args()
