@@ -78,6 +78,19 @@ fn drive(driver: &mut StartupDriver, od: &mut RecordingOd, ticks: u64) -> Vec<Nm
     nmt
 }
 
+/// The object-dictionary writes `driver`'s plan makes, as `RecordingOd` records them.
+fn plan_writes(driver: &StartupDriver) -> Vec<(u16, u8, Vec<u8>)> {
+    driver
+        .plan()
+        .as_slice()
+        .iter()
+        .map(|w| {
+            let (b, n) = w.value.to_le();
+            (w.index, w.sub, b[..n].to_vec())
+        })
+        .collect()
+}
+
 #[test]
 fn startup_writes_the_whole_plan_in_order_between_pre_op_and_start() {
     let mut driver = StartupDriver::new(&cfg());
@@ -97,15 +110,7 @@ fn startup_writes_the_whole_plan_in_order_between_pre_op_and_start() {
             },
         ]
     );
-    let expected: Vec<_> = driver
-        .plan()
-        .as_slice()
-        .iter()
-        .map(|w| {
-            let (b, n) = w.value.to_le();
-            (w.index, w.sub, b[..n].to_vec())
-        })
-        .collect();
+    let expected = plan_writes(&driver);
     assert_eq!(od.writes, expected);
 }
 
@@ -203,15 +208,7 @@ fn restart_runs_the_sequence_again_from_pre_operational() {
     let mut driver = StartupDriver::new(&cfg());
     let mut od = RecordingOd::default();
     let first = drive(&mut driver, &mut od, 10);
-    let plan: Vec<_> = driver
-        .plan()
-        .as_slice()
-        .iter()
-        .map(|w| {
-            let (b, n) = w.value.to_le();
-            (w.index, w.sub, b[..n].to_vec())
-        })
-        .collect();
+    let plan = plan_writes(&driver);
     assert!(
         driver
             .plan()
