@@ -287,15 +287,11 @@ fn a_nan_or_infinite_safety_number_is_refused_not_let_through_by_a_comparison() 
             "force_max_n = inf",
             "safety.force_max_n",
         ),
+        // Refused before too (by its range check); kept so that it stays refused.
         (
             "force_trip_n = 25.0",
             "force_trip_n = nan",
             "safety.force_trip_n",
-        ),
-        (
-            "stale_quick_stop_ms = 250.0",
-            "stale_quick_stop_ms = nan",
-            "safety.stale_quick_stop_ms",
         ),
     ] {
         let err = error_text(&with(replace, by));

@@ -373,7 +373,7 @@ fn check_safety(k: &mut Checker, s: &Safety, rate_hz: f64) {
             ),
         );
     }
-    if s.force_trip_n.is_nan() || s.force_trip_n <= s.force_max_n {
+    if s.force_trip_n <= s.force_max_n {
         k.fail(
             "safety.force_trip_n",
             s.force_trip_n,

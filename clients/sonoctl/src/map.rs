@@ -48,9 +48,9 @@ pub fn read(scan: &str, log_dir: &str) -> Result<ScanMap, Exit> {
     for (i, line) in lines.iter().enumerate() {
         let v = match serde_json::from_str::<Value>(line) {
             Ok(v) => v,
-            // Only the last line may be cut short (a planner killed mid-write, which the
-            // planner itself also tolerates); anything else is damage to report, not to skip.
-            Err(_) if i + 1 == lines.len() && !text.ends_with('\n') => continue,
+            // Only the last line may be unreadable (a planner killed mid-write; the planner's
+            // own log reader tolerates the same); anything else is damage to report.
+            Err(_) if i + 1 == lines.len() => continue,
             Err(e) => {
                 return Err(Exit::BadInput(format!(
                     "{path}:{}: not a scan-log line: {e}",

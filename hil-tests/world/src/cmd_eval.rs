@@ -63,7 +63,8 @@ pub struct Args {
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=64))]
     pub renders: u32,
     /// Which pose a scan returns as best (the paper's planner: best-observed).
-    /// [default: plateau-force-peak for learned and truth, plateau-centre for segmentation]
+    /// [default: with --planner-config the file's `recommend`; otherwise plateau-force-peak
+    /// for learned and truth, plateau-centre for segmentation]
     #[arg(long, value_enum)]
     pub returned: Option<Recommend>,
     /// The network (ONNX; its sidecar .json next to it) for --quality learned.
@@ -103,7 +104,8 @@ fn planner_setup(
         fixed_force_n: None,
         demos_path: Some(args.demos.display().to_string()),
     };
-    let bo = setup::bo_config(p, config.scorer.method, &request)?;
+    // `recommend = "auto"` follows the quality this evaluation observes, not the file's scorer.
+    let bo = setup::bo_config(p, args.quality.scorer_method(), &request)?;
     let prior = match args.prior {
         PriorChoice::Zero => None,
         PriorChoice::Expert => {
@@ -124,7 +126,7 @@ fn planner_setup(
 pub fn run(args: Args) -> anyhow::Result<()> {
     let phantom = load_phantom(&args.phantom)?;
     let region = region_of(&phantom)?;
-    let (base, expert) = match &args.planner_config {
+    let (mut base, expert) = match &args.planner_config {
         Some(file) => {
             let (bo, prior) = planner_setup(file, &args)?;
             (Some(bo), prior)
@@ -137,13 +139,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             },
         ),
     };
+    // An explicit --returned wins; else the deployment file's rule (with --planner-config),
+    // else the quality method's default. The JSON reports the rule the scans used.
+    let returned = match (args.returned, &base) {
+        (Some(rule), _) => rule,
+        (None, Some(b)) => b.recommend,
+        (None, None) => args.quality.default_returned(),
+    };
+    if let Some(b) = base.as_mut() {
+        b.recommend = returned;
+    }
     let truth = Truth::of(&phantom);
     let spec = ScanSpec {
         vars: args.vars,
         quality: args.quality,
         prior: args.prior,
         max_evals: args.max_evals as usize,
-        returned: args.returned.unwrap_or(args.quality.default_returned()),
+        returned,
         strategy: args.strategy,
         base,
     };

@@ -363,3 +363,37 @@ fn the_qstar_server_answers_each_line() {
     assert!((qs[0] - t["q"].as_f64().unwrap()).abs() < 1e-12);
     assert!(qs[1] < qs[0]);
 }
+
+#[test]
+fn with_the_planners_config_the_return_rule_follows_the_observed_quality() {
+    // The shipped file says recommend = "auto": resolved for the quality this evaluation
+    // observes (not the file's [scorer] method), and reported as the rule the scans used.
+    let p1 = phantom("P1");
+    let config = repo("config/sono.toml").display().to_string();
+    let rule = |extra: &[&str]| {
+        let mut args = vec![
+            "--phantom",
+            &p1,
+            "--prior",
+            "zero",
+            "--vars",
+            "xyf",
+            "--max-evals",
+            "4",
+            "--seeds",
+            "1",
+            "--planner-config",
+            &config,
+        ];
+        args.extend_from_slice(extra);
+        let out = eval_json(&args);
+        (out["returned_pose"].as_str().unwrap().to_owned(), out)
+    };
+    assert_eq!(rule(&["--quality", "segmentation"]).0, "plateau-centre");
+    assert_eq!(rule(&["--quality", "truth"]).0, "plateau-force-peak");
+    let (name, out) = rule(&["--quality", "truth", "--returned", "best-observed"]);
+    assert_eq!(name, "best-observed");
+    // And the scans used it: with q* itself observed, the best observation is the top quality.
+    let run = &out["runs"][0];
+    assert_eq!(run["returned_q_true"], run["top_quality"], "{run}");
+}

@@ -45,11 +45,16 @@ impl QualityMethod {
     /// gave returned q* 0.911 against the plateau centre's 0.937 in Table II's q_S (x, y, f)
     /// expert row.)
     pub fn default_returned(self) -> Recommend {
-        let scorer = match self {
+        sono_planner::setup::recommend(RecommendRule::Auto, self.scorer_method())
+    }
+
+    /// The deployment's `[scorer] method` this observation stands for (q* itself for the
+    /// network, which regresses it).
+    pub fn scorer_method(self) -> ScorerMethod {
+        match self {
             Self::Learned | Self::Truth => ScorerMethod::Learned,
             Self::Segmentation => ScorerMethod::Segmentation,
-        };
-        sono_planner::setup::recommend(RecommendRule::Auto, scorer)
+        }
     }
 }
 
