@@ -685,10 +685,11 @@ fn a_controller_fault_aborts_with_hold_and_the_next_start_resumes_the_scan() {
             "no target while faulted"
         );
         seen.fault.store(false, Ordering::Relaxed);
-        // The planner reads commands before states in each poll and publishes its status after
-        // each poll, so a Start sent too early meets the old fault and is refused again. Two
-        // statuses stamped after a fault-free state was published bracket a poll that took it
-        // in; after them the Start meets the cleared fault.
+        // The planner reads commands before states in each poll, so a Start sent too early
+        // meets the old fault and is refused again. Its status is published only right after a
+        // poll (on a change, or every half second): two statuses stamped after a fault-free
+        // state was published bracket a poll that took that state in, so a Start sent after
+        // them meets the cleared fault.
         let before = seen.clean_state_ns.load(Ordering::Relaxed);
         eventually("a fault-free state", || {
             seen.clean_state_ns.load(Ordering::Relaxed) > before
