@@ -115,34 +115,22 @@ fn a_damaged_scan_log_line_is_reported_not_skipped() {
         format!("{observation}\n{{\"observation\": {{\"pose\n{observation}\n{{\"done\":{{}}}}\n"),
     )
     .unwrap();
-    let args = |log: &std::path::Path| {
-        let mut a = vec!["--config".to_owned(), shipped_config()];
-        a.extend(["map", "export"].map(str::to_owned));
-        a.push(log.display().to_string());
-        a.extend(["--png".to_owned(), png.display().to_string()]);
-        a
+    // The export is refused with `why` in its message (exit 2, bad input).
+    let refused = |why: &str| {
+        let (log, png) = (log.display().to_string(), png.display().to_string());
+        let config = shipped_config();
+        let out = sonoctl(&["--config", &config, "map", "export", &log, "--png", &png]);
+        assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+        assert!(stderr(&out).contains(why), "{}", stderr(&out));
     };
-    let run = |a: Vec<String>| sonoctl(&a.iter().map(String::as_str).collect::<Vec<_>>());
-    let out = run(args(&log));
-    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
-    assert!(
-        stderr(&out).contains("scan-7.jsonl:2: not a scan-log line"),
-        "{}",
-        stderr(&out)
-    );
+    refused("scan-7.jsonl:2: not a scan-log line");
     // An observation without its quality is bad input too (it used to become NaN).
     std::fs::write(
         &log,
         "{\"observation\":{\"pose\":{\"x_m\":0.08,\"y_m\":0.07,\"force_n\":15.0}}}\n{\"done\":{}}\n",
     )
     .unwrap();
-    let out = run(args(&log));
-    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
-    assert!(
-        stderr(&out).contains("scan-7.jsonl:1: observation without a quality"),
-        "{}",
-        stderr(&out)
-    );
+    refused("scan-7.jsonl:1: observation without a quality");
     assert!(!png.exists(), "no map written from a damaged log");
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -126,7 +126,7 @@ fn planner_setup(
 pub fn run(args: Args) -> anyhow::Result<()> {
     let phantom = load_phantom(&args.phantom)?;
     let region = region_of(&phantom)?;
-    let (mut base, expert) = match &args.planner_config {
+    let (base, expert) = match &args.planner_config {
         Some(file) => {
             let (bo, prior) = planner_setup(file, &args)?;
             (Some(bo), prior)
@@ -140,15 +140,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ),
     };
     // An explicit --returned wins; else the deployment file's rule (with --planner-config),
-    // else the quality method's default. The JSON reports the rule the scans used.
+    // else the quality method's default. Every scan returns by `spec.returned`.
     let returned = match (args.returned, &base) {
         (Some(rule), _) => rule,
         (None, Some(b)) => b.recommend,
         (None, None) => args.quality.default_returned(),
     };
-    if let Some(b) = base.as_mut() {
-        b.recommend = returned;
-    }
     let truth = Truth::of(&phantom);
     let spec = ScanSpec {
         vars: args.vars,

@@ -154,12 +154,12 @@ pub struct ScanSpec {
     pub prior: PriorChoice,
     /// N_max.
     pub max_evals: usize,
-    /// Which pose is returned.
+    /// Which pose is returned (with `base` too).
     pub returned: Recommend,
     /// The search's strategy.
     pub strategy: Strategy,
-    /// The planner's own configuration (`--planner-config`): used as it is, with the budget
-    /// and a per-scan seed, instead of `BoConfig::paper` and `strategy`/`returned`.
+    /// The planner's own configuration (`--planner-config`): used as it is, with the budget,
+    /// a per-scan seed and `returned`, instead of `BoConfig::paper` and `strategy`.
     pub base: Option<BoConfig>,
 }
 
@@ -330,6 +330,7 @@ pub fn run_scan(
     let config = match spec.base {
         Some(mut c) => {
             c.max_evaluations = spec.max_evals;
+            c.recommend = spec.returned;
             c.seed = c.seed.wrapping_add(seed);
             c
         }
