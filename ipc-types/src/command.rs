@@ -49,9 +49,9 @@ pub struct ProbeTarget {
     pub y_m: f64,
     /// Contact force set-point along the probe axis.
     pub force_n: f64,
-    /// Speed limit for this move (0 = the controller's configured speed). `sono-control`
-    /// follows its configured speed only, and refuses a target with another value
-    /// (`RejectReason::OtherInvalid`) rather than move faster than asked.
+    /// x, y speed limit for this move (0 = the controller's configured speed). `sono-control`
+    /// moves at the lower of this and its configured `control.xy.max_speed_m_s`, braking to it
+    /// within its acceleration limit when a slower target replaces a faster one.
     pub max_speed_m_s: f64,
     /// Requested orientation (w, x, y, z) when `has_orientation` is 1; otherwise ignored.
     pub orientation_wxyz: [f64; 4],
@@ -119,6 +119,8 @@ wire_enum! {
         /// Move to `x_m`, `y_m` and press with `force_n` (same checks as a target).
         Goto = 7,
         /// Hand guiding: comply to external forces in x, y (drives enabled, zero position gain).
+        /// Reserved: `sono-control` refuses it (`RejectReason::OtherInvalid`); demonstrations
+        /// are captured at poses reached with Goto or targets.
         HandGuide = 8,
         /// Re-zero the force/torque sensor (only when out of contact).
         TareForceSensor = 9,
@@ -142,7 +144,7 @@ pub struct ControlCommand {
     pub y_m: f64,
     /// Goto: contact force set-point.
     pub force_n: f64,
-    /// Goto: speed limit (0 = configured speed; `sono-control` refuses any other value).
+    /// Goto: x, y speed limit (0 = configured speed), as [`ProbeTarget::max_speed_m_s`].
     pub max_speed_m_s: f64,
 }
 

@@ -6,12 +6,14 @@
 //!   expected.
 //! - [`rt`] holds the real-time helpers (SCHED_FIFO, CPU affinity, mlockall, stack prefault,
 //!   timer slack); each reports what it obtained.
+//! - [`logging`] sets up a daemon's log lines (`[logging] level`, `SONO_LOG`).
 
 mod error;
 mod explain;
 mod schema;
 mod validate;
 
+pub mod logging;
 pub mod rt;
 
 pub use error::{ConfigError, Problem};

@@ -1,7 +1,7 @@
 //! Real-time set-up of the calling thread: SCHED_FIFO, CPU affinity, mlockall, stack prefault
 //! and timer slack. Each step reports what it actually obtained (read back from the kernel), and
 //! [`setup_current_thread`] refuses to go on without them unless the caller asked for
-//! [`RtPolicy::BestEffort`] (the `--no-rt` flag of the controller).
+//! [`RtPolicy::BestEffort`] (`sono-control --rt best-effort`).
 
 use thiserror::Error;
 
@@ -64,7 +64,7 @@ impl core::fmt::Display for RtReport {
 /// The real-time set-up was required and something was not granted.
 #[derive(Clone, Debug, PartialEq, Eq, Error)]
 #[error(
-    "real-time set-up incomplete: {report} (run as root or with CAP_SYS_NICE and LimitRTPRIO/LimitMEMLOCK, or pass --no-rt to run without real-time guarantees)"
+    "real-time set-up incomplete: {report} (run as root or with CAP_SYS_NICE and LimitRTPRIO/LimitMEMLOCK, or start with `--rt best-effort` to run without real-time guarantees)"
 )]
 pub struct RtError {
     /// What was and was not obtained.

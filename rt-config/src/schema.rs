@@ -43,7 +43,8 @@ pub struct Ipc {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, DocumentedFields)]
 #[serde(deny_unknown_fields)]
 pub struct Logging {
-    /// `error`, `warn`, `info`, `debug` or `trace`.
+    /// `error`, `warn`, `info`, `debug` or `trace`: the least severe log line the daemons
+    /// write (to stderr, the journal under systemd); `SONO_LOG` overrides it.
     pub level: String,
     /// Directory where the controller writes fault reports (last ticks of state).
     pub fault_report_dir: String,

@@ -250,7 +250,7 @@ fn required_set_up_fails_with_a_report_when_a_guarantee_is_missing() {
         .unwrap()
         .unwrap_err();
     assert!(err.report.cpus.is_err());
-    assert!(err.to_string().contains("--no-rt"), "{err}");
+    assert!(err.to_string().contains("--rt best-effort"), "{err}");
 }
 
 #[test]

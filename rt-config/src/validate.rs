@@ -83,7 +83,7 @@ pub(crate) fn check(c: &Config) -> Result<(), Vec<Problem>> {
                 .replace(&format!("namespace {:?} ", c.ipc.namespace), ""),
         );
     }
-    if !["error", "warn", "info", "debug", "trace"].contains(&c.logging.level.as_str()) {
+    if crate::logging::level(&c.logging.level).is_err() {
         k.fail(
             "logging.level",
             format!("{:?}", c.logging.level),

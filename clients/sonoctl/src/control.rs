@@ -34,7 +34,7 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
                     )));
                 }
             }
-            send(link, CommandKind::Enable, None)?;
+            send(link, CommandKind::Enable)?;
             wait_for(
                 link,
                 &states,
@@ -44,7 +44,7 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
             )
         }
         Command::Disable => {
-            send(link, CommandKind::Disable, None)?;
+            send(link, CommandKind::Disable)?;
             wait_for(
                 link,
                 &states,
@@ -55,7 +55,7 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
         }
         Command::Estop => {
             // Always sent, whatever the state: stopping is always allowed.
-            send(link, CommandKind::EStop, None)?;
+            send(link, CommandKind::EStop)?;
             wait_for(
                 link,
                 &states,
@@ -65,7 +65,7 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
             )
         }
         Command::ClearFault => {
-            send(link, CommandKind::ClearFault, None)?;
+            send(link, CommandKind::ClearFault)?;
             wait_for(
                 link,
                 &states,
@@ -76,14 +76,14 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
         }
         Command::Retract => {
             require_enabled(link, &states, "retract")?;
-            send(link, CommandKind::Retract, None)?;
+            send(link, CommandKind::Retract)?;
             wait_for(link, &states, Duration::from_secs(20), "the retract", |s| {
                 s.phase == ContactPhase::Idle as u32
             })
         }
         Command::Hold => {
             require_enabled(link, &states, "hold")?;
-            send(link, CommandKind::Hold, None)?;
+            send(link, CommandKind::Hold)?;
             // Keep the sample readable until the controller's next ticks have taken it.
             link.ipc.sleep(Duration::from_millis(200));
             Ok(())
@@ -92,12 +92,22 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
             x_m,
             y_m,
             force_n,
+            max_speed_m_s,
             wait,
             timeout_s,
         } => {
+            // 0 on the wire asks for the configured speed: an explicit 0 is a mistake here.
+            if max_speed_m_s.is_some_and(|v| v.is_nan() || v <= 0.0) {
+                return Err(Exit::BadInput(format!(
+                    "--max-speed-m-s {}: must be a positive speed (leave it out for the \
+                     controller's configured speed)",
+                    max_speed_m_s.unwrap_or_default()
+                )));
+            }
+            let speed = max_speed_m_s.unwrap_or(0.0);
             let limits = link.config.target_limits();
             limits
-                .check(*x_m, *y_m, *force_n, 0.0)
+                .check(*x_m, *y_m, *force_n, speed)
                 .map_err(|e| Exit::BadInput(format!("goto {x_m} {y_m} {force_n}: {e}")))?;
             // Checked before anything is sent: the wait must not fail once the arm moves.
             let timeout = Duration::try_from_secs_f64(*timeout_s)
@@ -109,7 +119,10 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
                     ))
                 })?;
             require_enabled(link, &states, "goto")?;
-            let seq = send(link, CommandKind::Goto, Some((*x_m, *y_m, *force_n)))?;
+            let seq = publish(link, |header| ControlCommand {
+                max_speed_m_s: speed,
+                ..ControlCommand::goto(header, *x_m, *y_m, *force_n)
+            })?;
             let accepted = wait_for(
                 link,
                 &states,
@@ -166,18 +179,22 @@ fn require_enabled(
     }
 }
 
-/// Sends a command; returns its sequence number.
-pub fn send(link: &Link, kind: CommandKind, goto: Option<(f64, f64, f64)>) -> Result<u64, Exit> {
+/// Sends a command without arguments; returns its sequence number.
+pub fn send(link: &Link, kind: CommandKind) -> Result<u64, Exit> {
+    publish(link, |header| ControlCommand::new(header, kind))
+}
+
+/// Sends the command `build` makes from a fresh header; returns its sequence number.
+fn publish(link: &Link, build: impl FnOnce(Header) -> ControlCommand) -> Result<u64, Exit> {
     // Unique enough across clients: the controller echoes it in RobotState::target_seq.
     let seq = now_ns();
-    let header = Header::new(seq, now_ns());
-    let command = match goto {
-        Some((x, y, f)) => ControlCommand::goto(header, x, y, f),
-        None => ControlCommand::new(header, kind),
-    };
-    link.commands
-        .publish(&command)
-        .map_err(|e| Exit::Failed(format!("sending {kind:?}: {e}")))?;
+    let command = build(Header::new(seq, now_ns()));
+    link.commands.publish(&command).map_err(|e| {
+        let kind = command
+            .kind()
+            .map_or("a command".to_owned(), |k| format!("{k:?}"));
+        Exit::Failed(format!("sending {kind}: {e}"))
+    })?;
     Ok(seq)
 }
 

@@ -237,7 +237,7 @@ fn drive(config: &Path, args: &Args, out: &Path, procs: &mut Processes) -> Resul
             return Err(Exit::Failed("interrupted".into()));
         }
     }
-    control::send(&link, CommandKind::Enable, None)?;
+    control::send(&link, CommandKind::Enable)?;
     control::wait_for(
         &link,
         &states,
@@ -355,7 +355,7 @@ fn drive(config: &Path, args: &Args, out: &Path, procs: &mut Processes) -> Resul
         println!("{report}");
     }
     // Leave the surface before the processes go.
-    let _ = control::send(&link, CommandKind::Disable, None);
+    let _ = control::send(&link, CommandKind::Disable);
     let _ = control::wait_for(
         &link,
         &states,

@@ -69,6 +69,10 @@ enum Command {
         y_m: f64,
         /// Contact force, N.
         force_n: f64,
+        /// x, y speed limit for this move, m/s, up to `safety.max_speed_m_s`. The probe moves
+        /// at the lower of this and `control.xy.max_speed_m_s` (which alone applies without it).
+        #[arg(long, value_name = "M_S")]
+        max_speed_m_s: Option<f64>,
         /// Wait until the controller reports settled.
         #[arg(long)]
         wait: bool,
@@ -164,6 +168,9 @@ enum DemoCommand {
         /// Subject label, e.g. "volunteer-3".
         #[arg(long)]
         subject: String,
+        /// The file to append to, created if missing (default: planner.demos_path).
+        #[arg(long)]
+        demos: Option<String>,
     },
     /// List a demonstrations file.
     List {
@@ -267,9 +274,9 @@ fn main() -> ExitCode {
         }
         Command::Demo { action: None, run } => demo_run::run(&config_path(&cli), run),
         Command::Demo {
-            action: Some(DemoCommand::Capture { subject }),
+            action: Some(DemoCommand::Capture { subject, demos }),
             ..
-        } => open().and_then(|l| scan::capture(&l, subject)),
+        } => open().and_then(|l| scan::capture(&l, subject, demos.as_deref())),
         Command::Demo {
             action: Some(DemoCommand::List { demos, json }),
             ..

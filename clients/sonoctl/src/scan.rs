@@ -201,13 +201,7 @@ pub fn start(link: &Link, request: &StartRequest<'_>) -> Result<(), Exit> {
     if let Some(path) = request.demos {
         let absolute = std::fs::canonicalize(path)
             .map_err(|e| Exit::BadInput(format!("demonstrations file {path}: {e}")))?;
-        let text = absolute.display().to_string();
-        if text.len() > 256 {
-            return Err(Exit::BadInput(format!(
-                "demonstrations path {text} is longer than 256 bytes"
-            )));
-        }
-        cmd.demos_path = FixedStr::new(&text);
+        cmd.demos_path = demos_field(&absolute)?;
     }
     cmd.validate()
         .map_err(|e| Exit::BadInput(format!("scan request: {e}")))?;
@@ -321,53 +315,97 @@ pub fn stop(link: &Link) -> Result<(), Exit> {
     ))
 }
 
-/// `demo capture`: the planner records the current pose, force and quality.
-pub fn capture(link: &Link, subject: &str) -> Result<(), Exit> {
+/// A demonstrations path as the planner (another process, another working directory) takes
+/// it: absolute, at most 256 bytes.
+fn demos_field(absolute: &std::path::Path) -> Result<FixedStr<256>, Exit> {
+    let text = absolute.display().to_string();
+    if text.len() > 256 {
+        return Err(Exit::BadInput(format!(
+            "demonstrations path {text} is longer than 256 bytes"
+        )));
+    }
+    Ok(FixedStr::new(&text))
+}
+
+/// How long `demo capture` keeps asking while the planner has too few settled scores yet.
+const CAPTURE_PATIENCE: Duration = Duration::from_secs(10);
+
+/// `demo capture`: the planner records the current pose, force and quality, into `demos` (a
+/// file that need not exist yet; default: the planner's `planner.demos_path`). Asked right
+/// after the probe settled, the planner may not have its K settled scores yet: the request
+/// is repeated until it has, for up to 10 s.
+pub fn capture(link: &Link, subject: &str, demos: Option<&str>) -> Result<(), Exit> {
     let mut cmd = command(ScanCommandKind::CaptureDemo);
     if subject.len() > 32 {
         return Err(Exit::BadInput("--subject is at most 32 bytes".into()));
     }
     cmd.subject = FixedStr::new(subject);
+    if let Some(path) = demos {
+        let path = std::path::Path::new(path);
+        let name = path.file_name().ok_or_else(|| {
+            Exit::BadInput(format!("--demos {}: not a file name", path.display()))
+        })?;
+        let parent = match path.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p,
+            _ => std::path::Path::new("."),
+        };
+        let dir = std::fs::canonicalize(parent)
+            .map_err(|e| Exit::BadInput(format!("--demos {}: {e}", path.display())))?;
+        cmd.demos_path = demos_field(&dir.join(name))?;
+    }
     let statuses = link.ipc.subscriber(topics::SCAN_STATUS)?;
-    send(link, cmd)?;
     let start = Instant::now();
-    while start.elapsed() < Duration::from_secs(10) {
-        if let Some(s) = statuses.receive_latest()
-            && s.header.stamp_ns > cmd.header.stamp_ns
-            && let Some(reason) = s.reason.as_str()
-            && reason.starts_with("CaptureDemo")
-        {
-            // The planner answers "CaptureDemo: ..." on success, "... rejected: why" or
-            // "... failed: why" otherwise.
-            return if reason.contains("rejected") || reason.contains("failed") {
-                Err(Exit::Refused(reason.to_owned()))
-            } else {
-                println!("{reason}");
-                Ok(())
-            };
-        }
-        if !link.ipc.sleep(Duration::from_millis(10)) {
-            break;
+    'ask: while start.elapsed() < CAPTURE_PATIENCE {
+        cmd.header = Header::new(now_ns(), now_ns());
+        send(link, cmd)?;
+        while start.elapsed() < CAPTURE_PATIENCE {
+            if let Some(s) = statuses.receive_latest()
+                && s.header.stamp_ns > cmd.header.stamp_ns
+                && let Some(reason) = s.reason.as_str()
+                && reason.starts_with("CaptureDemo")
+            {
+                // "CaptureDemo: <csv line> in <file>" on success, "CaptureDemo rejected: why"
+                // or "CaptureDemo failed: why" otherwise.
+                if reason.ends_with("wait and retry") {
+                    link.ipc.sleep(Duration::from_millis(200));
+                    continue 'ask;
+                }
+                return if reason.starts_with("CaptureDemo:") {
+                    println!("{reason}");
+                    Ok(())
+                } else {
+                    Err(Exit::Refused(reason.to_owned()))
+                };
+            }
+            if !link.ipc.sleep(Duration::from_millis(10)) {
+                break 'ask;
+            }
         }
     }
-    Err(Exit::Timeout(
-        "the planner did not confirm the capture within 10 s".into(),
-    ))
+    Err(Exit::Timeout(format!(
+        "the planner did not confirm the capture within {} s",
+        CAPTURE_PATIENCE.as_secs()
+    )))
 }
 
 /// `demo list`: the demonstrations file as a table.
 pub fn list(path: &str, json: bool) -> Result<(), Exit> {
     let text = std::fs::read_to_string(path).map_err(|e| Exit::BadInput(format!("{path}: {e}")))?;
-    let rows: Vec<Vec<&str>> = text
-        .lines()
-        .map(str::trim)
-        .filter(|l| !l.is_empty() && !l.starts_with('#') && !l.starts_with("x_m"))
-        .map(|l| l.split(',').map(str::trim).collect())
-        .collect();
+    // The planner's own parser: what it lists is what a scan's prior would be fitted to.
+    let demos =
+        sono_bo::parse_demonstrations(&text).map_err(|e| Exit::BadInput(format!("{path}: {e}")))?;
     if json {
-        let items: Vec<_> = rows
+        let items: Vec<_> = demos
             .iter()
-            .map(|r| serde_json::json!({ "x_m": r.first(), "y_m": r.get(1), "force_n": r.get(2), "quality": r.get(3), "subject": r.get(4) }))
+            .map(|d| {
+                serde_json::json!({
+                    "x_m": d.pose.x_m,
+                    "y_m": d.pose.y_m,
+                    "force_n": d.pose.force_n,
+                    "quality": d.quality,
+                    "subject": d.subject,
+                })
+            })
             .collect();
         println!("{}", serde_json::Value::Array(items));
     } else {
@@ -375,17 +413,13 @@ pub fn list(path: &str, json: bool) -> Result<(), Exit> {
             "{:>8} {:>8} {:>8} {:>8}  subject",
             "x_m", "y_m", "force_n", "quality"
         );
-        for r in &rows {
+        for d in &demos {
             println!(
-                "{:>8} {:>8} {:>8} {:>8}  {}",
-                r.first().unwrap_or(&""),
-                r.get(1).unwrap_or(&""),
-                r.get(2).unwrap_or(&""),
-                r.get(3).unwrap_or(&""),
-                r.get(4).unwrap_or(&"")
+                "{:>8.4} {:>8.4} {:>8.2} {:>8.3}  {}",
+                d.pose.x_m, d.pose.y_m, d.pose.force_n, d.quality, d.subject
             );
         }
-        println!("{} demonstrations in {path}", rows.len());
+        println!("{} demonstrations in {path}", demos.len());
     }
     Ok(())
 }

@@ -134,3 +134,44 @@ fn a_damaged_scan_log_line_is_reported_not_skipped() {
     assert!(!png.exists(), "no map written from a damaged log");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn demo_list_prints_numbers_and_names_the_line_of_a_bad_one() {
+    let dir = std::env::temp_dir().join(format!("sonoctl-demos-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("demos.csv");
+    let path = file.display().to_string();
+    let config = shipped_config();
+    let list = || {
+        sonoctl(&[
+            "--config", &config, "demo", "list", "--demos", &path, "--json",
+        ])
+    };
+    std::fs::write(
+        &file,
+        "x_m,y_m,force_n,quality,subject\n# a comment\n0.071,0.082,14.0,0.92,p0\n",
+    )
+    .unwrap();
+    let out = list();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let listed: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(
+        listed,
+        serde_json::json!([
+            {"x_m": 0.071, "y_m": 0.082, "force_n": 14.0, "quality": 0.92, "subject": "p0"}
+        ])
+    );
+    std::fs::write(
+        &file,
+        "x_m,y_m,force_n,quality,subject\n0.071,0.082,14.0,0.92,p0\n0.07,0.08,14,high,p1\n",
+    )
+    .unwrap();
+    let out = list();
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("demos.csv: demonstrations line 3"),
+        "{}",
+        stderr(&out)
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

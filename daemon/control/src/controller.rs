@@ -335,40 +335,28 @@ impl Controller {
         {
             return self.reject_validation(&e);
         }
-        if target.max_speed_m_s != 0.0 || target.has_orientation != 0 {
-            // Valid on the wire, but this controller moves at its configured speed with the
-            // probe along the surface normal: refused rather than followed faster or at
-            // another orientation than asked.
+        if target.has_orientation != 0 {
+            // Valid on the wire, but this controller holds the probe along the surface normal:
+            // refused rather than followed at another orientation than asked.
             return self.reject(RejectReason::OtherInvalid);
         }
-        self.accept_target(
-            target.x_m,
-            target.y_m,
-            target.force_n,
-            target.header.seq,
-            target.header.stamp_ns,
-            now_ns,
-        );
+        let request = TargetRequest {
+            x_m: target.x_m,
+            y_m: target.y_m,
+            force_n: target.force_n,
+            max_speed_m_s: speed_limit(target.max_speed_m_s),
+            stamp_ns: target.header.stamp_ns,
+        };
+        self.accept_target(request, target.header.seq, now_ns);
     }
 
-    fn accept_target(
-        &mut self,
-        x_m: f64,
-        y_m: f64,
-        force_n: f64,
-        seq: u64,
-        stamp_ns: u64,
-        now_ns: u64,
-    ) {
+    /// `request` (a target or a Goto; its speed limit already mapped from the wire's 0 for
+    /// "configured") as the law's next target, if the controller is enabled and the shaper
+    /// accepts it.
+    fn accept_target(&mut self, request: TargetRequest, seq: u64, now_ns: u64) {
         if self.mode() != ControlMode::Enabled {
             return self.reject(RejectReason::NotEnabled);
         }
-        let request = TargetRequest {
-            x_m,
-            y_m,
-            force_n,
-            stamp_ns,
-        };
         match self.shaper.validate_target(&request, now_ns) {
             Ok(law_target) => {
                 self.target = Some((law_target, seq));
@@ -418,29 +406,32 @@ impl Controller {
             CommandKind::Hold => self.pending_law = Some(LawCommand::Hold),
             CommandKind::Retract => self.pending_law = Some(LawCommand::Retract),
             CommandKind::ClearFault => self.clear_faults(),
-            // As for targets: a per-move speed this controller would not honour is refused.
-            CommandKind::Goto if command.max_speed_m_s != 0.0 => {
-                self.reject(RejectReason::OtherInvalid)
+            CommandKind::Goto => {
+                let request = TargetRequest {
+                    x_m: command.x_m,
+                    y_m: command.y_m,
+                    force_n: command.force_n,
+                    max_speed_m_s: speed_limit(command.max_speed_m_s),
+                    stamp_ns: command.header.stamp_ns,
+                };
+                self.accept_target(request, command.header.seq, now_ns);
             }
-            CommandKind::Goto => self.accept_target(
-                command.x_m,
-                command.y_m,
-                command.force_n,
-                command.header.seq,
-                command.header.stamp_ns,
-                now_ns,
-            ),
             CommandKind::TareForceSensor => {
                 let out_of_contact = matches!(self.law.phase(), Phase::Idle)
                     && self.state.contact_force_n.abs() < self.s.law.phases.contact_force_n;
+                if !out_of_contact {
+                    // Checked before the SDO transfer starts: a started one would time out
+                    // later and report a tare failure for a command already refused.
+                    return self.reject(RejectReason::OtherInvalid);
+                }
                 match self.sensor_sdo.start_download(
                     TARE_OBJECT.0,
                     TARE_OBJECT.1,
                     &[1],
                     now_ns / 1000,
                 ) {
-                    Ok(frame) if out_of_contact => self.pending_out.push(frame),
-                    _ => self.reject(RejectReason::OtherInvalid),
+                    Ok(frame) => self.pending_out.push(frame),
+                    Err(_) => self.reject(RejectReason::OtherInvalid),
                 }
             }
             CommandKind::HandGuide => self.reject(RejectReason::OtherInvalid),
@@ -528,11 +519,7 @@ impl Controller {
             self.reset_motion(&region_pos);
         }
         let target = self.target.map_or(
-            LawTarget {
-                x_m: region_pos.x,
-                y_m: region_pos.y,
-                force_n: self.s.safety.force.force_min_n,
-            },
+            LawTarget::new(region_pos.x, region_pos.y, self.s.safety.force.force_min_n),
             |(t, _)| t,
         );
         let command = self.pending_law.take();
@@ -837,6 +824,11 @@ impl Controller {
 fn map_reason(reason: sono_motion::RejectReason) -> RejectReason {
     // sono-motion mirrors the wire codes one to one.
     sono_ipc_types::WireEnum::from_code(reason as u32).unwrap_or(RejectReason::OtherInvalid)
+}
+
+/// A wire speed limit as the law takes it: 0 asks for the configured speed.
+fn speed_limit(wire_m_s: f64) -> Option<f64> {
+    (wire_m_s != 0.0).then_some(wire_m_s)
 }
 
 #[cfg(test)]

@@ -82,6 +82,35 @@ pub enum Event {
     },
 }
 
+impl Event {
+    /// How an operator reads it: what stops or endangers the arm is an error, what the loop
+    /// refused or got late or damaged a warning, the rest information; a tick late by less
+    /// than a millisecond is only worth a debug line (a VM stalls that often).
+    pub fn level(&self) -> tracing::Level {
+        use tracing::Level;
+        match self {
+            Self::StartupFailed { .. }
+            | Self::StartupTimedOut
+            | Self::HeartbeatLost { .. }
+            | Self::DriveFault { .. }
+            | Self::FaultLatched { .. }
+            | Self::SensorTareFailed => Level::ERROR,
+            Self::LateTick { late_us } if *late_us < 1000 => Level::DEBUG,
+            Self::Emcy { .. }
+            | Self::DriveRebooted { .. }
+            | Self::BadFrame { .. }
+            | Self::Rejected { .. }
+            | Self::LateTick { .. } => Level::WARN,
+            Self::DrivesConfigured
+            | Self::Command { .. }
+            | Self::FaultsCleared
+            | Self::SensorTared
+            | Self::ShutdownRequested
+            | Self::ShutdownComplete => Level::INFO,
+        }
+    }
+}
+
 /// The producer side of the event queue (cheap to clone). Pushing never blocks: when the queue
 /// is full the event is counted as dropped.
 #[derive(Clone, Debug)]

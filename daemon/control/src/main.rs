@@ -31,6 +31,10 @@ fn main() -> std::process::ExitCode {
             return std::process::ExitCode::from(2);
         }
     };
+    if let Err(e) = sono_rt_config::logging::init(&config.logging) {
+        eprintln!("sono-control: {e}");
+        return std::process::ExitCode::from(2);
+    }
     let options = sono_control::Options {
         rt: cli.rt,
         namespace: cli.namespace,
@@ -39,7 +43,7 @@ fn main() -> std::process::ExitCode {
     match sono_control::run(&config, &options) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("sono-control: {e:#}");
+            tracing::error!("{e:#}");
             std::process::ExitCode::FAILURE
         }
     }

@@ -12,6 +12,7 @@ use sono_ipc::{Ipc, IpcSettings, now_ns};
 use sono_ipc_types::topics;
 use sono_rt_config::rt::{RtPolicy, setup_current_thread};
 use sono_rt_config::{BusKind, Config};
+use tracing::{Level, debug, error, info, warn};
 
 use crate::controller::Controller;
 use crate::events::{Event, EventSink};
@@ -148,11 +149,8 @@ fn rt_loop(
 ) -> anyhow::Result<()> {
     // Start-up: everything that may allocate, block or fail happens before the first tick.
     match policy {
-        Some(policy) => eprintln!(
-            "sono-control: real-time set-up: {}",
-            setup_current_thread(rt, policy)?
-        ),
-        None => eprintln!("sono-control: real-time set-up skipped (--rt off)"),
+        Some(policy) => info!("real-time set-up: {}", setup_current_thread(rt, policy)?),
+        None => info!("real-time set-up skipped (--rt off)"),
     }
     let ipc = Ipc::open(&ipc_settings, "sono-control")?;
     let state_pub = ipc.publisher(topics::STATE)?;
@@ -256,26 +254,34 @@ fn supervise(config: &Config, events: &EventSink, shared: &Shared) {
     let mut ready_sent = false;
     let mut last_ticks = 0;
     let mut last_ping = std::time::Instant::now();
+    let mut dropped = 0;
     loop {
         while let Some(event) = events.pop() {
             log_event(&event);
+        }
+        if events.dropped() > dropped {
+            warn!(
+                "{} events of the loop dropped (their queue was full)",
+                events.dropped() - dropped
+            );
+            dropped = events.dropped();
         }
         let reason = format!(
             "fault bits {:#x}",
             shared.fault_reason.load(Ordering::Relaxed)
         );
         match shared.handoff.write_pending(&report_dir, &reason) {
-            Ok(Some(path)) => eprintln!("sono-control: fault report written to {}", path.display()),
+            Ok(Some(path)) => warn!("fault report written to {}", path.display()),
             Ok(None) => {}
-            Err(e) => eprintln!(
-                "sono-control: cannot write the fault report in {}: {e}",
+            Err(e) => error!(
+                "cannot write the fault report in {}: {e}",
                 report_dir.display()
             ),
         }
         if !ready_sent && shared.configured.load(Ordering::Relaxed) {
             ready_sent = true;
             let _ = sd_notify::notify(&[sd_notify::NotifyState::Ready]);
-            eprintln!("sono-control: ready");
+            info!("ready");
         }
         // The watchdog is fed only while the loop makes progress.
         let ticks = shared.ticks.load(Ordering::Relaxed);
@@ -303,8 +309,10 @@ fn sd_notify_watchdog_period() -> Option<Duration> {
 }
 
 fn log_event(event: &Event) {
-    match event {
-        Event::LateTick { late_us } if *late_us < 1000 => {}
-        other => eprintln!("sono-control: {other:?}"),
+    match event.level() {
+        Level::ERROR => error!("{event:?}"),
+        Level::WARN => warn!("{event:?}"),
+        Level::INFO => info!("{event:?}"),
+        _ => debug!("{event:?}"),
     }
 }

@@ -13,6 +13,7 @@ use sono_imaging::{Crop, FrameSource, ReplayOptions, ReplaySource, RunOptions};
 use sono_ipc::{Ipc, IpcSettings};
 use sono_ipc_types::Namespace;
 use sono_rt_config::{Config, FrameSourceKind};
+use tracing::info;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 enum SourceArg {
@@ -20,9 +21,19 @@ enum SourceArg {
     Replay,
 }
 
+/// `--version`: the version and the sources this build has (the V4L2 grabber is a cargo
+/// feature; `deploy/install.sh` reads this line).
+#[cfg(feature = "v4l2")]
+const VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), " (sources: v4l2, replay)");
+#[cfg(not(feature = "v4l2"))]
+const VERSION: &str = concat!(
+    env!("CARGO_PKG_VERSION"),
+    " (sources: replay; built without the v4l2 feature)"
+);
+
 /// Publishes ultrasound frames (topic `frames`) from a V4L2 grabber or a replay.
 #[derive(Debug, Parser)]
-#[command(name = "sono-imaging")]
+#[command(name = "sono-imaging", version = VERSION)]
 struct Args {
     /// Deployment file (config/sono.toml).
     #[arg(long)]
@@ -62,6 +73,7 @@ fn main() -> ExitCode {
 
 fn run(args: Args) -> anyhow::Result<()> {
     let cfg = Config::load(&args.config)?;
+    sono_rt_config::logging::init(&cfg.logging)?;
     let im = &cfg.imaging;
     let kind = match args.source {
         Some(SourceArg::V4l2) => FrameSourceKind::V4l2,
@@ -76,8 +88,8 @@ fn run(args: Args) -> anyhow::Result<()> {
     let crop = Crop::from_px(im.crop_px);
     let mut source: Box<dyn FrameSource> = match kind {
         FrameSourceKind::Hil => {
-            println!(
-                "sono-imaging: {}: [imaging] source = \"hil\": the HIL world publishes the frames itself; nothing to do",
+            info!(
+                "{}: [imaging] source = \"hil\": the HIL world publishes the frames itself; nothing to do",
                 args.config.display()
             );
             return Ok(());
@@ -115,14 +127,14 @@ fn run(args: Args) -> anyhow::Result<()> {
     };
     let ipc = Ipc::open(&settings, "sono-imaging")?;
     let options = RunOptions::for_rate(im.pixel_spacing_m, rate_hz);
-    println!(
-        "sono-imaging: publishing {}/frames from {}",
+    info!(
+        "publishing {}/frames from {}",
         settings.namespace,
         source.describe()
     );
-    let summary = sono_imaging::run(&ipc, source.as_mut(), &options, &mut std::io::stderr())?;
-    println!(
-        "sono-imaging: {} ({} frames published, {} not sent, {} stalls, {} invalid states)",
+    let summary = sono_imaging::run(&ipc, source.as_mut(), &options)?;
+    info!(
+        "{} ({} frames published, {} not sent, {} stalls, {} invalid states)",
         if summary.finished {
             "replay finished"
         } else {

@@ -1,11 +1,11 @@
 //! The publishing loop of `sono-imaging`: poll the source, stamp each frame with the nearest
 //! robot state, write it in place into shared memory.
 
-use std::io::Write;
 use std::time::Duration;
 
 use sono_ipc::{Ipc, IpcError, now_ns};
 use sono_ipc_types::{Header, RobotState, topics};
+use tracing::{error, info, warn};
 
 use crate::source::{FrameSource, Next, SourceError};
 use crate::stamp::{StallEvent, StallMonitor, StateRing};
@@ -65,13 +65,12 @@ pub enum RunError {
 
 /// Publishes the source's frames on `topics::FRAMES` until SIGINT/SIGTERM or the end of the
 /// source. Each frame is stamped with the state from `topics::STATE` nearest to its capture
-/// time (a zeroed state, seq 0, before any arrived). Stalls and unsent frames are reported on
-/// `log`, once per stall.
+/// time (a zeroed state, seq 0, before any arrived). Stalls (once per stall) and unsent frames
+/// are logged (`tracing`).
 pub fn run(
     ipc: &Ipc,
     source: &mut dyn FrameSource,
     options: &RunOptions,
-    log: &mut dyn Write,
 ) -> Result<RunSummary, RunError> {
     let states = ipc.subscriber(topics::STATE)?;
     let frames = ipc.publisher(topics::FRAMES)?;
@@ -97,9 +96,8 @@ pub fn run(
             Next::Pending => {
                 if let Some(StallEvent::Stalled { since_ns }) = stall.idle(now) {
                     summary.stalls += 1;
-                    let _ = writeln!(
-                        log,
-                        "sono-imaging: source stalled: no frame for {} ms ({}); waiting",
+                    warn!(
+                        "source stalled: no frame for {} ms ({}); waiting",
                         since_ns / 1_000_000,
                         source.describe()
                     );
@@ -111,9 +109,8 @@ pub fn run(
             Next::Frame(grabbed) => grabbed,
         };
         if let Some(StallEvent::Resumed { gap_ns }) = stall.frame(now) {
-            let _ = writeln!(
-                log,
-                "sono-imaging: source resumed after {} ms without frames",
+            info!(
+                "source resumed after {} ms without frames",
                 gap_ns / 1_000_000
             );
         }
@@ -141,7 +138,7 @@ pub fn run(
             Ok(()) => summary.published += 1,
             Err(e) => {
                 summary.not_sent += 1;
-                let _ = writeln!(log, "sono-imaging: frame {seq} not sent: {e}");
+                error!("frame {seq} not sent: {e}");
             }
         }
     }

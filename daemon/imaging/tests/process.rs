@@ -185,8 +185,8 @@ fn replays_a_directory_in_order_stamped_with_the_nearest_state_and_exits_on_sigt
     }
     sigterm(&child);
     let out = finish(child);
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("stopped by signal"), "{stdout}");
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(log.contains("stopped by signal"), "{log}");
     drop(frames);
     drop(states);
     drop(ipc);
@@ -204,19 +204,16 @@ fn a_replay_that_does_not_loop_publishes_each_frame_once_and_exits_0() {
         "--rate",
         "100",
     ]));
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        stdout.contains("replay finished (3 frames published"),
-        "{stdout}"
-    );
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(log.contains("replay finished (3 frames published"), "{log}");
 }
 
 #[test]
 fn source_hil_means_the_world_publishes_and_the_process_exits_0() {
     let rig = Rig::new("hil", "hil");
     let out = finish(rig.start(&[]));
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("the HIL world publishes"), "{stdout}");
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(log.contains("the HIL world publishes"), "{log}");
 }
 
 fn failure(rig: &Rig, extra: &[&str]) -> String {
@@ -251,4 +248,20 @@ fn bad_replay_inputs_fail_at_start_naming_the_file() {
     assert!(text.contains("tiny.png") && text.contains("crop"), "{text}");
     let text = failure(&rig, &["--source", "v4l2"]);
     assert!(text.contains("device") || text.contains("V4L2"), "{text}");
+}
+
+#[test]
+fn version_says_whether_this_build_has_the_v4l2_grabber() {
+    let out = Command::new(env!("CARGO_BIN_EXE_sono-imaging"))
+        .arg("--version")
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    let expected = if cfg!(feature = "v4l2") {
+        "(sources: v4l2, replay)"
+    } else {
+        "(sources: replay; built without the v4l2 feature)"
+    };
+    assert!(text.contains(expected), "{text}");
 }

@@ -1,11 +1,44 @@
 //! `run()` in-process with a scripted fake source: a stall is reported once, its end too, and
 //! the loop keeps publishing.
 
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use sono_imaging::{FrameSource, Next, RunOptions, SourceError, run};
 use sono_ipc::{Ipc, IpcSettings};
 use sono_ipc_types::{FrameSource as SourceKind, Namespace};
+
+/// The log lines of the code run under [`Captured::run`], as text.
+#[derive(Clone, Default)]
+struct Captured(Arc<Mutex<Vec<u8>>>);
+
+impl std::io::Write for Captured {
+    fn write(&mut self, bytes: &[u8]) -> std::io::Result<usize> {
+        self.0.lock().unwrap().extend_from_slice(bytes);
+        Ok(bytes.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+impl Captured {
+    /// Runs `f` with its `tracing` events (all levels) written here.
+    fn run<T>(&self, f: impl FnOnce() -> T) -> T {
+        let writer = self.clone();
+        let subscriber = tracing_subscriber::fmt()
+            .with_writer(move || writer.clone())
+            .with_ansi(false)
+            .with_max_level(tracing::Level::TRACE)
+            .finish();
+        tracing::subscriber::with_default(subscriber, f)
+    }
+
+    fn text(&self) -> String {
+        String::from_utf8(self.0.lock().unwrap().clone()).unwrap()
+    }
+}
 
 /// Two frames, then nothing for `stall_ns`, then two frames, then the end.
 struct Stalling {
@@ -66,9 +99,9 @@ fn a_stalled_source_is_reported_once_and_publishing_goes_on() {
     };
     let mut options = RunOptions::for_rate([0.0002, 0.0003], 30.0);
     options.stall_after = Duration::from_millis(100);
-    let mut log = Vec::new();
-    let summary = run(&ipc, &mut source, &options, &mut log).unwrap();
-    let log = String::from_utf8(log).unwrap();
+    let captured = Captured::default();
+    let summary = captured.run(|| run(&ipc, &mut source, &options)).unwrap();
+    let log = captured.text();
     assert_eq!(summary.published, 4, "{log}");
     assert_eq!(summary.stalls, 1, "{log}");
     assert!(summary.finished);

@@ -184,6 +184,21 @@ pub struct LawTarget {
     pub y_m: f64,
     /// Target contact force along tool z, N (positive pressing).
     pub force_n: f64,
+    /// This move's x, y speed limit, m/s (`None`: [`XyMotion::max_speed_m_s`]). It only ever
+    /// lowers the configured limit; a target asking for more moves at the configured speed.
+    pub max_speed_m_s: Option<f64>,
+}
+
+impl LawTarget {
+    /// A target at the configured speed.
+    pub const fn new(x_m: f64, y_m: f64, force_n: f64) -> Self {
+        Self {
+            x_m,
+            y_m,
+            force_n,
+            max_speed_m_s: None,
+        }
+    }
 }
 
 /// One tick's input to the law.
@@ -222,8 +237,8 @@ pub struct LawOutput {
     pub settled: bool,
     /// A Hold command froze the law (cleared by Enable).
     pub held: bool,
-    /// The input or `dt` was not finite (or `dt <= 0`): the law changed no state and repeated the
-    /// last set-point at rest.
+    /// The input or `dt` was not finite (or `dt <= 0`, or the target's speed limit not
+    /// positive): the law changed no state and repeated the last set-point at rest.
     pub input_rejected: bool,
 }
 
@@ -274,13 +289,18 @@ impl AdmittancePi {
     }
 }
 
-fn input_is_finite(input: &LawInput) -> bool {
+fn input_is_usable(input: &LawInput) -> bool {
     input.measured_pos_m.iter().all(|v| v.is_finite())
         && input.last_setpoint_m.iter().all(|v| v.is_finite())
         && input.measured_force_n.is_finite()
         && input.target.x_m.is_finite()
         && input.target.y_m.is_finite()
         && input.target.force_n.is_finite()
+        // A zero or negative limit would freeze x, y with the target unreached.
+        && input
+            .target
+            .max_speed_m_s
+            .is_none_or(|v| v.is_finite() && v > 0.0)
 }
 
 /// Speed from which a discrete-time brake at `accel` per tick `dt` stops within `dist` without
@@ -365,15 +385,19 @@ impl HybridController {
         }
     }
 
-    /// x, y set-point step towards `goal` (or braking to rest when `None`), within the speed and
-    /// acceleration limits and never passing the goal. RT-safe.
+    /// x, y set-point step towards `goal` (or braking to rest when `None`), within the
+    /// acceleration limit and `max_speed_m_s` (at most the configured speed) and never passing
+    /// the goal. Above a lowered speed limit, the set-point brakes to it at the acceleration
+    /// limit. RT-safe.
     fn xy_step(
         &mut self,
         from: Vector2<f64>,
         goal: Option<Vector2<f64>>,
+        max_speed_m_s: Option<f64>,
         dt_s: f64,
     ) -> Vector2<f64> {
         let lim = self.config.xy;
+        let max_speed = max_speed_m_s.map_or(lim.max_speed_m_s, |v| v.min(lim.max_speed_m_s));
         let (wanted, dist) = match goal {
             Some(goal) => {
                 let delta = goal - from;
@@ -381,8 +405,7 @@ impl HybridController {
                 if dist <= f64::EPSILON {
                     (Vector2::zeros(), 0.0)
                 } else {
-                    let speed = lim
-                        .max_speed_m_s
+                    let speed = max_speed
                         .min(braking_speed(dist, lim.max_accel_m_s2, dt_s))
                         .min(dist / dt_s);
                     (delta * (speed / dist), dist)
@@ -410,11 +433,11 @@ impl HybridController {
     }
 
     /// One tick of the law. `dt_s` is the time since the previous tick, seconds (passed in: the
-    /// law never reads a clock). A non-finite input or a non-positive `dt_s` changes no state
-    /// (one NaN would otherwise poison the integrator for good) and repeats the last set-point;
-    /// the command of such a tick is dropped. RT-safe.
+    /// law never reads a clock). A non-finite input, a target speed limit that is not positive
+    /// or a non-positive `dt_s` changes no state (one NaN would otherwise poison the integrator
+    /// for good) and repeats the last set-point; the command of such a tick is dropped. RT-safe.
     pub fn step(&mut self, input: &LawInput, dt_s: f64) -> LawOutput {
-        if !(input_is_finite(input) && dt_s.is_finite() && dt_s > 0.0) {
+        if !(input_is_usable(input) && dt_s.is_finite() && dt_s > 0.0) {
             return LawOutput {
                 setpoint_m: input.last_setpoint_m,
                 velocity_m_s: Vector3::zeros(),
@@ -495,7 +518,7 @@ impl HybridController {
             self.xy_velocity_m_s = Vector2::zeros();
             last_xy
         } else {
-            self.xy_step(last_xy, xy_goal, dt_s)
+            self.xy_step(last_xy, xy_goal, input.target.max_speed_m_s, dt_s)
         };
         let mut z = last.z + z_velocity * dt_s;
         if self.phase == Phase::Retract && z >= p.retract_height_m {
@@ -564,11 +587,7 @@ mod tests {
         }
     }
 
-    const TARGET: LawTarget = LawTarget {
-        x_m: 0.0,
-        y_m: 0.0,
-        force_n: 16.0,
-    };
+    const TARGET: LawTarget = LawTarget::new(0.0, 0.0, 16.0);
 
     #[test]
     fn idle_holds_the_last_setpoint() {
@@ -625,22 +644,26 @@ mod tests {
         assert!((sp.z - 0.05).abs() < 1e-12);
     }
 
-    #[test]
-    fn xy_motion_respects_speed_and_acceleration_without_overshoot() {
+    /// A law in Hold (put there by hand: contact at the target force) at the origin.
+    fn holding_at_origin() -> HybridController {
         let mut law = HybridController::new(config());
-        // Put the law in Hold by hand: contact at the target force.
         law.phase = Phase::Hold;
         law.force_setpoint_n = 16.0;
-        let target = LawTarget {
-            x_m: 0.05,
-            y_m: 0.0,
-            force_n: 16.0,
-        };
-        let mut sp = Vector3::zeros();
-        let mut last_v: f64 = 0.0;
-        let mut max_speed: f64 = 0.0;
-        let mut max_accel: f64 = 0.0;
-        for _ in 0..5000 {
+        law
+    }
+
+    /// Follows `target` in contact for `ticks`, from `sp`, checking that x never overshoots
+    /// the target's x or goes backwards; returns the last set-point and the highest speed and
+    /// acceleration of the x set-point.
+    fn follow(
+        law: &mut HybridController,
+        mut sp: Vector3<f64>,
+        target: LawTarget,
+        ticks: usize,
+    ) -> (Vector3<f64>, f64, f64) {
+        let mut last_v: f64 = law.xy_velocity_m_s.x;
+        let (mut max_speed, mut max_accel): (f64, f64) = (0.0, 0.0);
+        for _ in 0..ticks {
             let inp = LawInput {
                 measured_pos_m: sp,
                 measured_force_n: 16.0,
@@ -649,11 +672,12 @@ mod tests {
                 command: None,
             };
             let out = law.step(&inp, DT);
+            assert!(!out.input_rejected);
             let v = out.velocity_m_s.x;
             max_speed = max_speed.max(v.abs());
             max_accel = max_accel.max((v - last_v).abs() / DT);
             assert!(
-                out.setpoint_m.x <= 0.05,
+                out.setpoint_m.x <= target.x_m,
                 "overshoot to {}",
                 out.setpoint_m.x
             );
@@ -661,9 +685,73 @@ mod tests {
             last_v = v;
             sp = out.setpoint_m;
         }
+        (sp, max_speed, max_accel)
+    }
+
+    #[test]
+    fn xy_motion_respects_speed_and_acceleration_without_overshoot() {
+        let mut law = holding_at_origin();
+        let target = LawTarget::new(0.05, 0.0, 16.0);
+        let (sp, max_speed, max_accel) = follow(&mut law, Vector3::zeros(), target, 5000);
         assert_eq!(sp.x, 0.05);
         assert!(max_speed <= 0.02 + 1e-12, "{max_speed}");
         assert!(max_accel <= 0.2 + 1e-9, "{max_accel}");
+    }
+
+    #[test]
+    fn a_target_speed_limit_lowers_the_configured_one_and_never_raises_it() {
+        // 20 mm at the target's 5 mm/s: 4 s and a little for the ramps.
+        let mut law = holding_at_origin();
+        let slow = LawTarget {
+            max_speed_m_s: Some(0.005),
+            ..LawTarget::new(0.02, 0.0, 16.0)
+        };
+        let (sp, max_speed, _) = follow(&mut law, Vector3::zeros(), slow, 3900);
+        assert!(sp.x < 0.02, "arrived early, at {}", sp.x);
+        assert!((max_speed - 0.005).abs() < 1e-12, "{max_speed}");
+        let (sp, _, _) = follow(&mut law, sp, slow, 200);
+        assert_eq!(sp.x, 0.02);
+        // Asking for 10x the configured 20 mm/s moves at 20 mm/s.
+        let mut law = holding_at_origin();
+        let fast = LawTarget {
+            max_speed_m_s: Some(0.2),
+            ..LawTarget::new(0.05, 0.0, 16.0)
+        };
+        let (_, max_speed, _) = follow(&mut law, Vector3::zeros(), fast, 5000);
+        assert!((max_speed - 0.02).abs() < 1e-12, "{max_speed}");
+    }
+
+    #[test]
+    fn lowering_the_speed_limit_mid_move_brakes_within_the_acceleration_limit() {
+        let mut law = holding_at_origin();
+        let goal = LawTarget::new(0.05, 0.0, 16.0);
+        let (sp, cruise, _) = follow(&mut law, Vector3::zeros(), goal, 500);
+        assert!((cruise - 0.02).abs() < 1e-12, "{cruise}");
+        let slower = LawTarget {
+            max_speed_m_s: Some(0.004),
+            ..goal
+        };
+        let (sp, _, max_accel) = follow(&mut law, sp, slower, 200);
+        assert!(max_accel <= 0.2 + 1e-9, "{max_accel}");
+        assert!((law.xy_velocity_m_s.x - 0.004).abs() < 1e-12);
+        let (sp, max_speed, _) = follow(&mut law, sp, slower, 1000);
+        assert!(max_speed <= 0.004 + 1e-12, "{max_speed}");
+        assert!(sp.x < 0.05);
+    }
+
+    #[test]
+    fn a_target_speed_limit_that_is_not_positive_is_an_unusable_input() {
+        for bad in [0.0, -0.01, f64::NAN, f64::INFINITY] {
+            let mut law = holding_at_origin();
+            let target = LawTarget {
+                max_speed_m_s: Some(bad),
+                ..LawTarget::new(0.05, 0.0, 16.0)
+            };
+            let before = law.clone();
+            let out = law.step(&input(Vector3::zeros(), 16.0, target), DT);
+            assert!(out.input_rejected, "{bad}");
+            assert_eq!(law, before, "{bad}");
+        }
     }
 
     #[test]
@@ -671,11 +759,7 @@ mod tests {
         let mut law = HybridController::new(config());
         law.phase = Phase::Hold;
         law.force_setpoint_n = 16.0;
-        let target = LawTarget {
-            x_m: 0.05,
-            y_m: 0.0,
-            force_n: 16.0,
-        };
+        let target = LawTarget::new(0.05, 0.0, 16.0);
         let out = law.step(&input(Vector3::zeros(), 0.0, target), DT);
         assert_eq!(out.setpoint_m.xy(), Vector2::zeros());
         // Out of contact the probe axis is capped at the approach speed.

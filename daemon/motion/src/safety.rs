@@ -450,6 +450,8 @@ pub struct TargetRequest {
     pub y_m: f64,
     /// Target contact force, N.
     pub force_n: f64,
+    /// This move's x, y speed limit, m/s (`None`: the law's configured speed).
+    pub max_speed_m_s: Option<f64>,
     /// Sender's CLOCK_MONOTONIC stamp, ns.
     pub stamp_ns: u64,
 }
@@ -564,7 +566,8 @@ impl SafetyShaper {
     }
 
     fn check_target(&self, t: &TargetRequest, now_ns: u64) -> Result<LawTarget, RejectReason> {
-        if !(t.x_m.is_finite() && t.y_m.is_finite() && t.force_n.is_finite()) {
+        let speed_finite = t.max_speed_m_s.is_none_or(f64::is_finite);
+        if !(t.x_m.is_finite() && t.y_m.is_finite() && t.force_n.is_finite() && speed_finite) {
             return Err(RejectReason::NonFinite);
         }
         self.check_age(t.stamp_ns, now_ns)?;
@@ -579,10 +582,16 @@ impl SafetyShaper {
         if !(f.force_min_n..=f.force_max_n).contains(&t.force_n) {
             return Err(RejectReason::ForceOutOfRange);
         }
+        if let Some(v) = t.max_speed_m_s
+            && !(v > 0.0 && v <= self.config.setpoint.max_speed_m_s)
+        {
+            return Err(RejectReason::OtherInvalid);
+        }
         Ok(LawTarget {
             x_m: t.x_m,
             y_m: t.y_m,
             force_n: t.force_n,
+            max_speed_m_s: t.max_speed_m_s,
         })
     }
 
@@ -1076,6 +1085,7 @@ mod tests {
             x_m: x,
             y_m: y,
             force_n: force,
+            max_speed_m_s: None,
             stamp_ns,
         }
     }
@@ -1123,6 +1133,31 @@ mod tests {
             .validate_target(&target(0.05, -0.02, 16.0, now), now)
             .unwrap();
         assert_eq!((ok.x_m, ok.y_m, ok.force_n), (0.05, -0.02, 16.0));
+        assert_eq!(ok.max_speed_m_s, None);
+    }
+
+    #[test]
+    fn a_target_speed_limit_must_be_positive_and_within_the_set_point_limit() {
+        let mut s = shaper();
+        let now = 1_000_000_000;
+        let limit = s.config.setpoint.max_speed_m_s;
+        let with_speed = |v: f64| TargetRequest {
+            max_speed_m_s: Some(v),
+            ..target(0.05, -0.02, 16.0, now)
+        };
+        for (v, reason) in [
+            (f64::NAN, RejectReason::NonFinite),
+            (f64::INFINITY, RejectReason::NonFinite),
+            (0.0, RejectReason::OtherInvalid),
+            (-0.01, RejectReason::OtherInvalid),
+            (limit * 1.01, RejectReason::OtherInvalid),
+        ] {
+            assert_eq!(s.validate_target(&with_speed(v), now), Err(reason), "{v}");
+        }
+        for v in [limit, 0.001] {
+            let ok = s.validate_target(&with_speed(v), now).unwrap();
+            assert_eq!(ok.max_speed_m_s, Some(v));
+        }
     }
 
     #[test]

@@ -171,11 +171,7 @@ impl Sim {
 }
 
 fn target(x: f64, y: f64, force: f64) -> LawTarget {
-    LawTarget {
-        x_m: x,
-        y_m: y,
-        force_n: force,
-    }
+    LawTarget::new(x, y, force)
 }
 
 /// Time after `t0` from which the force stays within `band` of `goal`, and the peak overshoot.

@@ -90,11 +90,7 @@ fn per_tick_functions_do_not_allocate() {
                 measured_pos_m: shaper.last_setpoint_m(),
                 measured_force_n: if i > 500 { 5.0 } else { 0.0 },
                 last_setpoint_m: shaper.last_setpoint_m(),
-                target: LawTarget {
-                    x_m: 0.01,
-                    y_m: 0.0,
-                    force_n: 16.0,
-                },
+                target: LawTarget::new(0.01, 0.0, 16.0),
                 command: (i == 0).then_some(LawCommand::Enable),
             };
             let out = law.step(&input, 0.001);
@@ -116,6 +112,7 @@ fn per_tick_functions_do_not_allocate() {
                 x_m: f64::NAN,
                 y_m: 0.0,
                 force_n: 16.0,
+                max_speed_m_s: None,
                 stamp_ns: 0,
             },
             0,

@@ -72,7 +72,16 @@ pub fn append(path: &Path, c: &Capture) -> std::io::Result<()> {
     text.push('\n');
     let mut f = OpenOptions::new().create(true).append(true).open(path)?;
     f.write_all(text.as_bytes())?;
-    f.sync_all()
+    f.sync_all()?;
+    if existing.is_none() {
+        // A new file's directory entry is only durable once its directory is synced.
+        let dir = match path.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p,
+            _ => Path::new("."),
+        };
+        std::fs::File::open(dir)?.sync_all()?;
+    }
+    Ok(())
 }
 
 /// The fitted prior without any patient shift (theta = identity): where its mean peaks.

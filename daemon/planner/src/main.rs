@@ -84,6 +84,10 @@ fn main() -> ExitCode {
                 Ok(c) => c,
                 Err(code) => return code,
             };
+            if let Err(e) = sono_rt_config::logging::init(&config.logging) {
+                eprintln!("sono-planner: {e}");
+                return ExitCode::from(2);
+            }
             let options = sono_planner::Options {
                 namespace: cli.namespace,
                 ipc_root_dir: cli.ipc_root_dir,
@@ -91,7 +95,7 @@ fn main() -> ExitCode {
             match sono_planner::run(&config, &options) {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) => {
-                    eprintln!("sono-planner: {e:#}");
+                    tracing::error!("{e:#}");
                     ExitCode::FAILURE
                 }
             }

@@ -25,6 +25,7 @@ use sono_ipc_types::{
     WireEnum, topics,
 };
 use sono_rt_config::Config;
+use tracing::{error, info, warn};
 
 use crate::demos;
 use crate::log::{self, DemosSnapshot, Done, Ended, Header as LogHeader, Line, ScanLog};
@@ -150,8 +151,8 @@ pub fn run(config: &Config, options: &Options) -> anyhow::Result<()> {
         last_status_ns: 0,
     };
     p.announce_unfinished();
-    eprintln!(
-        "sono-planner: ready in namespace {} (scan logs in {})",
+    info!(
+        "ready in namespace {} (scan logs in {})",
         settings.namespace,
         p.log_dir.display()
     );
@@ -162,7 +163,7 @@ pub fn run(config: &Config, options: &Options) -> anyhow::Result<()> {
             break;
         }
     }
-    eprintln!("sono-planner: shutting down; the controller keeps holding");
+    info!("shutting down; the controller keeps holding");
     Ok(())
 }
 
@@ -171,7 +172,7 @@ impl Planner<'_> {
         match log::newest_unfinished(&self.log_dir) {
             Ok(Some((path, c))) => {
                 if let Some(w) = &c.warning {
-                    eprintln!("sono-planner: warning: {w}");
+                    warn!("{w}");
                 }
                 let h = &c.header;
                 self.idle = (
@@ -186,11 +187,11 @@ impl Planner<'_> {
                         h.request.max_evals
                     ),
                 );
-                eprintln!("sono-planner: {} ({})", self.idle.4, path.display());
+                info!("{} ({})", self.idle.4, path.display());
             }
             Ok(None) => {}
             Err(e) => {
-                eprintln!("sono-planner: warning: {e}");
+                warn!("{e}");
                 self.idle.4 = format!("newest scan log unreadable: {e}");
             }
         }
@@ -265,12 +266,22 @@ impl Planner<'_> {
                 let t =
                     ProbeTarget::new(Header::new(seq, now_ns()), pose.x_m, pose.y_m, pose.force_n);
                 if let Err(e) = self.targets.publish(&t) {
-                    eprintln!("sono-planner: publishing target {seq} failed: {e}");
+                    error!("publishing target {seq} failed: {e}");
                 }
                 None
             }
             Action::Record(evaluation) => {
                 let a = self.scan.as_mut()?;
+                let p = evaluation.pose;
+                info!(
+                    "scan {} evaluation {}: q {:.3} at ({:.4}, {:.4}) m, {:.2} N",
+                    a.id,
+                    evaluation.index + 1,
+                    evaluation.quality,
+                    p.x_m,
+                    p.y_m,
+                    p.force_n
+                );
                 if let Err(e) = a.log.append(&Line::Observation(evaluation.clone())) {
                     return Some(a.machine.stop(&format!("aborted, holding: {e}")));
                 }
@@ -280,12 +291,12 @@ impl Planner<'_> {
                 }
             }
             Action::Hold { reason } => {
-                eprintln!("sono-planner: {reason}");
+                warn!("{reason}");
                 self.command_seq += 1;
                 let c =
                     ControlCommand::new(Header::new(self.command_seq, now_ns()), CommandKind::Hold);
                 if let Err(e) = self.commands.publish(&c) {
-                    eprintln!("sono-planner: publishing Hold failed: {e}");
+                    error!("publishing Hold failed: {e}");
                 }
                 None
             }
@@ -300,7 +311,7 @@ impl Planner<'_> {
     }
 
     fn note(&mut self, text: String) {
-        eprintln!("sono-planner: {text}");
+        info!("{text}");
         match &self.scan {
             Some(_) => self.notice = Some((text, self.current_reason())),
             None => {
@@ -385,7 +396,7 @@ impl Planner<'_> {
         match log::newest_unfinished(&self.log_dir) {
             Ok(Some((path, contents))) if contents.header.request == request => {
                 if let Some(w) = &contents.warning {
-                    eprintln!("sono-planner: warning: {w}");
+                    warn!("{w}");
                 }
                 let h = &contents.header;
                 let demos = h.demos.as_ref().map(|d| (d.path.as_str(), d.text.as_str()));
@@ -394,8 +405,8 @@ impl Planner<'_> {
                 let optimizer = Optimizer::restore(h.bo_config, prior, &contents.observations())
                     .map_err(|e| format!("restoring scan {}: {e}", h.scan_id))?;
                 let log = ScanLog::reopen(&path, &contents).map_err(|e| e.to_string())?;
-                eprintln!(
-                    "sono-planner: resuming scan {} after {} evaluations",
+                info!(
+                    "resuming scan {} after {} evaluations",
                     h.scan_id,
                     contents.evaluations.len()
                 );
@@ -420,7 +431,7 @@ impl Planner<'_> {
             }
             Ok(None) => self.start_new(request, timing),
             Err(e) => {
-                eprintln!("sono-planner: warning: not resuming: {e}");
+                warn!("not resuming: {e}");
                 self.start_new(request, timing)
             }
         }
@@ -478,10 +489,7 @@ impl Planner<'_> {
             samples_per_eval: timing.samples_per_eval,
         };
         let log = ScanLog::create(&self.log_dir, &header).map_err(|e| e.to_string())?;
-        eprintln!(
-            "sono-planner: scan {id} started, log {}",
-            log.path().display()
-        );
+        info!("scan {id} started, log {}", log.path().display());
         let machine = ScanMachine::new(optimizer, timing, now_ns());
         let (machine, action) = self.begin(machine);
         self.scan = Some(Active {
@@ -533,8 +541,10 @@ impl Planner<'_> {
             _ => self.cfg.demos_path.clone(),
         };
         match demos::append(Path::new(&path), &capture) {
+            // Every reply starts with "CaptureDemo" (sonoctl waits for one); the CSV line comes
+            // first so that a long path, not the line, is what the 128-byte reason cuts.
             Ok(()) => self.note(format!(
-                "demo captured in {path}: {}",
+                "CaptureDemo: {} in {path}",
                 demos::csv_line(&capture)
             )),
             Err(e) => self.note(format!("CaptureDemo failed: {path}: {e}")),

@@ -610,14 +610,14 @@ fn rejects_bad_commands_with_a_reason_and_captures_a_demonstration_while_settled
         let s = loop {
             client.send(capture);
             let s = client.wait_for(&planner, "a capture outcome", |s| {
-                reason(s).contains("demo captured") || reason(s).contains("settled scores since")
+                reason(s).starts_with("CaptureDemo: ") || reason(s).contains("settled scores since")
             });
-            if reason(&s).contains("demo captured") {
+            if reason(&s).starts_with("CaptureDemo: ") {
                 break s;
             }
             std::thread::sleep(Duration::from_millis(20));
         };
-        assert!(reason(&s).ends_with(",tester"), "{}", reason(&s));
+        assert!(reason(&s).contains(",tester in "), "{}", reason(&s));
         let text = std::fs::read_to_string(rig.demos()).unwrap();
         let demos = sono_bo::parse_demonstrations(&text).unwrap();
         assert_eq!(demos.len(), 1);

@@ -101,6 +101,7 @@ fn run(cli: &Cli) -> anyhow::Result<ExitCode> {
         bail!("--config FILE is required to run the scorer (or use `sono-scorer score FILE...`)");
     };
     let config = Config::load(config_path)?;
+    sono_rt_config::logging::init(&config.logging)?;
     let namespace = match &cli.namespace {
         Some(ns) => Namespace::new(ns)?,
         None => config.namespace(),
@@ -114,17 +115,13 @@ fn run(cli: &Cli) -> anyhow::Result<ExitCode> {
     let ipc = Ipc::open(&settings, "sono-scorer").context("opening IPC")?;
     let cleanup = ipc.cleanup_report();
     if cleanup.removed + cleanup.failed > 0 {
-        eprintln!(
-            "sono-scorer: dead nodes cleaned: {}, not cleaned: {}",
-            cleanup.removed, cleanup.failed
+        tracing::info!(
+            "dead nodes cleaned: {}, not cleaned: {}",
+            cleanup.removed,
+            cleanup.failed
         );
     }
-    serve(
-        &ipc,
-        &mut scorer,
-        &ServeOptions::default(),
-        &mut std::io::stderr(),
-    )?;
+    serve(&ipc, &mut scorer, &ServeOptions::default())?;
     Ok(ExitCode::SUCCESS)
 }
 

@@ -6,8 +6,9 @@
 //! counted and logged, never fatal. Every `stats_period` it logs one line of statistics; it
 //! returns on SIGINT or SIGTERM.
 
-use std::io::Write;
 use std::time::{Duration, Instant};
+
+use tracing::{error, info, warn};
 
 use sono_ipc::types::{Header, QualityMethod, QualityScore, UsFrame, topics};
 use sono_ipc::{Ipc, IpcError, WaitOutcome, now_ns};
@@ -18,7 +19,8 @@ use crate::scorer::Scorer;
 /// Timing of the loop.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ServeOptions {
-    /// How often a statistics line is logged (default 1 s).
+    /// How often a statistics line is logged (default 10 s: a day of them is 8640 journal
+    /// lines).
     pub stats_period: Duration,
     /// Longest wait for a frame before checking for shutdown and statistics (default 100 ms).
     pub wait_timeout: Duration,
@@ -27,7 +29,7 @@ pub struct ServeOptions {
 impl Default for ServeOptions {
     fn default() -> Self {
         Self {
-            stats_period: Duration::from_secs(1),
+            stats_period: Duration::from_secs(10),
             wait_timeout: Duration::from_millis(100),
         }
     }
@@ -161,21 +163,16 @@ impl LatencyWindow {
 /// Rejections logged one by one before only the counters speak.
 const REJECTIONS_LOGGED: u64 = 20;
 
-/// Runs the scorer loop on `ipc` until SIGINT or SIGTERM; logs to `log`.
-pub fn serve(
-    ipc: &Ipc,
-    scorer: &mut Scorer,
-    options: &ServeOptions,
-    log: &mut dyn Write,
-) -> Result<Totals, IpcError> {
+/// Runs the scorer loop on `ipc` until SIGINT or SIGTERM, with a log line (`tracing`) at
+/// start, every `stats_period`, for the first rejections and at the end.
+pub fn serve(ipc: &Ipc, scorer: &mut Scorer, options: &ServeOptions) -> Result<Totals, IpcError> {
     let frames = ipc.subscriber(topics::FRAMES)?;
     let quality = ipc.publisher(topics::QUALITY)?;
     let ns = ipc.namespace();
     let method = scorer.method();
     let model_id = scorer.model_id();
-    let _ = writeln!(
-        log,
-        "sono-scorer: ready: {}; {} -> {}",
+    info!(
+        "ready: {}; {} -> {}",
         scorer.describe(),
         ns.service_name(topics::FRAMES.name),
         ns.service_name(topics::QUALITY.name)
@@ -215,13 +212,13 @@ pub fn serve(
                     }
                     Err(e) => {
                         totals.publish_failed += 1;
-                        let _ = writeln!(log, "sono-scorer: publishing a score failed: {e}");
+                        error!("publishing a score failed: {e}");
                     }
                 },
                 Err(reason) => {
                     totals.rejected += 1;
                     if totals.rejected <= REJECTIONS_LOGGED {
-                        let _ = writeln!(log, "sono-scorer: frame rejected: {reason}");
+                        warn!("frame rejected: {reason}");
                     }
                     last_reject = Some(reason.to_string());
                 }
@@ -230,7 +227,6 @@ pub fn serve(
         let elapsed = period_start.elapsed();
         if elapsed >= options.stats_period {
             log_stats(
-                log,
                 period_scored as f64 / elapsed.as_secs_f64(),
                 &totals,
                 &mut window,
@@ -241,29 +237,21 @@ pub fn serve(
             period_start = Instant::now();
         }
     }
-    let _ = writeln!(
-        log,
-        "sono-scorer: stopped: scored {}, dropped {}, rejected {}, publish failed {}",
+    info!(
+        "stopped: scored {}, dropped {}, rejected {}, publish failed {}",
         totals.scored, totals.dropped, totals.rejected, totals.publish_failed
     );
     Ok(totals)
 }
 
-fn log_stats(
-    log: &mut dyn Write,
-    rate: f64,
-    totals: &Totals,
-    window: &mut LatencyWindow,
-    last_reject: Option<&str>,
-) {
+fn log_stats(rate: f64, totals: &Totals, window: &mut LatencyWindow, last_reject: Option<&str>) {
     let ms =
         |ns: Option<u64>| ns.map_or_else(|| "-".to_owned(), |v| format!("{:.2}", v as f64 / 1e6));
     let p50 = ms(window.quantile_ns(0.5));
     let p99 = ms(window.quantile_ns(0.99));
     let reject = last_reject.map_or_else(String::new, |r| format!(" (last: {r})"));
-    let _ = writeln!(
-        log,
-        "sono-scorer: {rate:.1} frames/s, scored {}, dropped {}, rejected {}{reject}, latency p50 {p50} ms p99 {p99} ms",
+    info!(
+        "{rate:.1} frames/s, scored {}, dropped {}, rejected {}{reject}, latency p50 {p50} ms p99 {p99} ms",
         totals.scored, totals.dropped, totals.rejected
     );
 }

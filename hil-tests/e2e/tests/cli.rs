@@ -63,6 +63,28 @@ fn sonoctl_drives_the_controller_and_refuses_moves_when_not_enabled() {
         "{}",
         summary(&settled)
     );
+    // A Goto's own speed limit: 0 and more than the safety limit (0.10 m/s) are bad input;
+    // 20 mm at 10 mm/s take at least 1.8 s to come within the 1 mm settle tolerance (a lower
+    // bound on the wall clock: stalls can only lengthen it; at the configured 50 mm/s: 0.4 s).
+    for bad in ["0", "0.5", "nan"] {
+        let (code, _, err) = ctl(&["goto", "0.06", "0.07", "14", "--max-speed-m-s", bad]);
+        assert_eq!(code, 2, "--max-speed-m-s {bad}: {err}");
+    }
+    let started = std::time::Instant::now();
+    let (code, out, err) = ctl(&[
+        "goto",
+        "0.06",
+        "0.07",
+        "14",
+        "--max-speed-m-s",
+        "0.01",
+        "--wait",
+    ]);
+    assert_eq!(code, 0, "{out}{err}");
+    let took = started.elapsed();
+    assert!(took >= Duration::from_millis(1800), "{took:?}");
+    let (code, out, err) = ctl(&["goto", "0.08", "0.07", "14", "--wait"]);
+    assert_eq!(code, 0, "{out}{err}");
 
     // Frames with the robot state they were captured at, as a replayable recording.
     let rec = rig.dir.join("rec");
@@ -214,6 +236,24 @@ fn sonoctl_runs_a_scan_with_progress_and_exports_its_map() {
     assert!(
         (held.target_x_m - returned["x_m"].as_f64().unwrap()).abs() < 1e-6,
         "holding {} for {returned}",
+        summary(&held)
+    );
+
+    // Settled on the returned pose: a demonstration of it, into a file of the test's own (the
+    // planner may still lack K settled scores: sonoctl asks again until it has them).
+    let demos = rig.dir.join("captured.csv");
+    let demos_arg = demos.display().to_string();
+    let (code, out, err) = ctl(&["demo", "capture", "--subject", "e2e", "--demos", &demos_arg]);
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(out.starts_with("CaptureDemo: "), "{out}");
+    let (code, listed, err) = ctl(&["demo", "list", "--demos", &demos_arg, "--json"]);
+    assert_eq!(code, 0, "{err}");
+    let listed: serde_json::Value = serde_json::from_str(&listed).expect("demo list JSON");
+    assert_eq!(listed.as_array().map(Vec::len), Some(1), "{listed}");
+    assert_eq!(listed[0]["subject"], "e2e", "{listed}");
+    assert!(
+        (listed[0]["x_m"].as_f64().unwrap() - held.region_pos_m[0]).abs() < 2e-3,
+        "{listed} vs {}",
         summary(&held)
     );
 

@@ -135,7 +135,7 @@ fn estop_quick_stops_and_latches_until_clear_fault() {
 }
 
 #[test]
-fn rejects_nan_out_of_workspace_and_unsupported_targets_and_keeps_holding() {
+fn rejects_nan_out_of_workspace_too_fast_and_tilted_targets_and_keeps_holding() {
     let rig = rig("reject");
     let before = rig.enable_and_settle(0.075, 0.075, 16.0);
     let mut nan = ProbeTarget::new(Header::new(1, sono_ipc::now_ns()), f64::NAN, 0.05, 16.0);
@@ -148,11 +148,12 @@ fn rejects_nan_out_of_workspace_and_unsupported_targets_and_keeps_holding() {
         0.05,
         35.0,
     ));
-    // Valid on the wire, but asking for what this controller does not do (its own speed, the
-    // surface normal): refused, not followed at another speed or orientation than asked.
-    let mut slow = ProbeTarget::new(Header::new(4, sono_ipc::now_ns()), 0.05, 0.05, 14.0);
-    slow.max_speed_m_s = 0.005;
-    rig.raw_target(&slow);
+    // Faster than the safety limit (0.10 m/s).
+    let mut fast = ProbeTarget::new(Header::new(4, sono_ipc::now_ns()), 0.05, 0.05, 14.0);
+    fast.max_speed_m_s = 0.5;
+    rig.raw_target(&fast);
+    // Valid on the wire, but asking for what this controller does not do (the surface normal):
+    // refused, not followed at another orientation than asked.
     let mut tilted = ProbeTarget::new(Header::new(5, sono_ipc::now_ns()), 0.05, 0.05, 14.0);
     tilted.has_orientation = 1;
     tilted.orientation_wxyz = [0.0, 1.0, 0.0, 0.0];
@@ -169,6 +170,42 @@ fn rejects_nan_out_of_workspace_and_unsupported_targets_and_keeps_holding() {
         (after.contact_force_n - 16.0).abs() < 1.0,
         "{}",
         summary(&after)
+    );
+    assert_force_stayed_bounded(&rig);
+}
+
+#[test]
+fn a_target_with_a_speed_limit_moves_no_faster_than_it_asked() {
+    let rig = rig("slow");
+    let start = rig.enable_and_settle(0.075, 0.075, 14.0);
+    // 30 mm at 10 mm/s (the configured speed is 50 mm/s: 0.6 s).
+    let (goal_x, speed) = (0.045, 0.01);
+    let seq = sono_ipc::now_ns();
+    let mut slow = ProbeTarget::new(Header::new(seq, sono_ipc::now_ns()), goal_x, 0.075, 14.0);
+    slow.max_speed_m_s = speed;
+    rig.raw_target(&slow);
+    let arrived = rig.wait_for("settled at the slow target", Duration::from_secs(30), |s| {
+        s.target_seq == seq && s.settled == 1
+    });
+    // The move's first state on the new target to its first within 1 mm of the goal, by the
+    // controller's stamps. A lower bound only: stalls of the VM can only make it longer.
+    let trace = rig.trace();
+    let on_target = || trace.states.iter().filter(|s| s.target_seq == seq);
+    let first = on_target().next().expect("states on the new target");
+    let near = on_target()
+        .find(|s| (s.region_pos_m[0] - goal_x).abs() < 0.001)
+        .expect("a state near the goal");
+    let took_s = (near.header.stamp_ns - first.header.stamp_ns) as f64 * 1e-9;
+    let travel = (start.region_pos_m[0] - goal_x).abs() - 0.001;
+    assert!(
+        took_s >= 0.95 * travel / speed,
+        "{travel:.4} m in {took_s:.2} s: faster than {speed} m/s\n{}",
+        summary(&arrived)
+    );
+    assert!(
+        (arrived.region_pos_m[0] - goal_x).abs() < 0.002,
+        "{}",
+        summary(&arrived)
     );
     assert_force_stayed_bounded(&rig);
 }
