@@ -6,6 +6,10 @@ use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 use crate::validate::{all_finite, code, flag, in_range};
 use crate::{Header, Message, ValidationError, wire_enum};
 
+/// The slowest speed a move may ask for, m/s (0.1 mm/s: 1 cm takes 100 s). A slower one is a
+/// mistake (a unit slip), and the probe would seem stuck.
+pub const MIN_MOVE_SPEED_M_S: f64 = 1e-4;
+
 /// The envelope a target must lie in; filled from the deployment config by the receiver.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TargetLimits {
@@ -20,7 +24,8 @@ pub struct TargetLimits {
 }
 
 impl TargetLimits {
-    /// Checks a pose (x, y, force) and a requested speed against the envelope.
+    /// Checks a pose (x, y, force) and a requested speed against the envelope: the speed is 0
+    /// (the configured one) or within [`MIN_MOVE_SPEED_M_S`] and `max_speed_m_s`.
     pub fn check(
         &self,
         x_m: f64,
@@ -31,7 +36,14 @@ impl TargetLimits {
         in_range("x_m", x_m, self.x_m[0], self.x_m[1])?;
         in_range("y_m", y_m, self.y_m[0], self.y_m[1])?;
         in_range("force_n", force_n, self.force_n[0], self.force_n[1])?;
-        in_range("max_speed_m_s", max_speed_m_s, 0.0, self.max_speed_m_s)?;
+        if max_speed_m_s != 0.0 {
+            in_range(
+                "max_speed_m_s",
+                max_speed_m_s,
+                MIN_MOVE_SPEED_M_S,
+                self.max_speed_m_s,
+            )?;
+        }
         Ok(())
     }
 }

@@ -20,7 +20,7 @@ mod scan;
 pub mod topics;
 mod validate;
 
-pub use command::{CommandKind, ControlCommand, ProbeTarget, TargetLimits};
+pub use command::{CommandKind, ControlCommand, MIN_MOVE_SPEED_M_S, ProbeTarget, TargetLimits};
 pub use fixed_str::FixedStr;
 pub use frame::{CanWireFrame, FRAME_MAX_SIDE, FRAME_PIXEL_CAPACITY, FrameSource, UsFrame};
 pub use header::{Header, WIRE_VERSION};
@@ -29,7 +29,9 @@ pub use robot_state::{
     ContactPhase, ControlMode, FAULT_BITS, LoopStats, MAX_JOINTS, Percentiles, REJECT_REASONS,
     RejectReason, RobotState,
 };
-pub use scan::{PriorKind, ScanCommand, ScanCommandKind, ScanState, ScanStatus, SearchVars};
+pub use scan::{
+    PriorKind, ScanCommand, ScanCommandKind, ScanState, ScanStatus, SearchVars, capture_reply,
+};
 pub use topics::{Namespace, NamespaceError, Qos, Topic};
 pub use validate::ValidationError;
 

@@ -33,9 +33,19 @@ wire_enum! {
         Start = 0,
         /// Stop the running scan; the controller holds where it is.
         Stop = 1,
-        /// Record the current pose, force and quality as a demonstration.
+        /// Record the current pose, force and quality as a demonstration; answered in
+        /// [`ScanStatus::reason`] as [`capture_reply`] says.
         CaptureDemo = 2,
     }
+}
+
+/// How every answer to the CaptureDemo command with sequence number `seq` starts in
+/// [`ScanStatus::reason`]: `CaptureDemo #SEQ ok: LINE in FILE` (the CSV line appended),
+/// `CaptureDemo #SEQ rejected: why` or `CaptureDemo #SEQ failed: why`. The reason stays in every
+/// status until the planner's next note, so a client finds its own answer by the number, not by
+/// the status's time.
+pub fn capture_reply(seq: u64) -> String {
+    format!("CaptureDemo #{seq}")
 }
 
 wire_enum! {

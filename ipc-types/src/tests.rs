@@ -69,10 +69,25 @@ fn rejects_targets_outside_the_workspace_and_force_range() {
 }
 
 #[test]
-fn rejects_a_target_faster_than_allowed_or_with_a_bad_orientation() {
+fn rejects_a_target_faster_or_slower_than_allowed_or_with_a_bad_orientation() {
     let mut target = ProbeTarget::new(header(), 0.05, 0.05, 16.0);
-    target.max_speed_m_s = 0.2;
-    assert!(target.validate(&limits()).is_err());
+    for bad in [0.2, -0.01, 1e-300, f64::NAN] {
+        target.max_speed_m_s = bad;
+        assert!(
+            matches!(
+                target.validate(&limits()),
+                Err(ValidationError::OutOfRange {
+                    field: "max_speed_m_s",
+                    ..
+                } | ValidationError::NonFinite { .. })
+            ),
+            "{bad}"
+        );
+    }
+    for good in [0.0, MIN_MOVE_SPEED_M_S, 0.01] {
+        target.max_speed_m_s = good;
+        assert_eq!(target.validate(&limits()), Ok(()), "{good}");
+    }
     let mut target = ProbeTarget::new(header(), 0.05, 0.05, 16.0);
     target.has_orientation = 1;
     target.orientation_wxyz = [2.0, 0.0, 0.0, 0.0];

@@ -2,7 +2,7 @@
 //! `[logging] level`, or as the `SONO_LOG` environment variable says.
 //!
 //! `SONO_LOG` takes `tracing_subscriber`'s target syntax, a default level and per-module ones:
-//! `SONO_LOG=warn,sono_planner=debug`. Under systemd (`JOURNAL_STREAM` set) lines carry no
+//! `SONO_LOG=warn,sono_planner=debug` (without a default, other modules keep their errors). Under systemd (`JOURNAL_STREAM` set) lines carry no
 //! timestamp of their own: the journal stamps them.
 //!
 //! Never log from the controller's real-time thread: formatting and writing to stderr allocate
@@ -54,10 +54,18 @@ pub fn level(name: &str) -> Result<LevelFilter, LoggingError> {
 /// `level_name`.
 pub fn filter(level_name: &str, env: Option<&str>) -> Result<Targets, LoggingError> {
     match env.map(str::trim).filter(|v| !v.is_empty()) {
-        Some(value) => Targets::from_str(value).map_err(|e| LoggingError::BadEnv {
-            value: value.to_owned(),
-            why: e.to_string(),
-        }),
+        Some(value) => {
+            let targets = Targets::from_str(value).map_err(|e| LoggingError::BadEnv {
+                value: value.to_owned(),
+                why: e.to_string(),
+            })?;
+            // `sono_planner=debug` alone would silence every other target, the process's own
+            // fatal errors among them.
+            Ok(match targets.default_level() {
+                Some(_) => targets,
+                None => targets.with_default(LevelFilter::ERROR),
+            })
+        }
         None => Ok(Targets::new().with_default(level(level_name)?)),
     }
 }
@@ -103,6 +111,10 @@ mod tests {
         assert!(!f.would_enable("sono_planner::run", &Level::TRACE));
         assert!(f.would_enable("sono_scorer", &Level::WARN));
         assert!(!f.would_enable("sono_scorer", &Level::INFO));
+        // Without a default level, other targets keep their errors.
+        let f = filter("info", Some("sono_planner=debug")).unwrap();
+        assert!(f.would_enable("sono_control::run", &Level::ERROR));
+        assert!(!f.would_enable("sono_control::run", &Level::WARN));
     }
 
     #[test]

@@ -168,7 +168,8 @@ enum DemoCommand {
         /// Subject label, e.g. "volunteer-3".
         #[arg(long)]
         subject: String,
-        /// The file to append to, created if missing (default: planner.demos_path).
+        /// The file to append to, created if missing (default: planner.demos_path). The planner
+        /// writes it: under the shipped unit, only below /var/lib/sono or /tmp.
         #[arg(long)]
         demos: Option<String>,
     },

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 use sono_ipc::{Subscriber, now_ns};
 use sono_ipc_types::{
     ControlMode, FixedStr, Header, PriorKind, RobotState, ScanCommand, ScanCommandKind, ScanState,
-    ScanStatus, SearchVars, WireEnum, topics,
+    ScanStatus, SearchVars, WireEnum, capture_reply, topics,
 };
 
 use crate::exit::Exit;
@@ -355,22 +355,25 @@ pub fn capture(link: &Link, subject: &str, demos: Option<&str>) -> Result<(), Ex
     }
     let statuses = link.ipc.subscriber(topics::SCAN_STATUS)?;
     let start = Instant::now();
+    let mut last = None;
     'ask: while start.elapsed() < CAPTURE_PATIENCE {
+        // A fresh sequence number per request: the answer names it.
         cmd.header = Header::new(now_ns(), now_ns());
+        let tag = capture_reply(cmd.header.seq);
         send(link, cmd)?;
         while start.elapsed() < CAPTURE_PATIENCE {
             if let Some(s) = statuses.receive_latest()
-                && s.header.stamp_ns > cmd.header.stamp_ns
                 && let Some(reason) = s.reason.as_str()
-                && reason.starts_with("CaptureDemo")
+                && let Some(answer) = reason.strip_prefix(&tag)
             {
-                // "CaptureDemo: <csv line> in <file>" on success, "CaptureDemo rejected: why"
-                // or "CaptureDemo failed: why" otherwise.
-                if reason.ends_with("wait and retry") {
-                    link.ipc.sleep(Duration::from_millis(200));
+                if answer.ends_with("wait and retry") {
+                    last = Some(reason.to_owned());
+                    if !link.ipc.sleep(Duration::from_millis(200)) {
+                        break 'ask;
+                    }
                     continue 'ask;
                 }
-                return if reason.starts_with("CaptureDemo:") {
+                return if answer.starts_with(" ok: ") {
                     println!("{reason}");
                     Ok(())
                 } else {
@@ -382,10 +385,16 @@ pub fn capture(link: &Link, subject: &str, demos: Option<&str>) -> Result<(), Ex
             }
         }
     }
-    Err(Exit::Timeout(format!(
-        "the planner did not confirm the capture within {} s",
-        CAPTURE_PATIENCE.as_secs()
-    )))
+    Err(Exit::Timeout(match last {
+        Some(reason) => format!(
+            "no capture within {} s; the planner's last answer: {reason}",
+            CAPTURE_PATIENCE.as_secs()
+        ),
+        None => format!(
+            "the planner did not answer the capture within {} s",
+            CAPTURE_PATIENCE.as_secs()
+        ),
+    }))
 }
 
 /// `demo list`: the demonstrations file as a table.

@@ -50,6 +50,8 @@ impl Rig {
 
     fn command(&self, extra: &[&str]) -> Command {
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_sono-imaging"));
+        // The tests read INFO lines: the shell's own log filter must not hide them.
+        cmd.env_remove("SONO_LOG");
         cmd.arg("--config").arg(&self.config);
         cmd.args(["--namespace", self.settings.namespace.as_str()]);
         cmd.arg("--ipc-root-dir")

@@ -28,7 +28,7 @@ pub struct Capture {
 /// Why a subject label cannot go into the CSV file.
 pub fn check_subject(subject: &str) -> Result<(), String> {
     if subject.trim().is_empty() {
-        return Err("CaptureDemo needs a subject".to_string());
+        return Err("a subject label is needed".to_string());
     }
     if subject.contains([',', '\n', '\r', '#']) {
         return Err(format!(
@@ -74,12 +74,19 @@ pub fn append(path: &Path, c: &Capture) -> std::io::Result<()> {
     f.write_all(text.as_bytes())?;
     f.sync_all()?;
     if existing.is_none() {
-        // A new file's directory entry is only durable once its directory is synced.
+        // A new file's directory entry is only durable once its directory is synced. The line
+        // is written either way: a failure here is worth a warning, not a failed capture that
+        // an operator would repeat (and so append twice).
         let dir = match path.parent() {
             Some(p) if !p.as_os_str().is_empty() => p,
             _ => Path::new("."),
         };
-        std::fs::File::open(dir)?.sync_all()?;
+        if let Err(e) = std::fs::File::open(dir).and_then(|d| d.sync_all()) {
+            tracing::warn!(
+                "{}: syncing the directory of a new file: {e}",
+                dir.display()
+            );
+        }
     }
     Ok(())
 }

@@ -22,7 +22,7 @@ use sono_ipc::{Ipc, IpcSettings, Publisher, Subscriber, now_ns};
 use sono_ipc_types::{
     CommandKind, ControlCommand, ControlMode, FixedStr, Header, Namespace, PriorKind, ProbeTarget,
     QualityScore, RobotState, ScanCommand, ScanCommandKind, ScanState, ScanStatus, SearchVars,
-    WireEnum, topics,
+    WireEnum, capture_reply, topics,
 };
 use sono_rt_config::Config;
 use tracing::{error, info, warn};
@@ -501,20 +501,22 @@ impl Planner<'_> {
         Ok(action)
     }
 
+    /// CaptureDemo, answered in the status reason as [`capture_reply`] says.
     fn on_capture(&mut self, c: &ScanCommand) {
+        let tag = capture_reply(c.header.seq);
         if self.scan.as_ref().is_some_and(|a| a.machine.is_active()) {
-            return self.note("CaptureDemo rejected: a scan is running".to_string());
+            return self.note(format!("{tag} rejected: a scan is running"));
         }
         let subject = c.subject.as_str().unwrap_or("").trim().to_string();
         if let Err(e) = demos::check_subject(&subject) {
-            return self.note(format!("CaptureDemo rejected: {e}"));
+            return self.note(format!("{tag} rejected: {e}"));
         }
         let Some(state) = self.latest_state else {
-            return self.note("CaptureDemo rejected: no controller state".to_string());
+            return self.note(format!("{tag} rejected: no controller state"));
         };
         let healthy = state.mode() == Ok(ControlMode::Enabled) && state.fault_bits == 0;
         let (true, true, Some(since)) = (healthy, state.settled == 1, self.settled_since_ns) else {
-            return self.note("CaptureDemo rejected: the probe is not settled".to_string());
+            return self.note(format!("{tag} rejected: the probe is not settled"));
         };
         let k = self.cfg.samples_per_eval as usize;
         let qs: Vec<f64> = self
@@ -525,7 +527,7 @@ impl Planner<'_> {
             .collect();
         if qs.len() < k {
             return self.note(format!(
-                "CaptureDemo rejected: {} of {k} settled scores since settling; wait and retry",
+                "{tag} rejected: {} of {k} settled scores since settling; wait and retry",
                 qs.len()
             ));
         }
@@ -541,13 +543,10 @@ impl Planner<'_> {
             _ => self.cfg.demos_path.clone(),
         };
         match demos::append(Path::new(&path), &capture) {
-            // Every reply starts with "CaptureDemo" (sonoctl waits for one); the CSV line comes
-            // first so that a long path, not the line, is what the 128-byte reason cuts.
-            Ok(()) => self.note(format!(
-                "CaptureDemo: {} in {path}",
-                demos::csv_line(&capture)
-            )),
-            Err(e) => self.note(format!("CaptureDemo failed: {path}: {e}")),
+            // The CSV line before the path: a long path, not the line, is what the 128-byte
+            // reason cuts.
+            Ok(()) => self.note(format!("{tag} ok: {} in {path}", demos::csv_line(&capture))),
+            Err(e) => self.note(format!("{tag} failed: {path}: {e}")),
         }
     }
 

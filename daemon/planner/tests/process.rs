@@ -102,6 +102,8 @@ impl Rig {
     fn planner(&self, run: usize) -> Planner {
         let stderr = self.dir.join(format!("planner-{run}.stderr"));
         let child = Command::new(env!("CARGO_BIN_EXE_sono-planner"))
+            // The test reads INFO lines: the shell's own log filter must not hide them.
+            .env_remove("SONO_LOG")
             .arg("--config")
             .arg(self.config())
             .args(["--namespace", self.settings.namespace.as_str()])
@@ -599,22 +601,25 @@ fn rejects_bad_commands_with_a_reason_and_captures_a_demonstration_while_settled
             ..start(PriorKind::Zero, SearchVars::Xy, 5)
         });
         client.wait_for(&planner, "rejecting no subject", |s| {
-            reason(s).contains("needs a subject")
+            reason(s).contains("a subject label is needed")
         });
         let capture = ScanCommand {
             kind: ScanCommandKind::CaptureDemo as u32,
             subject: FixedStr::new("tester"),
             ..start(PriorKind::Zero, SearchVars::Xy, 5)
         };
-        // Retried while the planner has seen fewer than K settled scores since it started.
+        // Retried while the planner has seen fewer than K settled scores since it started; each
+        // answer is found by its command's number (a status may still carry the last one).
         let s = loop {
             client.send(capture);
+            let tag = capture_reply(client.seq);
             let s = client.wait_for(&planner, "a capture outcome", |s| {
-                reason(s).starts_with("CaptureDemo: ") || reason(s).contains("settled scores since")
+                reason(s).starts_with(&tag)
             });
-            if reason(&s).starts_with("CaptureDemo: ") {
+            if reason(&s).starts_with(&format!("{tag} ok: ")) {
                 break s;
             }
+            assert!(reason(&s).ends_with("wait and retry"), "{}", reason(&s));
             std::thread::sleep(Duration::from_millis(20));
         };
         assert!(reason(&s).contains(",tester in "), "{}", reason(&s));

@@ -59,6 +59,8 @@ impl Rig {
 
     fn start(&self, config: &Path) -> Scorer {
         let mut child = Command::new(env!("CARGO_BIN_EXE_sono-scorer"))
+            // The test reads INFO lines: the shell's own log filter must not hide them.
+            .env_remove("SONO_LOG")
             .arg("--config")
             .arg(config)
             .args(["--namespace", self.settings.namespace.as_str()])

@@ -151,6 +151,8 @@ impl Rig {
         let log = std::fs::File::create(self.dir.join(format!("{name}.log"))).unwrap();
         let child = Command::new(binary(name))
             .args(args)
+            // Tests read INFO lines of these logs: the shell's own filter must not hide them.
+            .env_remove("SONO_LOG")
             .current_dir(repo_root())
             .stdout(log.try_clone().unwrap())
             .stderr(log)

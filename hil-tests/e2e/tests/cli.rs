@@ -245,7 +245,10 @@ fn sonoctl_runs_a_scan_with_progress_and_exports_its_map() {
     let demos_arg = demos.display().to_string();
     let (code, out, err) = ctl(&["demo", "capture", "--subject", "e2e", "--demos", &demos_arg]);
     assert_eq!(code, 0, "{out}{err}");
-    assert!(out.starts_with("CaptureDemo: "), "{out}");
+    assert!(
+        out.starts_with("CaptureDemo #") && out.contains(" ok: "),
+        "{out}"
+    );
     let (code, listed, err) = ctl(&["demo", "list", "--demos", &demos_arg, "--json"]);
     assert_eq!(code, 0, "{err}");
     let listed: serde_json::Value = serde_json::from_str(&listed).expect("demo list JSON");

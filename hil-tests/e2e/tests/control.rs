@@ -211,6 +211,36 @@ fn a_target_with_a_speed_limit_moves_no_faster_than_it_asked() {
 }
 
 #[test]
+fn a_tare_is_refused_in_contact_and_done_out_of_contact() {
+    let rig = rig("tare");
+    let before = rig.enable_and_settle(0.075, 0.075, 14.0);
+    let other = RejectReason::OtherInvalid as usize;
+    rig.command(CommandKind::TareForceSensor);
+    rig.wait_for("the tare refused in contact", Duration::from_secs(2), |s| {
+        s.rejected[other] > before.rejected[other]
+    });
+    rig.command(CommandKind::Retract);
+    rig.wait_for("retracted", Duration::from_secs(20), |s| {
+        s.phase == ContactPhase::Idle as u32
+    });
+    // The retract took longer than the sensor's SDO timeout (500 ms): a transfer started for
+    // the refused tare would have failed by now, and blocked this one.
+    rig.command(CommandKind::TareForceSensor);
+    let log_path = rig.dir.join("sono-control.log");
+    let started = std::time::Instant::now();
+    let log = loop {
+        let log = std::fs::read_to_string(&log_path).unwrap_or_default();
+        if log.contains("SensorTared") || started.elapsed() > Duration::from_secs(5) {
+            break log;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert!(log.contains("SensorTared"), "no tare confirmed:\n{log}");
+    assert!(!log.contains("SensorTareFailed"), "{log}");
+    assert_force_stayed_bounded(&rig);
+}
+
+#[test]
 fn a_force_spike_above_the_trip_retracts_and_latches_a_fault() {
     let rig = rig("spike");
     rig.enable_and_settle(0.075, 0.075, 16.0);
