@@ -2,8 +2,9 @@
 //! `[logging] level`, or as the `SONO_LOG` environment variable says.
 //!
 //! `SONO_LOG` takes `tracing_subscriber`'s target syntax, a default level and per-module ones:
-//! `SONO_LOG=warn,sono_planner=debug` (without a default, other modules keep their errors). Under systemd (`JOURNAL_STREAM` set) lines carry no
-//! timestamp of their own: the journal stamps them.
+//! `SONO_LOG=warn,sono_planner=debug` (without a default, other modules keep their errors).
+//! Under systemd (`JOURNAL_STREAM` set) lines carry no timestamp of their own: the journal
+//! stamps them.
 //!
 //! Never log from the controller's real-time thread: formatting and writing to stderr allocate
 //! and block. Its events go through a ring to the supervisor thread, which logs them.

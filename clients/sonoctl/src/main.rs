@@ -69,8 +69,9 @@ enum Command {
         y_m: f64,
         /// Contact force, N.
         force_n: f64,
-        /// x, y speed limit for this move, m/s, up to `safety.max_speed_m_s`. The probe moves
-        /// at the lower of this and `control.xy.max_speed_m_s` (which alone applies without it).
+        /// x, y speed limit for this move, m/s, from 0.0001 up to `safety.max_speed_m_s`. The
+        /// probe moves at the lower of this and `control.xy.max_speed_m_s` (which alone applies
+        /// without it).
         #[arg(long, value_name = "M_S")]
         max_speed_m_s: Option<f64>,
         /// Wait until the controller reports settled.

@@ -354,12 +354,15 @@ pub fn capture(link: &Link, subject: &str, demos: Option<&str>) -> Result<(), Ex
         cmd.demos_path = demos_field(&dir.join(name))?;
     }
     let statuses = link.ipc.subscriber(topics::SCAN_STATUS)?;
+    // No planner answering is exit 3 at once, not a 10 s wait for an answer.
+    latest_status(link, &statuses, Duration::from_secs(3))?;
     let start = Instant::now();
     let mut last = None;
     'ask: while start.elapsed() < CAPTURE_PATIENCE {
         // A fresh sequence number per request: the answer names it.
         cmd.header = Header::new(now_ns(), now_ns());
-        let tag = capture_reply(cmd.header.seq);
+        // The space: "#12" must not pass for "#1".
+        let tag = format!("{} ", capture_reply(cmd.header.seq));
         send(link, cmd)?;
         while start.elapsed() < CAPTURE_PATIENCE {
             if let Some(s) = statuses.receive_latest()
@@ -369,11 +372,11 @@ pub fn capture(link: &Link, subject: &str, demos: Option<&str>) -> Result<(), Ex
                 if answer.ends_with("wait and retry") {
                     last = Some(reason.to_owned());
                     if !link.ipc.sleep(Duration::from_millis(200)) {
-                        break 'ask;
+                        return Err(Exit::Failed("interrupted".into()));
                     }
                     continue 'ask;
                 }
-                return if answer.starts_with(" ok: ") {
+                return if answer.starts_with("ok: ") {
                     println!("{reason}");
                     Ok(())
                 } else {
@@ -381,7 +384,7 @@ pub fn capture(link: &Link, subject: &str, demos: Option<&str>) -> Result<(), Ex
                 };
             }
             if !link.ipc.sleep(Duration::from_millis(10)) {
-                break 'ask;
+                return Err(Exit::Failed("interrupted".into()));
             }
         }
     }

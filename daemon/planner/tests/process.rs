@@ -612,11 +612,11 @@ fn rejects_bad_commands_with_a_reason_and_captures_a_demonstration_while_settled
         // answer is found by its command's number (a status may still carry the last one).
         let s = loop {
             client.send(capture);
-            let tag = capture_reply(client.seq);
+            let tag = format!("{} ", capture_reply(client.seq));
             let s = client.wait_for(&planner, "a capture outcome", |s| {
                 reason(s).starts_with(&tag)
             });
-            if reason(&s).starts_with(&format!("{tag} ok: ")) {
+            if reason(&s).starts_with(&format!("{tag}ok: ")) {
                 break s;
             }
             assert!(reason(&s).ends_with("wait and retry"), "{}", reason(&s));
