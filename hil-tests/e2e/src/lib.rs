@@ -166,6 +166,7 @@ impl Rig {
         let out = Command::new(binary(name))
             .args(args)
             .current_dir(repo_root())
+            .env_remove("SONO_LOG")
             .stdin(Stdio::null())
             .output()
             .unwrap();
