@@ -5,7 +5,7 @@ use std::time::{Duration, Instant};
 use sono_ipc::now_ns;
 use sono_ipc_types::{
     CommandKind, ContactPhase, ControlCommand, ControlMode, FAULT_BITS, Header, RejectReason,
-    RobotState, WireEnum,
+    RobotState, WireEnum, topics,
 };
 
 use crate::Command;
@@ -164,6 +164,27 @@ fn faults_text(state: &RobotState) -> String {
     }
 }
 
+/// The refusal of `what` by a controller that is not enabled, with the step that gets it there
+/// (an EStop or a fault must be cleared before `enable` is taken).
+pub fn not_enabled(what: &str, state: &RobotState) -> Exit {
+    let mode = mode(state);
+    let next = match mode {
+        ControlMode::EStopped | ControlMode::Faulted => {
+            "clear it with `sonoctl clear-fault` (`sonoctl status` says why), then `sonoctl enable`"
+        }
+        ControlMode::Starting => "wait until it has configured the drives (`sonoctl status`)",
+        _ => "run `sonoctl enable` first",
+    };
+    let bits = if state.fault_bits == 0 {
+        String::new()
+    } else {
+        format!(" (fault bits {:#x})", state.fault_bits)
+    };
+    Exit::Refused(format!(
+        "cannot {what}: the controller is {mode:?}{bits}; {next}"
+    ))
+}
+
 fn require_enabled(
     link: &Link,
     states: &sono_ipc::Subscriber<RobotState>,
@@ -172,10 +193,7 @@ fn require_enabled(
     let state = link.latest_state(states, STATE_TIMEOUT)?;
     match mode(&state) {
         ControlMode::Enabled => Ok(()),
-        other => Err(Exit::Refused(format!(
-            "cannot {what}: the controller is {other:?}{}; run `sonoctl enable` first",
-            faults_text(&state)
-        ))),
+        _ => Err(not_enabled(what, &state)),
     }
 }
 
@@ -219,13 +237,19 @@ pub fn wait_for(
             return Err(Exit::Failed("interrupted".into()));
         }
     }
-    let detail = last.map_or_else(
-        || "no state received".to_owned(),
-        |s| format!("controller is {:?}{}", mode(&s), faults_text(&s)),
-    );
-    Err(Exit::Timeout(format!(
-        "timed out after {timeout:?} waiting for {what}: {detail}"
-    )))
+    match last {
+        // Nothing answered: whatever was sent may have reached no controller.
+        None => Err(Exit::NoDaemon(format!(
+            "no controller state on {} within {timeout:?} (waiting for {what}): is sono-control \
+             running in this namespace?",
+            link.ipc.namespace().service_name(topics::STATE.name)
+        ))),
+        Some(s) => Err(Exit::Timeout(format!(
+            "timed out after {timeout:?} waiting for {what}: controller is {:?}{}",
+            mode(&s),
+            faults_text(&s)
+        ))),
+    }
 }
 
 fn status(

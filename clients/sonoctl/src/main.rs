@@ -62,6 +62,8 @@ enum Command {
     /// Hold the current position and force.
     Hold,
     /// Move the probe to region x, y (m) and press with FORCE (N).
+    // A negative coordinate is a value (refused as outside the workspace), not a flag.
+    #[command(allow_negative_numbers = true)]
     Goto {
         /// Region x, m.
         x_m: f64,

@@ -174,11 +174,7 @@ pub fn start(link: &Link, request: &StartRequest<'_>) -> Result<(), Exit> {
     let states = link.states()?;
     let robot = link.latest_state(&states, Duration::from_secs(3))?;
     if robot.mode().ok() != Some(ControlMode::Enabled) {
-        return Err(Exit::Refused(format!(
-            "cannot scan: the controller is {:?} (fault bits {:#x}); run `sonoctl enable` first",
-            robot.mode().unwrap_or(ControlMode::Faulted),
-            robot.fault_bits
-        )));
+        return Err(crate::control::not_enabled("scan", &robot));
     }
     let statuses = link.ipc.subscriber(topics::SCAN_STATUS)?;
     let before = latest_status(link, &statuses, Duration::from_secs(3))?;
@@ -252,6 +248,14 @@ pub fn start(link: &Link, request: &StartRequest<'_>) -> Result<(), Exit> {
 fn report_end(s: &ScanStatus, json: bool) -> Result<(), Exit> {
     if json {
         println!("{}", status_json(s));
+    } else if s.iteration == 0 {
+        // No observation: there is no best pose to report (the status's is all zeros).
+        println!(
+            "scan {} {} before its first evaluation ({})",
+            s.scan_id,
+            state_name(s),
+            s.reason.as_str().unwrap_or("")
+        );
     } else {
         println!(
             "scan {} {}: best q {:.3} observed at x {:.4} m, y {:.4} m, {:.2} N after {} evaluations ({})",
@@ -296,8 +300,19 @@ pub fn status(link: &Link, json: bool, watch: bool) -> Result<(), Exit> {
 
 /// `scan stop`.
 pub fn stop(link: &Link) -> Result<(), Exit> {
-    send(link, command(ScanCommandKind::Stop))?;
     let statuses = link.ipc.subscriber(topics::SCAN_STATUS)?;
+    // Stopping what is not running is no error, but "scan 2 Aborted" would read as if this
+    // command had stopped it.
+    let before = latest_status(link, &statuses, Duration::from_secs(3))?;
+    if before.state != ScanState::Running as u32 {
+        println!(
+            "no scan running (scan {} {})",
+            before.scan_id,
+            state_name(&before)
+        );
+        return Ok(());
+    }
+    send(link, command(ScanCommandKind::Stop))?;
     let start = Instant::now();
     while start.elapsed() < Duration::from_secs(5) {
         if let Some(s) = statuses.receive_latest()

@@ -175,3 +175,24 @@ fn demo_list_prints_numbers_and_names_the_line_of_a_bad_one() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn a_negative_goto_coordinate_is_a_number_not_a_flag() {
+    // Read as a value, so it gets as far as the workspace check (or, with no daemon running,
+    // the IPC): never clap's "unexpected argument '-0'".
+    let out = sonoctl(&[
+        "--config",
+        &shipped_config(),
+        "goto",
+        "0.075",
+        "-0.01",
+        "14",
+    ]);
+    assert!(
+        !stderr(&out).contains("unexpected argument"),
+        "{}",
+        stderr(&out)
+    );
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("y_m"), "{}", stderr(&out));
+}

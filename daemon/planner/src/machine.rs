@@ -9,12 +9,13 @@
 //! record to the scan log (fsync'ed) and only then calls [`ScanMachine::commit`], which feeds the
 //! optimiser and decides the next step. When the optimiser stops, [`Action::Finish`] asks the
 //! driver to log the result and move to the returned pose (`Optimizer::recommendation`, by
-//! `planner.recommend`: the plateau centre as shipped, the best observed pose in the paper's
-//! loop); the scan is Done once the controller has settled there.
+//! `planner.recommend`: `auto` as shipped, the best observed pose in the paper's loop); the scan
+//! is Done once the controller has settled there.
 //!
 //! A timeout is retried once (same pose, new target sequence number); a second timeout, a
 //! controller fault, or a controller that is not enabled aborts the scan with [`Action::Hold`]:
-//! the planner never moves the probe on an error.
+//! the planner never moves the probe on an error. Another client's target taking over aborts
+//! it with [`Action::Yield`]: that client is in charge now, and a Hold would stop its move.
 
 use serde::{Deserialize, Serialize};
 use sono_bo::{BoError, Observation, Optimizer, Pose, Step, Termination};
@@ -112,6 +113,11 @@ pub enum Action {
     },
     /// Send `ControlCommand::Hold`: the scan aborted.
     Hold {
+        /// Why.
+        reason: String,
+    },
+    /// The scan aborted because another client's target took over: command nothing.
+    Yield {
         /// Why.
         reason: String,
     },
@@ -441,10 +447,14 @@ impl ScanMachine {
                 }
                 None
             }
-            Phase::Scoring { .. } if s.target_seq != target.seq => Some(self.abort(format!(
-                "aborted, holding: controller switched to target {} (another client?)",
-                s.target_seq
-            ))),
+            Phase::Scoring { .. } if s.target_seq != target.seq => {
+                let reason = format!(
+                    "aborted: the controller follows target {} of another client now",
+                    s.target_seq
+                );
+                self.abort(reason.clone());
+                Some(Action::Yield { reason })
+            }
             _ => None,
         }
     }

@@ -262,6 +262,15 @@ impl Planner<'_> {
                     if let Err(e) = a.log.append(&done) {
                         return Some(a.machine.stop(&format!("aborted, holding: {e}")));
                     }
+                    info!(
+                        "scan {} stopped after {} evaluations ({termination:?}); moving to the \
+                         returned pose ({:.4}, {:.4}) m, {:.2} N",
+                        a.id,
+                        a.machine.optimizer().observations().len(),
+                        pose.x_m,
+                        pose.y_m,
+                        pose.force_n
+                    );
                 }
                 let t =
                     ProbeTarget::new(Header::new(seq, now_ns()), pose.x_m, pose.y_m, pose.force_n);
@@ -290,8 +299,12 @@ impl Planner<'_> {
                     Err(e) => Some(a.machine.stop(&format!("aborted, holding: {e}"))),
                 }
             }
+            Action::Yield { reason } => {
+                warn!("scan {}: {reason}", self.scan.as_ref().map_or(0, |a| a.id));
+                None
+            }
             Action::Hold { reason } => {
-                warn!("{reason}");
+                warn!("scan {}: {reason}", self.scan.as_ref().map_or(0, |a| a.id));
                 self.command_seq += 1;
                 let c =
                     ControlCommand::new(Header::new(self.command_seq, now_ns()), CommandKind::Hold);

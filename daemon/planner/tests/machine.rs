@@ -227,14 +227,16 @@ fn a_controller_fault_estop_or_disable_aborts_at_once_with_hold() {
 }
 
 #[test]
-fn another_target_taking_over_while_scoring_aborts() {
+fn another_target_taking_over_while_scoring_aborts_without_holding_it() {
     let mut m = machine(5);
     let (seq, _) = move_to(m.start(0));
     m.on_state(10, &state(10, seq, true));
-    assert!(matches!(
-        m.on_state(11, &state(11, 7, false)),
-        Some(Action::Hold { .. })
-    ));
+    // No Hold: it would stop the other client's move halfway.
+    match m.on_state(11, &state(11, 7, false)) {
+        Some(Action::Yield { reason }) => assert!(reason.contains("target 7"), "{reason}"),
+        other => panic!("expected Yield, got {other:?}"),
+    }
+    assert_eq!(m.status().state, ScanState::Aborted);
 }
 
 #[test]
