@@ -354,6 +354,9 @@ pub fn capture(link: &Link, subject: &str, demos: Option<&str>) -> Result<(), Ex
     if subject.len() > 32 {
         return Err(Exit::BadInput("--subject is at most 32 bytes".into()));
     }
+    // What the planner would refuse (the file's format) is bad input here, before any IPC.
+    sono_bo::prior::check_subject(subject)
+        .map_err(|e| Exit::BadInput(format!("--subject: {e}")))?;
     cmd.subject = FixedStr::new(subject);
     if let Some(path) = demos {
         let path = std::path::Path::new(path);

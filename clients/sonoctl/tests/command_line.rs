@@ -196,3 +196,13 @@ fn a_negative_goto_coordinate_is_a_number_not_a_flag() {
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     assert!(stderr(&out).contains("y_m"), "{}", stderr(&out));
 }
+
+#[test]
+fn a_subject_the_demonstrations_file_cannot_hold_is_bad_input() {
+    let config = shipped_config();
+    for subject in ["", "a,b", "x#1"] {
+        let out = sonoctl(&["--config", &config, "demo", "capture", "--subject", subject]);
+        assert_eq!(out.status.code(), Some(2), "{subject:?}: {}", stderr(&out));
+        assert!(stderr(&out).contains("--subject"), "{}", stderr(&out));
+    }
+}

@@ -56,6 +56,20 @@ pub struct Demonstration {
     pub subject: String,
 }
 
+/// Why a subject label cannot go into a demonstrations file (it is the last CSV field, not
+/// quoted): empty, or holding `,`, `#` or a line break.
+pub fn check_subject(subject: &str) -> Result<(), String> {
+    if subject.trim().is_empty() {
+        return Err("a subject label is needed".to_string());
+    }
+    if subject.contains([',', '\n', '\r', '#']) {
+        return Err(format!(
+            "subject {subject:?} must not contain ',', '#' or line breaks"
+        ));
+    }
+    Ok(())
+}
+
 /// Parses a demonstrations file (format in the module doc).
 pub fn parse_demonstrations(text: &str) -> Result<Vec<Demonstration>, ParseError> {
     let mut lines = text

@@ -89,6 +89,12 @@ impl Event {
     pub fn level(&self) -> tracing::Level {
         use tracing::Level;
         match self {
+            // An EStop alone is what an operator asked for.
+            Self::FaultLatched { bits }
+                if *bits == sono_motion::safety::FaultBits::ESTOP.bits() =>
+            {
+                Level::WARN
+            }
             Self::StartupFailed { .. }
             | Self::StartupTimedOut
             | Self::HeartbeatLost { .. }
@@ -107,6 +113,36 @@ impl Event {
             | Self::SensorTared
             | Self::ShutdownRequested
             | Self::ShutdownComplete => Level::INFO,
+        }
+    }
+}
+
+/// A log line's text: codes by their wire names.
+impl std::fmt::Display for Event {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        use sono_ipc_types::{CommandKind, RejectReason, WireEnum};
+        match *self {
+            Self::Command { kind } => match CommandKind::from_code(u32::from(kind)) {
+                Some(k) => write!(f, "command {k:?}"),
+                None => write!(f, "command of unknown kind {kind}"),
+            },
+            Self::Rejected { reason } => match RejectReason::from_code(u32::from(reason)) {
+                Some(r) => write!(f, "rejected a target or command: {r:?}"),
+                None => write!(f, "rejected a target or command (reason {reason})"),
+            },
+            Self::FaultLatched { bits } => {
+                write!(f, "fault latched:")?;
+                for (bit, name) in sono_ipc_types::FAULT_BITS {
+                    if bits & bit != 0 {
+                        write!(f, " {name}")?;
+                    }
+                }
+                write!(f, " ({bits:#x})")
+            }
+            Self::LateTick { late_us } => write!(f, "tick late by {late_us} us"),
+            Self::Emcy { node, code } => write!(f, "EMCY from node {node}: error code {code:#06x}"),
+            Self::BadFrame { can_id } => write!(f, "undecodable frame, COB-ID {can_id:#05x}"),
+            other => write!(f, "{other:?}"),
         }
     }
 }
@@ -143,5 +179,29 @@ impl EventSink {
     /// Events lost to a full queue so far.
     pub fn dropped(&self) -> u64 {
         self.dropped.load(Ordering::Relaxed)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn log_lines_name_codes_and_an_estop_alone_is_a_warning() {
+        assert_eq!(Event::Command { kind: 7 }.to_string(), "command Goto");
+        assert_eq!(
+            Event::Rejected { reason: 2 }.to_string(),
+            "rejected a target or command: OutsideWorkspace"
+        );
+        let estop = Event::FaultLatched { bits: 1 << 4 };
+        assert_eq!(estop.to_string(), "fault latched: EStop (0x10)");
+        assert_eq!(estop.level(), tracing::Level::WARN);
+        let trip = Event::FaultLatched { bits: 0x11 };
+        assert_eq!(trip.to_string(), "fault latched: ForceTrip EStop (0x11)");
+        assert_eq!(trip.level(), tracing::Level::ERROR);
+        assert_eq!(
+            Event::LateTick { late_us: 400 }.level(),
+            tracing::Level::DEBUG
+        );
     }
 }

@@ -310,9 +310,9 @@ fn sd_notify_watchdog_period() -> Option<Duration> {
 
 fn log_event(event: &Event) {
     match event.level() {
-        Level::ERROR => error!("{event:?}"),
-        Level::WARN => warn!("{event:?}"),
-        Level::INFO => info!("{event:?}"),
-        _ => debug!("{event:?}"),
+        Level::ERROR => error!("{event}"),
+        Level::WARN => warn!("{event}"),
+        Level::INFO => info!("{event}"),
+        _ => debug!("{event}"),
     }
 }

@@ -25,18 +25,7 @@ pub struct Capture {
     pub subject: String,
 }
 
-/// Why a subject label cannot go into the CSV file.
-pub fn check_subject(subject: &str) -> Result<(), String> {
-    if subject.trim().is_empty() {
-        return Err("a subject label is needed".to_string());
-    }
-    if subject.contains([',', '\n', '\r', '#']) {
-        return Err(format!(
-            "subject {subject:?} must not contain ',', '#' or line breaks"
-        ));
-    }
-    Ok(())
-}
+pub use sono_bo::prior::check_subject;
 
 /// The CSV line of a capture (no newline).
 pub fn csv_line(c: &Capture) -> String {

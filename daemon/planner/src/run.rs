@@ -42,6 +42,18 @@ pub struct Options {
 }
 
 const STATUS_PERIOD_NS: u64 = 500_000_000;
+
+/// How long a command's outcome stands in the status's reason, ns: 10 status periods, ample
+/// for its client to read it, short enough not to hide why a scan ended.
+const NOTICE_NS: u64 = 5_000_000_000;
+
+/// A command's outcome in the status (see `Planner::notice`).
+struct Notice {
+    text: String,
+    /// The reason it stands in for.
+    replaced: String,
+    until_ns: u64,
+}
 const TOP_K: usize = 5;
 
 struct Active {
@@ -66,8 +78,10 @@ struct Planner<'a> {
     scan: Option<Active>,
     /// Shown when no scan is loaded: (scan id, state, iteration, max evals, reason).
     idle: (u64, ScanState, u32, u32, String),
-    /// A command's outcome, shown until the scan's own reason changes (the reason it replaced).
-    notice: Option<(String, String)>,
+    /// A command's outcome (a capture's answer, a refused command), shown in place of the
+    /// scan's own reason for [`NOTICE_NS`] or until that reason changes; then the reason (why
+    /// the last scan ended, say) is back.
+    notice: Option<Notice>,
     latest_state: Option<RobotState>,
     /// Stamp of the state that first showed the current settled run (for CaptureDemo).
     settled_since_ns: Option<u64>,
@@ -325,13 +339,11 @@ impl Planner<'_> {
 
     fn note(&mut self, text: String) {
         info!("{text}");
-        match &self.scan {
-            Some(_) => self.notice = Some((text, self.current_reason())),
-            None => {
-                self.notice = None;
-                self.idle.4 = text;
-            }
-        }
+        self.notice = Some(Notice {
+            replaced: self.current_reason(),
+            text,
+            until_ns: now_ns().saturating_add(NOTICE_NS),
+        });
     }
 
     fn on_command(&mut self, c: &ScanCommand) {
@@ -563,7 +575,7 @@ impl Planner<'_> {
         }
     }
 
-    fn status(&mut self) -> ScanStatus {
+    fn status(&mut self, now_ns: u64) -> ScanStatus {
         let mut s = ScanStatus {
             header: Header::new(0, 0),
             scan_id: self.idle.0,
@@ -592,18 +604,21 @@ impl Planner<'_> {
                 s.current_target = [t.x_m, t.y_m, t.force_n];
             }
             s.reason = FixedStr::new(&v.reason);
-            match &self.notice {
-                Some((text, replaced)) if *replaced == v.reason => s.reason = FixedStr::new(text),
-                Some(_) => self.notice = None,
-                None => {}
+        }
+        let reason = self.current_reason();
+        match &self.notice {
+            Some(n) if n.replaced == reason && now_ns < n.until_ns => {
+                s.reason = FixedStr::new(&n.text);
             }
+            Some(_) => self.notice = None,
+            None => {}
         }
         s
     }
 
     fn publish_status(&mut self, force: bool) {
         let now = now_ns();
-        let s = self.status();
+        let s = self.status(now);
         let changed = self.last_status.is_none_or(|l| {
             ScanStatus {
                 header: s.header,
