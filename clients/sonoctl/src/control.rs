@@ -62,7 +62,14 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
                 Duration::from_secs(2),
                 "the quick stop",
                 |s| mode(s) == ControlMode::EStopped,
-            )
+            )?;
+            // A quick stop halts the arm where it is: in contact, it keeps pressing.
+            if let Ok(state) = link.latest_state(&states, STATE_TIMEOUT)
+                && let Some(warning) = pressing_warning(link, &state)
+            {
+                eprintln!("sonoctl: {warning}");
+            }
+            Ok(())
         }
         Command::ClearFault => {
             send(link, CommandKind::ClearFault)?;
@@ -264,11 +271,33 @@ fn status(
             println!("{}", status_json(&state));
         } else {
             println!("{}", status_text(&state));
+            if let Some(warning) = pressing_warning(link, &state) {
+                println!("  warning: {warning}");
+            }
         }
         if !watch || !link.ipc.sleep(Duration::from_millis(200)) {
             return Ok(());
         }
     }
+}
+
+/// What to say when the probe presses on the subject while the controller does not control the
+/// force (after an EStop or a fault the arm halts where it is; disabled drives hold it there):
+/// how to take it off. `None` while enabled or out of contact.
+pub fn pressing_warning(link: &Link, state: &RobotState) -> Option<String> {
+    let contact = link.config.control.phases.contact_force_n;
+    let mode = mode(state);
+    (mode != ControlMode::Enabled && state.contact_force_n > contact).then(|| {
+        let first = match mode {
+            ControlMode::EStopped | ControlMode::Faulted => "`sonoctl clear-fault`, ",
+            _ => "",
+        };
+        format!(
+            "the probe still presses with {:.1} N and the controller is {mode:?}: {first}\
+             `sonoctl enable`, then `sonoctl retract` to lift it",
+            state.contact_force_n
+        )
+    })
 }
 
 fn fault_names(bits: u32) -> Vec<&'static str> {

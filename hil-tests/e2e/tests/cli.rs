@@ -149,6 +149,14 @@ fn sonoctl_drives_the_controller_and_refuses_moves_when_not_enabled() {
     let (code, out, err) = ctl(&["estop"]);
     assert_eq!(code, 0, "{out}{err}");
     assert_eq!(rig.state().unwrap().mode, ControlMode::EStopped as u32);
+    // Halted in contact at 14 N: the operator is told, and how to lift the probe.
+    assert!(err.contains("still presses with"), "{err}");
+    let (code, out, _) = ctl(&["status"]);
+    assert_eq!(code, 0);
+    assert!(
+        out.contains("warning: the probe still presses") && out.contains("clear-fault"),
+        "{out}"
+    );
     let (code, _, err) = ctl(&["goto", "0.08", "0.07", "14"]);
     assert_eq!(code, 4, "{err}");
     let (code, out, err) = ctl(&["clear-fault"]);
