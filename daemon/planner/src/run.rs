@@ -42,6 +42,7 @@ pub struct Options {
 }
 
 const STATUS_PERIOD_NS: u64 = 500_000_000;
+const TOP_K: usize = 5;
 
 /// How long a command's outcome stands in the status's reason, ns: 10 status periods, ample
 /// for its client to read it, short enough not to hide why a scan ended.
@@ -54,7 +55,6 @@ struct Notice {
     replaced: String,
     until_ns: u64,
 }
-const TOP_K: usize = 5;
 
 struct Active {
     id: u64,
