@@ -130,9 +130,13 @@ wire_enum! {
         ClearFault = 6,
         /// Move to `x_m`, `y_m` and press with `force_n` (same checks as a target).
         Goto = 7,
-        /// Hand guiding: comply to external forces in x, y (drives enabled, zero position gain).
-        /// Reserved: `sono-control` refuses it (`RejectReason::OtherInvalid`); demonstrations
-        /// are captured at poses reached with Goto or targets.
+        /// Hand guiding, to show the robot a good view: from Hold in contact (enabled), x, y
+        /// follow the lateral push of a hand on the probe (`[control.hand_guide]`: speed =
+        /// gain x (push - deadband), capped), pressing on with the target force; the state's
+        /// phase is `HandGuide`. Ends with Hold (stays where it was left, then settles there,
+        /// so a demonstration can be captured), a target or Goto, Retract, or loss of contact
+        /// (held where it was). Refused (`OtherInvalid`) out of Hold or out of contact,
+        /// `NotEnabled` when not enabled.
         HandGuide = 8,
         /// Re-zero the force/torque sensor (only when out of contact).
         TareForceSensor = 9,

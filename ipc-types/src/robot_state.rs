@@ -38,6 +38,9 @@ wire_enum! {
         Hold = 3,
         /// Moving up along the probe axis to the safe height.
         Retract = 4,
+        /// In contact, holding the target force, x, y following a hand's push on the probe
+        /// (`CommandKind::HandGuide`); never `settled`.
+        HandGuide = 5,
     }
 }
 

@@ -35,6 +35,7 @@ fn section_fields(section: &str) -> Option<(&'static [&'static str], &'static [&
         "control.phases" => of::<Phases>(),
         "control.settle" => of::<Settle>(),
         "control.ik" => of::<Ik>(),
+        "control.hand_guide" => of::<HandGuide>(),
         "arm" => of::<Arm>(),
         "kinematics" => of::<Kinematics>(),
         "safety" => of::<Safety>(),

@@ -72,6 +72,8 @@ pub struct Control {
     pub settle: Settle,
     /// Differential inverse kinematics.
     pub ik: Ik,
+    /// Hand guiding (`sonoctl hand-guide`): x, y follow a hand's push on the probe.
+    pub hand_guide: HandGuide,
 }
 
 /// `[control.realtime]`
@@ -140,6 +142,21 @@ pub struct Settle {
     pub force_tolerance_n: f64,
     /// How long both must hold before `settled` is reported, s.
     pub settle_time_s: f64,
+}
+
+/// `[control.hand_guide]`: from Hold in contact, x, y speed = gain x (push - deadband) along the
+/// lateral force a hand puts on the probe (read by the force/torque sensor), pressing on with
+/// the target force.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, DocumentedFields)]
+#[serde(deny_unknown_fields)]
+pub struct HandGuide {
+    /// x, y speed per newton of push beyond the deadband, (m/s)/N.
+    pub gain_m_s_per_n: f64,
+    /// Lateral push below which the probe stays put, N: above the sensor's noise and bias and
+    /// the probe's friction on the tissue.
+    pub deadband_n: f64,
+    /// Highest hand-guided x, y speed, m/s (at most control.xy.max_speed_m_s).
+    pub max_speed_m_s: f64,
 }
 
 /// `[control.ik]`

@@ -139,6 +139,14 @@ fn cross_section_rules_are_checked() {
             "must lie within",
         ),
         (
+            with(
+                "max_speed_m_s = 0.02                  # at most control.xy.max_speed_m_s",
+                "max_speed_m_s = 0.08",
+            ),
+            "control.hand_guide.max_speed_m_s",
+            "must not exceed control.xy.max_speed_m_s 0.05",
+        ),
+        (
             with("bus = \"shm\"", "bus = \"socketcan\""),
             "arm.interface",
             "must name the SocketCAN interface",

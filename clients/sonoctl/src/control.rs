@@ -1,4 +1,5 @@
-//! Controller commands: status, enable, disable, estop, clear-fault, retract, hold, goto.
+//! Controller commands: status, enable, disable, estop, clear-fault, retract, hold, hand-guide,
+//! goto.
 
 use std::time::{Duration, Instant};
 
@@ -95,6 +96,7 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
             link.ipc.sleep(Duration::from_millis(200));
             Ok(())
         }
+        Command::HandGuide => hand_guide(link, &states),
         Command::Goto {
             x_m,
             y_m,
@@ -154,6 +156,52 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
         }
         _ => unreachable!("dispatched in main"),
     }
+}
+
+/// Starts hand guiding from a held contact and says how it works.
+fn hand_guide(link: &Link, states: &sono_ipc::Subscriber<RobotState>) -> Result<(), Exit> {
+    let state = link.latest_state(states, STATE_TIMEOUT)?;
+    if mode(&state) != ControlMode::Enabled {
+        return Err(not_enabled("hand-guide", &state));
+    }
+    let contact_n = link.config.control.phases.contact_force_n;
+    let phase = ContactPhase::from_code(state.phase);
+    if phase == Some(ContactPhase::HandGuide) {
+        println!("already hand guiding");
+        return Ok(());
+    }
+    if phase != Some(ContactPhase::Hold) || state.contact_force_n <= contact_n {
+        let phase = phase.map_or_else(|| format!("phase {}", state.phase), |p| format!("{p:?}"));
+        return Err(Exit::Refused(format!(
+            "cannot hand-guide: the probe is not holding a contact ({phase}, {:.1} N); press              first with `sonoctl goto X Y FORCE --wait`",
+            state.contact_force_n
+        )));
+    }
+    send(link, CommandKind::HandGuide)?;
+    let started = wait_for(
+        link,
+        states,
+        Duration::from_secs(2),
+        "hand guiding to start",
+        |s| s.phase == ContactPhase::HandGuide as u32,
+    );
+    if started.is_err() {
+        let state = link.latest_state(states, STATE_TIMEOUT)?;
+        let reason = RejectReason::from_code(state.last_reject_reason)
+            .map_or("unknown".to_owned(), |r| format!("{r:?}"));
+        return Err(Exit::Refused(format!(
+            "the controller did not start hand guiding (last rejection: {reason})"
+        )));
+    }
+    let hg = &link.config.control.hand_guide;
+    println!(
+        "hand guiding at {:.1} N: push the probe sideways by more than {:.1} N to move it          ({:.0} mm/s per N beyond that, at most {:.0} mm/s); `sonoctl hold` leaves it where it          is, then `sonoctl demo capture --subject S` records the view",
+        state.target_force_n,
+        hg.deadband_n,
+        hg.gain_m_s_per_n * 1e3,
+        hg.max_speed_m_s * 1e3
+    );
+    Ok(())
 }
 
 fn mode(state: &RobotState) -> ControlMode {

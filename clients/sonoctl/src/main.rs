@@ -59,8 +59,13 @@ enum Command {
     ClearFault,
     /// Retract along the probe axis to the safe height.
     Retract,
-    /// Hold the current position and force.
+    /// Hold the current position and force (also ends hand guiding: the probe stays and settles
+    /// where the hand left it).
     Hold,
+    /// Hand guiding, to show the robot a good view: from a held contact (after `goto`), the
+    /// probe follows a hand pushing it sideways, pressing on with the same force, until `hold`
+    /// (then `demo capture`), a `goto`, a `retract` or loss of contact.
+    HandGuide,
     /// Move the probe to region x, y (m) and press with FORCE (N).
     // A negative coordinate is a value (refused as outside the workspace), not a flag.
     #[command(allow_negative_numbers = true)]

@@ -6,7 +6,7 @@
 //! Everything here is RT-safe after [`Controller::new`]: fixed-size state, no allocation, no
 //! lock, no clock (time is passed in), no logging (events go out through [`Controller::events`]).
 
-use nalgebra::{Isometry3, Translation3, Vector3};
+use nalgebra::{Isometry3, Translation3, Vector2, Vector3};
 use sono_canopen::cia402::{DriveMaster, DriveState, Goal};
 use sono_canopen::frame::NodeId;
 use sono_canopen::ft_sensor::FtReceiver;
@@ -131,6 +131,8 @@ pub struct Controller {
     rejected: [u32; REJECT_REASONS],
     last_reject: u32,
     held: bool,
+    guided: bool,
+    target_follows_setpoint: bool,
     /// Frames produced while taking in frames (SDO answers), sent with the next tick's.
     pending_out: Outbox,
     // Output.
@@ -197,6 +199,8 @@ impl Controller {
             rejected: [0; REJECT_REASONS],
             last_reject: u32::MAX,
             held: false,
+            guided: false,
+            target_follows_setpoint: false,
             pending_out: Outbox::new(),
             state: RobotState::new(Header::new(0, 0)),
             sync_counter: 0,
@@ -360,8 +364,10 @@ impl Controller {
         match self.shaper.validate_target(&request, now_ns) {
             Ok(law_target) => {
                 self.target = Some((law_target, seq));
-                // A new target starts the approach from Idle and resumes a held law.
-                if matches!(self.law.phase(), Phase::Idle) || self.held {
+                self.target_follows_setpoint = false;
+                // A new target starts the approach from Idle, resumes a held law and ends hand
+                // guiding.
+                if matches!(self.law.phase(), Phase::Idle) || self.held || self.guided {
                     self.pending_law = Some(LawCommand::Enable);
                 }
             }
@@ -434,7 +440,19 @@ impl Controller {
                     Err(_) => self.reject(RejectReason::OtherInvalid),
                 }
             }
-            CommandKind::HandGuide => self.reject(RejectReason::OtherInvalid),
+            CommandKind::HandGuide => {
+                if self.mode() != ControlMode::Enabled {
+                    return self.reject(RejectReason::NotEnabled);
+                }
+                // From a contact the law holds (settled or not), never from an approach, a
+                // ramp or a retract: what the hand moves must already press on the tissue.
+                let holding = matches!(self.law.phase(), Phase::Hold)
+                    && self.state.contact_force_n > self.s.law.phases.contact_force_n;
+                if !holding {
+                    return self.reject(RejectReason::OtherInvalid);
+                }
+                self.pending_law = Some(LawCommand::HandGuide);
+            }
         }
     }
 
@@ -508,6 +526,14 @@ impl Controller {
         let tool = self.s.arm.forward(&self.q_meas);
         let region_pos = tool.translation.vector - self.s.region_origin_m;
         let contact_force = self.force_n[2];
+        // The sensor reads the force the probe exerts, in tool axes: a hand pushing the probe
+        // along +x reads -x. In region axes (parallel to the base's), sign flipped.
+        let push = -(tool.rotation * Vector3::from(self.force_n)).xy();
+        let push = if push.iter().all(|v| v.is_finite()) {
+            push
+        } else {
+            Vector2::zeros()
+        };
         let mode_before = self.mode();
 
         // The law and the shaper run on every tick once configured, so staleness, trips and
@@ -529,11 +555,13 @@ impl Controller {
                 measured_force_n: contact_force,
                 last_setpoint_m: self.shaper.last_setpoint_m(),
                 target,
+                push_n: push,
                 command,
             },
             self.s.period_s,
         );
         self.held = law_out.held;
+        self.guided = law_out.guided;
         let shaped = self.shaper.shape(
             &ShaperInput {
                 feedback_valid: feedback_valid || self.lifecycle == Lifecycle::Starting,
@@ -558,6 +586,21 @@ impl Controller {
             SafetyAction::Retract => self.pending_law = Some(LawCommand::Retract),
             SafetyAction::QuickStop => self.law.stop(),
             SafetyAction::Pass | SafetyAction::Hold => {}
+        }
+        // From hand guiding until a new target or Enable, through the Hold that ends it and the
+        // braking after it, the target follows the set-point: so the probe settles where the
+        // hand left it, and the state shows where it is.
+        if law_out.guided {
+            self.target_follows_setpoint = true;
+        } else if !law_out.held {
+            self.target_follows_setpoint = false;
+        }
+        if self.target_follows_setpoint
+            && let Some((target, _)) = &mut self.target
+        {
+            target.x_m = shaped.setpoint_m.x;
+            target.y_m = shaped.setpoint_m.y;
+            target.max_speed_m_s = None;
         }
         let latched = self.shaper.latched().bits() | self.controller_faults;
         if latched != 0 && self.state.fault_bits == 0 {
@@ -762,6 +805,7 @@ impl Controller {
         settled: bool,
     ) {
         let mode = self.mode_code();
+        let guided = self.guided;
         // Latched faults only: holding a tick or two on missing feedback is the shaper doing its
         // job, not a fault for clients to abort on.
         let fault_bits = self.shaper.latched().bits() | self.controller_faults;
@@ -779,6 +823,7 @@ impl Controller {
             Phase::Idle => ContactPhase::Idle,
             Phase::Approach => ContactPhase::Approach,
             Phase::ForceRamp => ContactPhase::ForceRamp,
+            Phase::Hold if guided => ContactPhase::HandGuide,
             Phase::Hold => ContactPhase::Hold,
             Phase::Retract => ContactPhase::Retract,
         } as u32;

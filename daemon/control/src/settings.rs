@@ -7,7 +7,7 @@ use sono_canopen::pdo::PositionScale;
 use sono_canopen::startup::{AbortConnectionOption, ConsumerEntry, DriveConfig};
 use sono_motion::Arm;
 use sono_motion::kinematics::{DhJoint, IkParams, JOINTS, JointLimit, JointVector};
-use sono_motion::law::{ForcePi, LawConfig, PhaseParams, SettleCriteria, XyMotion};
+use sono_motion::law::{ForcePi, HandGuide, LawConfig, PhaseParams, SettleCriteria, XyMotion};
 use sono_motion::safety::{
     ForceLimits, RetractParams, SafetyConfig, SetpointLimits, StalenessConfig,
 };
@@ -141,6 +141,11 @@ impl Settings {
                 ctl.settle.pos_tolerance_m,
                 ctl.settle.force_tolerance_n,
                 ctl.settle.settle_time_s,
+            ),
+            HandGuide::new(
+                ctl.hand_guide.gain_m_s_per_n,
+                ctl.hand_guide.deadband_n,
+                ctl.hand_guide.max_speed_m_s,
             ),
         );
         let s = &c.safety;

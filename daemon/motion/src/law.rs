@@ -1,8 +1,8 @@
 //! The hybrid force/position control law: x, y under rate-limited position control, the probe
 //! axis under PI admittance force control, orientation fixed normal to the (flat) phantom.
 //!
-//! This module owns the law's phases (Idle, Approach, ForceRamp, Hold, Retract), its set-point
-//! generation and the `settled` flag. It is a pure function of its state, its input and the time
+//! This module owns the law's phases (Idle, Approach, ForceRamp, Hold, Retract), hand guiding
+//! (an admittance in x, y entered from Hold), its set-point generation and the `settled` flag. It is a pure function of its state, its input and the time
 //! step passed in: no clock, no I/O, no allocation. Safety shaping (limits, trips, staleness) is
 //! not here but in [`crate::safety`], which the loop applies to every output of this law.
 //!
@@ -118,6 +118,43 @@ impl SettleCriteria {
     }
 }
 
+/// Hand guiding: the expert pushes the probe sideways and it follows, pressing on as before.
+/// The x, y speed is `gain * (|push| - deadband)` along the push, capped at `max_speed_m_s` (and
+/// the configured x, y speed) and changed within the x, y acceleration limit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HandGuide {
+    /// x, y speed per newton of push beyond the deadband, (m/s)/N.
+    pub gain_m_s_per_n: f64,
+    /// Push (norm of the lateral force) below which the probe stays put, N: it has to cover
+    /// the sensor's noise and bias and the probe's friction on the tissue while it rests.
+    pub deadband_n: f64,
+    /// Highest hand-guided x, y speed, m/s (never above [`XyMotion::max_speed_m_s`]).
+    pub max_speed_m_s: f64,
+}
+
+impl HandGuide {
+    /// Parameters from their values, (m/s)/N, N and m/s.
+    pub const fn new(gain_m_s_per_n: f64, deadband_n: f64, max_speed_m_s: f64) -> Self {
+        Self {
+            gain_m_s_per_n,
+            deadband_n,
+            max_speed_m_s,
+        }
+    }
+
+    /// The x, y velocity a lateral `push_n` asks for (before the acceleration limit), m/s:
+    /// zero inside the deadband, then growing linearly from zero along the push, capped at
+    /// `cap_m_s`. RT-safe.
+    pub fn velocity(&self, push_n: Vector2<f64>, cap_m_s: f64) -> Vector2<f64> {
+        let push = push_n.norm();
+        if push <= self.deadband_n {
+            return Vector2::zeros();
+        }
+        let speed = (self.gain_m_s_per_n * (push - self.deadband_n)).min(cap_m_s);
+        push_n * (speed / push)
+    }
+}
+
 /// Everything the law needs from configuration. Validation happens where the config is loaded.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LawConfig {
@@ -129,6 +166,8 @@ pub struct LawConfig {
     pub phases: PhaseParams,
     /// `settled` criteria.
     pub settle: SettleCriteria,
+    /// Hand guiding.
+    pub hand_guide: HandGuide,
 }
 
 impl LawConfig {
@@ -138,12 +177,14 @@ impl LawConfig {
         force: ForcePi,
         phases: PhaseParams,
         settle: SettleCriteria,
+        hand_guide: HandGuide,
     ) -> Self {
         Self {
             xy,
             force,
             phases,
             settle,
+            hand_guide,
         }
     }
 }
@@ -157,7 +198,8 @@ pub enum Phase {
     Approach,
     /// In contact; the force set-point ramps from the contact threshold to the target.
     ForceRamp,
-    /// Tracking the target force and (while in contact) the target x, y.
+    /// Tracking the target force and (while in contact) the target x, y, or, while hand-guided,
+    /// the hand's push in x, y.
     Hold,
     /// Moving up at the retract speed to the retract height; then Idle.
     Retract,
@@ -173,6 +215,10 @@ pub enum LawCommand {
     Hold,
     /// Leave the tissue: move up to the retract height, then Idle. Accepted in every phase.
     Retract,
+    /// In Hold: follow the hand's push in x, y (pressing on with the target force) until Hold,
+    /// Enable or Retract, or until contact is lost (then held where it was). Ignored in other
+    /// phases.
+    HandGuide,
 }
 
 /// The target the law follows (already validated and clamped by the safety layer).
@@ -214,6 +260,10 @@ pub struct LawInput {
     pub last_setpoint_m: Vector3<f64>,
     /// Current target.
     pub target: LawTarget,
+    /// Lateral push of a hand on the probe, region frame, N: the force/torque reading's x, y
+    /// with the sign flipped (the sensor reads the force the probe exerts). Only hand guiding
+    /// uses it; it must be finite all the same.
+    pub push_n: Vector2<f64>,
     /// Command arriving this tick, if any.
     pub command: Option<LawCommand>,
 }
@@ -237,6 +287,8 @@ pub struct LawOutput {
     pub settled: bool,
     /// A Hold command froze the law (cleared by Enable).
     pub held: bool,
+    /// The law follows the hand's push in x, y ([`LawCommand::HandGuide`]).
+    pub guided: bool,
     /// The input or `dt` was not finite (or `dt <= 0`, or the target's speed limit not
     /// positive): the law changed no state and repeated the last set-point at rest.
     pub input_rejected: bool,
@@ -296,6 +348,7 @@ fn input_is_usable(input: &LawInput) -> bool {
         && input.target.x_m.is_finite()
         && input.target.y_m.is_finite()
         && input.target.force_n.is_finite()
+        && input.push_n.iter().all(|v| v.is_finite())
         // A zero or negative limit would freeze x, y with the target unreached.
         && input
             .target
@@ -317,6 +370,7 @@ pub struct HybridController {
     config: LawConfig,
     phase: Phase,
     held: bool,
+    guided: bool,
     xy_velocity_m_s: Vector2<f64>,
     force_setpoint_n: f64,
     pi: AdmittancePi,
@@ -330,6 +384,7 @@ impl HybridController {
             config,
             phase: Phase::Idle,
             held: false,
+            guided: false,
             xy_velocity_m_s: Vector2::zeros(),
             force_setpoint_n: 0.0,
             pi: AdmittancePi::default(),
@@ -357,6 +412,7 @@ impl HybridController {
     pub fn stop(&mut self) {
         self.phase = Phase::Idle;
         self.held = false;
+        self.guided = false;
         self.xy_velocity_m_s = Vector2::zeros();
         self.force_setpoint_n = 0.0;
         self.pi.reset();
@@ -368,6 +424,7 @@ impl HybridController {
             None => {}
             Some(LawCommand::Enable) => {
                 self.held = false;
+                self.guided = false;
                 if self.phase == Phase::Idle {
                     self.phase = Phase::Approach;
                     self.xy_velocity_m_s = Vector2::zeros();
@@ -375,14 +432,47 @@ impl HybridController {
             }
             Some(LawCommand::Hold) if self.phase != Phase::Idle && self.phase != Phase::Retract => {
                 self.held = true;
+                self.guided = false;
             }
             // Nothing to freeze in Idle, and a retract is never paused.
             Some(LawCommand::Hold) => {}
             Some(LawCommand::Retract) => {
                 self.held = false;
+                self.guided = false;
                 self.phase = Phase::Retract;
             }
+            Some(LawCommand::HandGuide) if self.phase == Phase::Hold => {
+                self.held = false;
+                self.guided = true;
+            }
+            // Guiding starts from a settled contact, never from an approach or a ramp.
+            Some(LawCommand::HandGuide) => {}
         }
+    }
+
+    /// Whether the law follows the hand's push ([`LawCommand::HandGuide`]).
+    pub fn guided(&self) -> bool {
+        self.guided
+    }
+
+    /// Changes the x, y set-point velocity towards `wanted`, within the acceleration limit.
+    fn accelerate_towards(&mut self, wanted: Vector2<f64>, dt_s: f64) {
+        let change = wanted - self.xy_velocity_m_s;
+        let max_change = self.config.xy.max_accel_m_s2 * dt_s;
+        let change_norm = change.norm();
+        self.xy_velocity_m_s += if change_norm > max_change {
+            change * (max_change / change_norm)
+        } else {
+            change
+        };
+    }
+
+    /// Hand-guided x, y set-point step: towards the velocity the push asks for. RT-safe.
+    fn guide_step(&mut self, from: Vector2<f64>, push_n: Vector2<f64>, dt_s: f64) -> Vector2<f64> {
+        let hg = self.config.hand_guide;
+        let wanted = hg.velocity(push_n, hg.max_speed_m_s.min(self.config.xy.max_speed_m_s));
+        self.accelerate_towards(wanted, dt_s);
+        from + self.xy_velocity_m_s * dt_s
     }
 
     /// x, y set-point step towards `goal` (or braking to rest when `None`), within the
@@ -413,14 +503,7 @@ impl HybridController {
             }
             None => (Vector2::zeros(), f64::INFINITY),
         };
-        let change = wanted - self.xy_velocity_m_s;
-        let max_change = lim.max_accel_m_s2 * dt_s;
-        let change_norm = change.norm();
-        self.xy_velocity_m_s += if change_norm > max_change {
-            change * (max_change / change_norm)
-        } else {
-            change
-        };
+        self.accelerate_towards(wanted, dt_s);
         let step = self.xy_velocity_m_s * dt_s;
         if let Some(goal) = goal
             && step.norm() >= dist
@@ -447,6 +530,7 @@ impl HybridController {
                 in_contact: false,
                 settled: false,
                 held: self.held,
+                guided: self.guided,
                 input_rejected: true,
             };
         }
@@ -478,6 +562,12 @@ impl HybridController {
                 }
             }
             Phase::ForceRamp | Phase::Hold => {
+                if self.guided && !(self.phase == Phase::Hold && in_contact) {
+                    // A guided probe that lost contact stops where it is: it would slide
+                    // over nothing, and must not run back to the old target when it touches.
+                    self.guided = false;
+                    self.held = true;
+                }
                 let mut slewing = false;
                 if !self.held {
                     let max_change = p.force_ramp_rate_n_s * dt_s;
@@ -492,7 +582,7 @@ impl HybridController {
                     }
                     // x, y follow the target only in Hold and only while touching: sliding a
                     // probe that lost contact would scan nothing and could catch an edge.
-                    if self.phase == Phase::Hold && in_contact {
+                    if self.phase == Phase::Hold && in_contact && !self.guided {
                         xy_goal = Some(target_xy);
                     }
                 }
@@ -517,6 +607,8 @@ impl HybridController {
         let xy = if self.phase == Phase::Idle {
             self.xy_velocity_m_s = Vector2::zeros();
             last_xy
+        } else if self.guided {
+            self.guide_step(last_xy, input.push_n, dt_s)
         } else {
             self.xy_step(last_xy, xy_goal, input.target.max_speed_m_s, dt_s)
         };
@@ -539,6 +631,7 @@ impl HybridController {
             in_contact,
             settled,
             held: self.held,
+            guided: self.guided,
             input_rejected: false,
         }
     }
@@ -549,6 +642,7 @@ impl HybridController {
             (Vector2::new(input.target.x_m, input.target.y_m) - input.measured_pos_m.xy()).norm();
         let force_error = (input.target.force_n - input.measured_force_n).abs();
         let within = self.phase == Phase::Hold
+            && !self.guided
             && in_contact
             && pos_error < s.pos_tolerance_m
             && force_error < s.force_tolerance_n;
@@ -574,6 +668,7 @@ mod tests {
             ForcePi::new(0.004, 0.02, 0.5, 0.01),
             PhaseParams::new(0.005, 1.0, 20.0, 0.02, 0.05),
             SettleCriteria::new(0.001, 0.5, 0.1),
+            HandGuide::new(0.005, 2.0, 0.01),
         )
     }
 
@@ -583,6 +678,7 @@ mod tests {
             measured_force_n: force,
             last_setpoint_m: pos,
             target,
+            push_n: Vector2::zeros(),
             command: None,
         }
     }
@@ -669,6 +765,7 @@ mod tests {
                 measured_force_n: 16.0,
                 last_setpoint_m: sp,
                 target,
+                push_n: Vector2::zeros(),
                 command: None,
             };
             let out = law.step(&inp, DT);
@@ -686,6 +783,158 @@ mod tests {
             sp = out.setpoint_m;
         }
         (sp, max_speed, max_accel)
+    }
+
+    /// Runs a hand-guided law in contact at 16 N for `ticks` with the hand pushing `push`;
+    /// returns the last output and the highest x, y set-point speed and acceleration.
+    fn guide(
+        law: &mut HybridController,
+        sp: &mut Vector3<f64>,
+        push: Vector2<f64>,
+        ticks: usize,
+    ) -> (LawOutput, f64, f64) {
+        let (mut max_speed, mut max_accel, mut last_v) = (0.0_f64, 0.0_f64, Vector2::zeros());
+        let mut out = None;
+        for _ in 0..ticks {
+            let mut inp = input(*sp, 16.0, TARGET);
+            inp.push_n = push;
+            let o = law.step(&inp, DT);
+            let v = o.velocity_m_s.xy();
+            max_speed = max_speed.max(v.norm());
+            max_accel = max_accel.max((v - last_v).norm() / DT);
+            last_v = v;
+            *sp = o.setpoint_m;
+            out = Some(o);
+        }
+        (out.expect("at least one tick"), max_speed, max_accel)
+    }
+
+    fn start_guiding(law: &mut HybridController, sp: Vector3<f64>) -> LawOutput {
+        let mut inp = input(sp, 16.0, TARGET);
+        inp.command = Some(LawCommand::HandGuide);
+        law.step(&inp, DT)
+    }
+
+    #[test]
+    fn hand_guide_velocity_has_a_deadband_a_gain_and_a_cap() {
+        let hg = HandGuide::new(0.005, 2.0, 0.01);
+        assert_eq!(hg.velocity(Vector2::new(1.5, -1.0), 1.0), Vector2::zeros());
+        // 3 N beyond a 2 N deadband along x, 5 mm/s per N: 5 mm/s.
+        let v = hg.velocity(Vector2::new(3.0, 0.0), 1.0);
+        assert!((v - Vector2::new(0.005, 0.0)).norm() < 1e-15, "{v}");
+        // Along the push, whatever its direction.
+        let v = hg.velocity(Vector2::new(0.0, -4.0), 1.0);
+        assert!((v - Vector2::new(0.0, -0.01)).norm() < 1e-15, "{v}");
+        // Capped.
+        let v = hg.velocity(Vector2::new(30.0, 40.0), 0.02);
+        assert!((v.norm() - 0.02).abs() < 1e-15 && (v.x / v.y - 0.75).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_hand_guided_probe_follows_the_push_and_keeps_pressing() {
+        let mut law = holding_at_origin();
+        let mut sp = Vector3::zeros();
+        let out = start_guiding(&mut law, sp);
+        assert!(out.guided && !out.held && !out.settled);
+        // 3 N along +y beyond the 2 N deadband: 5 mm/s, reached within the acceleration
+        // limit (0.2 m/s^2: 25 ms), for 1 s.
+        let (out, max_speed, max_accel) = guide(&mut law, &mut sp, Vector2::new(0.0, 3.0), 1000);
+        assert!(out.guided && out.phase == Phase::Hold && out.in_contact);
+        assert!((sp.y - 0.005).abs() < 1e-4, "moved to y {}", sp.y);
+        assert!(sp.x.abs() < 1e-12, "x moved: {}", sp.x);
+        assert!(max_speed <= 0.005 + 1e-12 && max_accel <= 0.2 + 1e-9);
+        assert_eq!(out.force_setpoint_n, 16.0);
+        // A push inside the deadband (friction, noise) brakes it to rest and it stays put.
+        let (out, _, _) = guide(&mut law, &mut sp, Vector2::new(0.0, 1.9), 100);
+        assert_eq!(out.velocity_m_s.xy(), Vector2::zeros());
+        let here = sp;
+        guide(&mut law, &mut sp, Vector2::new(1.0, 1.0), 500);
+        assert_eq!(sp.xy(), here.xy());
+    }
+
+    #[test]
+    fn a_hard_shove_moves_no_faster_than_the_hand_guide_cap() {
+        let mut law = holding_at_origin();
+        let mut sp = Vector3::zeros();
+        start_guiding(&mut law, sp);
+        let (_, max_speed, max_accel) = guide(&mut law, &mut sp, Vector2::new(-50.0, 0.0), 500);
+        assert!((max_speed - 0.01).abs() < 1e-12, "{max_speed}");
+        assert!(max_accel <= 0.2 + 1e-9, "{max_accel}");
+        assert!(sp.x < 0.0);
+    }
+
+    #[test]
+    fn hold_ends_hand_guiding_and_ignores_the_push() {
+        let mut law = holding_at_origin();
+        let mut sp = Vector3::zeros();
+        start_guiding(&mut law, sp);
+        guide(&mut law, &mut sp, Vector2::new(4.0, 0.0), 300);
+        let mut inp = input(sp, 16.0, TARGET);
+        inp.push_n = Vector2::new(4.0, 0.0);
+        inp.command = Some(LawCommand::Hold);
+        let out = law.step(&inp, DT);
+        assert!(out.held && !out.guided);
+        sp = out.setpoint_m;
+        let (out, _, _) = guide(&mut law, &mut sp, Vector2::new(4.0, 0.0), 300);
+        assert_eq!(out.velocity_m_s.xy(), Vector2::zeros(), "braked to rest");
+        let rest = sp;
+        guide(&mut law, &mut sp, Vector2::new(4.0, 0.0), 100);
+        assert_eq!(sp, rest, "the push no longer moves it");
+    }
+
+    #[test]
+    fn enable_ends_hand_guiding_and_returns_to_the_target() {
+        let mut law = holding_at_origin();
+        let mut sp = Vector3::zeros();
+        start_guiding(&mut law, sp);
+        guide(&mut law, &mut sp, Vector2::new(4.0, 0.0), 300);
+        assert!(sp.x > 0.0);
+        let mut inp = input(sp, 16.0, TARGET);
+        inp.command = Some(LawCommand::Enable);
+        assert!(!law.step(&inp, DT).guided);
+        for _ in 0..3000 {
+            sp = law.step(&input(sp, 16.0, TARGET), DT).setpoint_m;
+        }
+        assert_eq!(sp.xy(), Vector2::zeros(), "back at the target");
+    }
+
+    #[test]
+    fn losing_contact_while_guided_stops_and_holds() {
+        let mut law = holding_at_origin();
+        let mut sp = Vector3::zeros();
+        start_guiding(&mut law, sp);
+        guide(&mut law, &mut sp, Vector2::new(4.0, 0.0), 300);
+        let mut inp = input(sp, 0.2, TARGET);
+        inp.push_n = Vector2::new(4.0, 0.0);
+        let out = law.step(&inp, DT);
+        assert!(!out.guided && out.held, "held where contact was lost");
+        // Touching again, it neither follows the push nor runs back to the old target.
+        sp = out.setpoint_m;
+        let (out, _, _) = guide(&mut law, &mut sp, Vector2::new(4.0, 0.0), 500);
+        assert!(!out.guided && out.velocity_m_s.xy() == Vector2::zeros());
+        assert!(sp.x > 0.0);
+    }
+
+    #[test]
+    fn hand_guide_is_ignored_outside_hold() {
+        let mut law = HybridController::new(config());
+        let pos = Vector3::new(0.0, 0.0, 0.03);
+        let mut inp = input(pos, 0.0, TARGET);
+        inp.command = Some(LawCommand::HandGuide);
+        assert!(!law.step(&inp, DT).guided, "Idle");
+        inp.command = Some(LawCommand::Enable);
+        law.step(&inp, DT);
+        inp.command = Some(LawCommand::HandGuide);
+        let out = law.step(&inp, DT);
+        assert!(out.phase == Phase::Approach && !out.guided, "Approach");
+    }
+
+    #[test]
+    fn a_non_finite_push_is_an_unusable_input() {
+        let mut law = holding_at_origin();
+        let mut inp = input(Vector3::zeros(), 16.0, TARGET);
+        inp.push_n = Vector2::new(f64::NAN, 0.0);
+        assert!(law.step(&inp, DT).input_rejected);
     }
 
     #[test]

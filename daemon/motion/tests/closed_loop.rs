@@ -2,8 +2,8 @@
 //! the shaped set-point through a first-order lag, the phantom pushes back with a linear spring.
 //! Run with `--nocapture` to see the measured numbers.
 
-use nalgebra::Vector3;
-use sono_motion::law::{ForcePi, PhaseParams, SettleCriteria, XyMotion};
+use nalgebra::{Vector2, Vector3};
+use sono_motion::law::{ForcePi, HandGuide, PhaseParams, SettleCriteria, XyMotion};
 use sono_motion::safety::{
     ForceLimits, RetractParams, SafetyEvents, SetpointLimits, ShaperInput, StalenessConfig,
 };
@@ -24,6 +24,7 @@ fn law_config() -> LawConfig {
         ForcePi::new(0.006, 0.02, 0.5, 0.01),
         PhaseParams::new(0.005, 1.0, 20.0, 0.02, RETRACT_HEIGHT_M),
         SettleCriteria::new(0.001, 0.5, 0.1),
+        HandGuide::new(0.005, 2.0, 0.01),
     )
 }
 
@@ -120,6 +121,7 @@ impl Sim {
             measured_force_n: measured_force,
             last_setpoint_m: self.shaper.last_setpoint_m(),
             target: self.target,
+            push_n: Vector2::zeros(),
             command,
         };
         let out = self.law.step(&input, DT);

@@ -4,9 +4,9 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
-use nalgebra::{Isometry3, Vector3};
+use nalgebra::{Isometry3, Vector2, Vector3};
 use sono_motion::kinematics::{IkParams, Twist};
-use sono_motion::law::{ForcePi, PhaseParams, SettleCriteria, XyMotion};
+use sono_motion::law::{ForcePi, HandGuide, PhaseParams, SettleCriteria, XyMotion};
 use sono_motion::safety::{
     ForceLimits, RetractParams, SafetyEvents, SetpointLimits, ShaperInput, StalenessConfig,
     TargetRequest,
@@ -60,6 +60,7 @@ fn per_tick_functions_do_not_allocate() {
         ForcePi::new(0.006, 0.02, 0.5, 0.01),
         PhaseParams::new(0.005, 1.0, 20.0, 0.02, 0.03),
         SettleCriteria::new(0.001, 0.5, 0.1),
+        HandGuide::new(0.005, 2.0, 0.01),
     );
     let safety_config = SafetyConfig::new(
         SetpointLimits::new(
@@ -91,7 +92,13 @@ fn per_tick_functions_do_not_allocate() {
                 measured_force_n: if i > 500 { 5.0 } else { 0.0 },
                 last_setpoint_m: shaper.last_setpoint_m(),
                 target: LawTarget::new(0.01, 0.0, 16.0),
-                command: (i == 0).then_some(LawCommand::Enable),
+                // Hand guiding from 1.5 s on (in Hold by then), pushed along x.
+                push_n: Vector2::new(if i > 1500 { 3.0 } else { 0.0 }, 0.0),
+                command: match i {
+                    0 => Some(LawCommand::Enable),
+                    1500 => Some(LawCommand::HandGuide),
+                    _ => None,
+                },
             };
             let out = law.step(&input, 0.001);
             let shaped = shaper.shape(

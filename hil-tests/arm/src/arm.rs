@@ -540,7 +540,11 @@ impl<C: Contact> FakeArm<C> {
             applied.x = mag * vel[0] / lateral;
             applied.y = mag * vel[1] / lateral;
         }
-        let in_tool = pose.rotation.inverse_transform_vector(&applied);
+        // The sensor sits between the arm and the probe: it reads what the probe exerts on the
+        // tissue less what a hand pushes the probe with.
+        let [push_x, push_y] = self.faults.hand_push_n;
+        let read = applied - Vector3::new(push_x, push_y, 0.0);
+        let in_tool = pose.rotation.inverse_transform_vector(&read);
         let sensor_force = [in_tool.x, in_tool.y, in_tool.z];
         self.ft.set_wrench(sensor_force, [0.0; 3]);
         let quat = pose.rotation.quaternion();

@@ -13,6 +13,9 @@
 //!    [`MAX_DELAY_CYCLES`]).
 //! 5. `drop_fraction = p`: each remaining frame is dropped with probability p (seeded RNG).
 //!
+//! Not a fault but injected the same way: [`FaultSwitches::hand_push_n`], a hand pushing the
+//! probe sideways (what `sonoctl hand-guide` follows).
+//!
 //! Actions (not switches): a force spike ([`crate::FakeArm::inject_force_spike`]) and a
 //! drive fault with an EMCY ([`crate::FakeArm::inject_drive_fault`]); the force-sensor noise
 //! level is [`FaultSwitches::ft_noise_n`].
@@ -66,6 +69,9 @@ pub struct FaultSwitches {
     pub stop_heartbeats: bool,
     /// Force-sensor noise standard deviation, N (`None`: the sensor's configured noise).
     pub ft_noise_n: Option<f64>,
+    /// A hand pushing the probe, region x, y, N: the sensor reads it with the sign flipped
+    /// (it reads the force the probe exerts); the rigid, position-controlled arm does not give.
+    pub hand_push_n: [f64; 2],
 }
 
 impl Default for FaultSwitches {
@@ -78,6 +84,7 @@ impl Default for FaultSwitches {
             mute: false,
             stop_heartbeats: false,
             ft_noise_n: None,
+            hand_push_n: [0.0; 2],
         }
     }
 }

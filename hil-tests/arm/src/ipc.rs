@@ -20,6 +20,8 @@
 //! | `ft-noise` | 6 | force noise std, N (< 0: back to the configured noise) | - |
 //! | `force-spike` | 7 | extra Fz, N | how long, ms |
 //! | `drive-fault` | 8 | EMCY error code (0: 0x1000 generic) | - (on every joint in `nodes`) |
+//! | `hand-push-x` | 9 | a hand's push on the probe along region x, N, \|v\| <= 100 (0: let go) | - |
+//! | `hand-push-y` | 10 | the same along region y | - |
 
 use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
@@ -31,6 +33,9 @@ use crate::arm::{FakeArm, WorldView};
 use crate::contact::Contact;
 use crate::faults::{FaultSwitches, MAX_DELAY_CYCLES, NodeMask};
 use sono_motion::kinematics::JOINTS;
+
+/// Strongest hand push a [`FaultCommand`] may inject, N.
+pub const MAX_HAND_PUSH_N: f64 = 100.0;
 
 /// What a [`FaultCommand`] does (its `kind` code).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -53,11 +58,15 @@ pub enum FaultKind {
     ForceSpike,
     /// 8: a drive fault with EMCY.
     DriveFault,
+    /// 9: a hand pushing the probe along region x (what hand guiding follows).
+    HandPushX,
+    /// 10: the same along region y.
+    HandPushY,
 }
 
 impl FaultKind {
     /// Every kind, in code order.
-    pub const ALL: [FaultKind; 9] = [
+    pub const ALL: [FaultKind; 11] = [
         FaultKind::Clear,
         FaultKind::Drop,
         FaultKind::Delay,
@@ -67,6 +76,8 @@ impl FaultKind {
         FaultKind::FtNoise,
         FaultKind::ForceSpike,
         FaultKind::DriveFault,
+        FaultKind::HandPushX,
+        FaultKind::HandPushY,
     ];
 
     /// The wire code.
@@ -175,6 +186,8 @@ impl FaultCommand {
             FaultKind::Mute => sw.mute = flag(v)?,
             FaultKind::StopHeartbeats => sw.stop_heartbeats = flag(v)?,
             FaultKind::FtNoise => sw.ft_noise_n = (v >= 0.0).then_some(v),
+            FaultKind::HandPushX if v.abs() <= MAX_HAND_PUSH_N => sw.hand_push_n[0] = v,
+            FaultKind::HandPushY if v.abs() <= MAX_HAND_PUSH_N => sw.hand_push_n[1] = v,
             FaultKind::ForceSpike => {
                 if !self.duration_ms.is_finite() || self.duration_ms < 0.0 {
                     return Err(bad());
@@ -332,6 +345,6 @@ mod tests {
         for k in FaultKind::ALL {
             assert_eq!(FaultKind::from_code(k.code()), Some(k));
         }
-        assert_eq!(FaultKind::from_code(9), None);
+        assert_eq!(FaultKind::from_code(11), None);
     }
 }

@@ -399,3 +399,45 @@ fn fault_commands_set_switches_and_raise_drive_faults_with_an_emcy() {
         .unwrap();
     assert_eq!(DriveState::from_statusword(sw), Ok(DriveState::Fault));
 }
+
+#[test]
+fn a_hand_push_reads_on_the_sensor_flipped_in_tool_axes_until_let_go() {
+    let mut p = quiet_params();
+    let q = pose_below_surface(&p, 0.004);
+    for (d, q) in p.drives.iter_mut().zip(q) {
+        d.initial_position_rad = q;
+    }
+    let mut arm = FakeArm::new(p, FlatSpring::default());
+    poll(&mut arm, 0);
+    let mut rx = FtReceiver::new(NodeId::new(16).unwrap());
+    let mut force = |arm: &mut FakeArm, t: u64| {
+        feed(arm, &sync(), t)
+            .iter()
+            .find_map(|f| rx.on_frame(f))
+            .unwrap()
+            .unwrap()
+            .force_n
+    };
+    for (kind, v) in [(FaultKind::HandPushX, 5.0), (FaultKind::HandPushY, 3.0)] {
+        let cmd = FaultCommand::new(kind, NodeMask(0), v, 0.0);
+        assert_eq!(cmd.apply(&mut arm, 0), Ok(kind));
+    }
+    assert_eq!(arm.faults().hand_push_n, [5.0, 3.0]);
+    // The probe presses with 16 N and is pushed with (5, 3) N in region x, y; the sensor reads
+    // the probe's force on its surroundings, in tool axes (x along region x, y along -y, z down).
+    let f = force(&mut arm, 1000);
+    assert!((f[0] + 5.0).abs() < 0.05, "{f:?}");
+    assert!((f[1] - 3.0).abs() < 0.05, "{f:?}");
+    assert!((f[2] - 16.0).abs() < 0.05, "{f:?}");
+    assert!(
+        FaultCommand::new(FaultKind::HandPushX, NodeMask(0), 150.0, 0.0)
+            .apply(&mut arm, 0)
+            .is_err(),
+        "a push beyond 100 N is refused"
+    );
+    FaultCommand::new(FaultKind::Clear, NodeMask(0), 0.0, 0.0)
+        .apply(&mut arm, 0)
+        .unwrap();
+    let f = force(&mut arm, 2000);
+    assert!(f[0].abs() < 0.05 && f[1].abs() < 0.05, "let go: {f:?}");
+}

@@ -4,7 +4,7 @@ use std::time::Duration;
 
 use sono_hil_e2e::{Rig, binary, summary};
 use sono_ipc::Ipc;
-use sono_ipc_types::{ControlMode, Namespace};
+use sono_ipc_types::{ContactPhase, ControlMode, Namespace};
 
 #[test]
 fn config_check_accepts_the_shipped_files_and_explains_a_bad_one() {
@@ -53,6 +53,11 @@ fn sonoctl_drives_the_controller_and_refuses_moves_when_not_enabled() {
     assert!(err.contains("Disabled"), "{err}");
     let (code, _, err) = ctl(&["goto", "0.5", "0.07", "14"]);
     assert_eq!(code, 2, "outside the workspace is bad input: {err}");
+    let (code, _, err) = ctl(&["hand-guide"]);
+    assert_eq!(
+        code, 4,
+        "hand guiding must be refused while disabled: {err}"
+    );
     let (code, out, err) = ctl(&["enable"]);
     assert_eq!(code, 0, "{out}{err}");
     let (code, out, err) = ctl(&["goto", "0.08", "0.07", "14", "--wait"]);
@@ -146,6 +151,21 @@ fn sonoctl_drives_the_controller_and_refuses_moves_when_not_enabled() {
         3
     );
 
+    // Hand guiding: started from the held contact, shown in the status, ended by hold (the
+    // controller side of it is hil-tests/e2e/tests/control.rs).
+    let (code, out, err) = ctl(&["hand-guide"]);
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(out.contains("sonoctl hold"), "{out}");
+    let (code, out, _) = ctl(&["status", "--json"]);
+    assert_eq!(code, 0);
+    let status: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(status["phase"], "HandGuide", "{out}");
+    let (code, out, err) = ctl(&["hold"]);
+    assert_eq!(code, 0, "{out}{err}");
+    rig.wait_for("held and settled", Duration::from_secs(5), |s| {
+        s.phase == ContactPhase::Hold as u32 && s.settled == 1
+    });
+
     let (code, out, err) = ctl(&["estop"]);
     assert_eq!(code, 0, "{out}{err}");
     assert_eq!(rig.state().unwrap().mode, ControlMode::EStopped as u32);
@@ -159,6 +179,9 @@ fn sonoctl_drives_the_controller_and_refuses_moves_when_not_enabled() {
     );
     let (code, _, err) = ctl(&["goto", "0.08", "0.07", "14"]);
     assert_eq!(code, 4, "{err}");
+    let (code, _, err) = ctl(&["hand-guide"]);
+    assert_eq!(code, 4, "{err}");
+    assert!(err.contains("EStopped"), "{err}");
     let (code, out, err) = ctl(&["clear-fault"]);
     assert_eq!(code, 0, "{out}{err}");
 }

@@ -321,3 +321,72 @@ fn sigterm_retracts_and_disables_before_exiting() {
     assert_ne!(last.mode, ControlMode::Enabled as u32, "{}", summary(&last));
     assert_force_stayed_bounded(&rig);
 }
+
+#[test]
+fn a_hand_guided_probe_follows_the_push_keeps_pressing_and_settles_where_it_was_left() {
+    let rig = rig("handguide");
+    // Refused before there is a contact to guide.
+    rig.command(CommandKind::HandGuide);
+    rig.wait_for("refused while disabled", Duration::from_secs(2), |s| {
+        s.rejected[RejectReason::NotEnabled as usize] >= 1
+    });
+    let start = rig.enable_and_settle(0.075, 0.075, 14.0);
+    rig.command(CommandKind::HandGuide);
+    rig.wait_for("hand guiding", Duration::from_secs(2), |s| {
+        s.phase == ContactPhase::HandGuide as u32 && s.settled == 0
+    });
+    // A push inside the 3 N deadband moves nothing.
+    inject(&rig, &["hand-push-x", "2"]);
+    std::thread::sleep(Duration::from_millis(300));
+    let still = rig.state().unwrap();
+    assert!(
+        (still.region_pos_m[0] - start.region_pos_m[0]).abs() < 0.001,
+        "{}",
+        summary(&still)
+    );
+    // 8 N along +x: it follows.
+    inject(&rig, &["hand-push-x", "8"]);
+    rig.wait_for("pushed 10 mm along +x", Duration::from_secs(10), |s| {
+        s.region_pos_m[0] > start.region_pos_m[0] + 0.010
+    });
+    inject(&rig, &["hand-push-x", "0"]);
+    std::thread::sleep(Duration::from_millis(300));
+    let left = rig.state().unwrap();
+    assert_eq!(left.phase, ContactPhase::HandGuide as u32);
+    let guided: Vec<_> = rig
+        .trace()
+        .states
+        .iter()
+        .filter(|s| s.phase == ContactPhase::HandGuide as u32)
+        .map(|s| (s.contact_force_n, s.region_pos_m[1]))
+        .collect();
+    let lowest = guided.iter().map(|g| g.0).fold(f64::MAX, f64::min);
+    assert!(lowest > 10.0, "force dropped to {lowest:.2} N while guided");
+    let drift = guided
+        .iter()
+        .map(|g| (g.1 - start.region_pos_m[1]).abs())
+        .fold(0.0, f64::max);
+    assert!(drift < 0.001, "y moved {drift} m under a push along x");
+    // Hold: it settles where the hand left it, at the force it pressed with.
+    rig.command(CommandKind::Hold);
+    let settled = rig.wait_for("settled where left", Duration::from_secs(5), |s| {
+        s.phase == ContactPhase::Hold as u32 && s.settled == 1
+    });
+    assert!(
+        (settled.region_pos_m[0] - left.region_pos_m[0]).abs() < 0.0015
+            && (settled.contact_force_n - 14.0).abs() < 0.5,
+        "{}",
+        summary(&settled)
+    );
+    assert!((settled.target_x_m - settled.region_pos_m[0]).abs() < 0.001);
+    // Now the push moves nothing.
+    inject(&rig, &["hand-push-x", "8"]);
+    std::thread::sleep(Duration::from_millis(500));
+    let held = rig.state().unwrap();
+    assert!(
+        (held.region_pos_m[0] - settled.region_pos_m[0]).abs() < 0.0005,
+        "{}",
+        summary(&held)
+    );
+    assert_force_stayed_bounded(&rig);
+}

@@ -4,7 +4,8 @@
 //! sono-fake-arm [--config config/sono.toml] [--namespace NS] [--root-dir DIR]
 //!               [--comm-timeout-floor-ms MS] [--ft-noise-n STD] [--seed N]
 //! sono-fake-arm inject [--config FILE] [--namespace NS] [--root-dir DIR]
-//!               <clear|drop|delay|freeze|mute|stop-heartbeats|ft-noise|force-spike|drive-fault>
+//!               <clear|drop|delay|freeze|mute|stop-heartbeats|ft-noise|force-spike|drive-fault|
+//!                hand-push-x|hand-push-y>
 //!               [VALUE] [--nodes 1,2,16] [--duration-ms MS]
 //! ```
 //!
@@ -81,6 +82,8 @@ enum Injection {
     FtNoise,
     ForceSpike,
     DriveFault,
+    HandPushX,
+    HandPushY,
 }
 
 impl Injection {
@@ -95,6 +98,8 @@ impl Injection {
             Injection::FtNoise => FaultKind::FtNoise,
             Injection::ForceSpike => FaultKind::ForceSpike,
             Injection::DriveFault => FaultKind::DriveFault,
+            Injection::HandPushX => FaultKind::HandPushX,
+            Injection::HandPushY => FaultKind::HandPushY,
         }
     }
 }
