@@ -15,7 +15,9 @@
 //! A timeout is retried once (same pose, new target sequence number); a second timeout, a
 //! controller fault, or a controller that is not enabled aborts the scan with [`Action::Hold`]:
 //! the planner never moves the probe on an error. Another client's target taking over aborts
-//! it with [`Action::Yield`]: that client is in charge now, and a Hold would stop its move.
+//! it with [`Action::Yield`]: that client is in charge now, and a Hold would stop its move. So
+//! does an operator hand-guiding the probe from the scan's own target (a retry's new target
+//! would pull the probe out of the hand).
 
 use serde::{Deserialize, Serialize};
 use sono_bo::{BoError, Observation, Optimizer, Pose, Step, Termination};
@@ -45,6 +47,8 @@ pub struct StateSample {
     pub settled: bool,
     /// Sequence number of the target being tracked.
     pub target_seq: u64,
+    /// The controller follows a hand on the probe (phase `HandGuide`), not the target.
+    pub hand_guided: bool,
 }
 
 /// The parts of a quality score the machine looks at.
@@ -446,6 +450,15 @@ impl ScanMachine {
                     }
                 }
                 None
+            }
+            // Only on the scan's own target: a state from before the controller took it may
+            // still show the guiding that the target ended.
+            Phase::Moving { .. } | Phase::Scoring { .. }
+                if s.hand_guided && s.target_seq == target.seq =>
+            {
+                let reason = "aborted: the operator is hand-guiding the probe".to_string();
+                self.abort(reason.clone());
+                Some(Action::Yield { reason })
             }
             Phase::Scoring { .. } if s.target_seq != target.seq => {
                 let reason = format!(

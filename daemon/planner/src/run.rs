@@ -20,9 +20,9 @@ use anyhow::Context;
 use sono_bo::Optimizer;
 use sono_ipc::{Ipc, IpcSettings, Publisher, Subscriber, now_ns};
 use sono_ipc_types::{
-    CommandKind, ControlCommand, ControlMode, FixedStr, Header, Namespace, PriorKind, ProbeTarget,
-    QualityScore, RobotState, ScanCommand, ScanCommandKind, ScanState, ScanStatus, SearchVars,
-    WireEnum, capture_reply, topics,
+    CommandKind, ContactPhase, ControlCommand, ControlMode, FixedStr, Header, Namespace, PriorKind,
+    ProbeTarget, QualityScore, RobotState, ScanCommand, ScanCommandKind, ScanState, ScanStatus,
+    SearchVars, WireEnum, capture_reply, topics,
 };
 use sono_rt_config::Config;
 use tracing::{error, info, warn};
@@ -108,6 +108,7 @@ fn state_sample(s: &RobotState) -> Option<StateSample> {
         fault_bits: s.fault_bits,
         settled: s.is_settled().ok()?,
         target_seq: s.target_seq,
+        hand_guided: s.phase == ContactPhase::HandGuide as u32,
     })
 }
 

@@ -33,6 +33,7 @@ fn state(stamp_ns: u64, target_seq: u64, settled: bool) -> StateSample {
         fault_bits: 0,
         settled,
         target_seq,
+        hand_guided: false,
     }
 }
 
@@ -237,6 +238,32 @@ fn another_target_taking_over_while_scoring_aborts_without_holding_it() {
         other => panic!("expected Yield, got {other:?}"),
     }
     assert_eq!(m.status().state, ScanState::Aborted);
+}
+
+#[test]
+fn an_operator_hand_guiding_from_the_scans_target_aborts_it_without_a_hold() {
+    for settled_first in [false, true] {
+        let mut m = machine(5);
+        let (seq, _) = move_to(m.start(0));
+        // A state from before the controller took the target still shows the guiding: no abort.
+        let before = StateSample {
+            hand_guided: true,
+            ..state(5, 3, false)
+        };
+        assert_eq!(m.on_state(5, &before), None);
+        if settled_first {
+            m.on_state(10, &state(10, seq, true));
+        }
+        let guided = StateSample {
+            hand_guided: true,
+            ..state(11, seq, false)
+        };
+        match m.on_state(11, &guided) {
+            Some(Action::Yield { reason }) => assert!(reason.contains("hand-guiding"), "{reason}"),
+            other => panic!("expected Yield, got {other:?}"),
+        }
+        assert_eq!(m.status().state, ScanState::Aborted);
+    }
 }
 
 #[test]
