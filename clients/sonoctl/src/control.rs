@@ -42,17 +42,21 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
                 Duration::from_secs(10),
                 "the drives to enable",
                 |s| mode(s) == ControlMode::Enabled,
-            )
+            )?;
+            println!("enabled");
+            Ok(())
         }
         Command::Disable => {
             send(link, CommandKind::Disable)?;
-            wait_for(
+            let s = wait_for(
                 link,
                 &states,
                 Duration::from_secs(20),
                 "retract and disable",
                 |s| mode(s) != ControlMode::Enabled,
-            )
+            )?;
+            println!("retracted and {:?}", mode(&s));
+            Ok(())
         }
         Command::Estop => {
             // Always sent, whatever the state: stopping is always allowed.
@@ -64,6 +68,7 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
                 "the quick stop",
                 |s| mode(s) == ControlMode::EStopped,
             )?;
+            println!("EStopped: latched until `sonoctl clear-fault`");
             // A quick stop halts the arm where it is: in contact, it keeps pressing.
             if let Ok(state) = link.latest_state(&states, STATE_TIMEOUT)
                 && let Some(warning) = pressing_warning(link, &state)
@@ -74,26 +79,39 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
         }
         Command::ClearFault => {
             send(link, CommandKind::ClearFault)?;
-            wait_for(
+            let s = wait_for(
                 link,
                 &states,
                 Duration::from_secs(5),
                 "faults to clear",
                 |s| s.fault_bits == 0,
-            )
+            )?;
+            println!("faults cleared; the controller is {:?}", mode(&s));
+            Ok(())
         }
         Command::Retract => {
             require_enabled(link, &states, "retract")?;
             send(link, CommandKind::Retract)?;
-            wait_for(link, &states, Duration::from_secs(20), "the retract", |s| {
+            let s = wait_for(link, &states, Duration::from_secs(20), "the retract", |s| {
                 s.phase == ContactPhase::Idle as u32
-            })
+            })?;
+            println!(
+                "retracted: {:.1} mm above the surface, {:.1} N",
+                s.region_pos_m[2] * 1e3,
+                s.contact_force_n
+            );
+            Ok(())
         }
         Command::Hold => {
             require_enabled(link, &states, "hold")?;
             send(link, CommandKind::Hold)?;
             // Keep the sample readable until the controller's next ticks have taken it.
             link.ipc.sleep(Duration::from_millis(200));
+            let s = link.latest_state(&states, STATE_TIMEOUT)?;
+            println!(
+                "holding at x {:.4} m, y {:.4} m, {:.1} N",
+                s.region_pos_m[0], s.region_pos_m[1], s.contact_force_n
+            );
             Ok(())
         }
         Command::HandGuide => hand_guide(link, &states),
@@ -147,11 +165,24 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
                     "the controller did not take the target (last rejection: {reason})"
                 )));
             }
-            if *wait {
-                wait_for(link, &states, timeout, "settled", |s| {
-                    s.target_seq == seq && s.settled == 1
-                })?;
+            if !*wait {
+                println!("moving to x {x_m} m, y {y_m} m, {force_n} N");
+                return Ok(());
             }
+            let s = wait_for(link, &states, timeout, "settled", |s| {
+                s.target_seq == seq && s.settled == 1
+            })
+            .map_err(|e| match e {
+                // The controller goes on with the move: only this command stopped waiting.
+                Exit::Timeout(m) => Exit::Timeout(format!(
+                    "{m}; the move goes on (`sonoctl status`, `sonoctl hold` stops it)"
+                )),
+                other => other,
+            })?;
+            println!(
+                "settled at x {:.4} m, y {:.4} m, {:.1} N",
+                s.region_pos_m[0], s.region_pos_m[1], s.contact_force_n
+            );
             Ok(())
         }
         _ => unreachable!("dispatched in main"),
@@ -271,20 +302,20 @@ fn publish(link: &Link, build: impl FnOnce(Header) -> ControlCommand) -> Result<
     Ok(seq)
 }
 
-/// Waits until a state satisfies `done`.
+/// Waits until a state satisfies `done`; returns that state.
 pub fn wait_for(
     link: &Link,
     states: &sono_ipc::Subscriber<RobotState>,
     timeout: Duration,
     what: &str,
     done: impl Fn(&RobotState) -> bool,
-) -> Result<(), Exit> {
+) -> Result<RobotState, Exit> {
     let start = Instant::now();
     let mut last = None;
     while start.elapsed() < timeout {
         if let Some(state) = states.receive_latest() {
             if done(&state) {
-                return Ok(());
+                return Ok(*state);
             }
             last = Some(*state);
         }

@@ -60,8 +60,10 @@ fn sonoctl_drives_the_controller_and_refuses_moves_when_not_enabled() {
     );
     let (code, out, err) = ctl(&["enable"]);
     assert_eq!(code, 0, "{out}{err}");
+    assert_eq!(out.trim(), "enabled");
     let (code, out, err) = ctl(&["goto", "0.08", "0.07", "14", "--wait"]);
     assert_eq!(code, 0, "{out}{err}");
+    assert!(out.starts_with("settled at x 0.08"), "{out}");
     let settled = rig.wait_for("settled", Duration::from_secs(5), |s| s.settled == 1);
     assert!(
         (settled.contact_force_n - 14.0).abs() < 0.5,
@@ -162,6 +164,7 @@ fn sonoctl_drives_the_controller_and_refuses_moves_when_not_enabled() {
     assert_eq!(status["phase"], "HandGuide", "{out}");
     let (code, out, err) = ctl(&["hold"]);
     assert_eq!(code, 0, "{out}{err}");
+    assert!(out.starts_with("holding at x"), "{out}");
     rig.wait_for("held and settled", Duration::from_secs(5), |s| {
         s.phase == ContactPhase::Hold as u32 && s.settled == 1
     });
@@ -184,6 +187,7 @@ fn sonoctl_drives_the_controller_and_refuses_moves_when_not_enabled() {
     assert!(err.contains("EStopped"), "{err}");
     let (code, out, err) = ctl(&["clear-fault"]);
     assert_eq!(code, 0, "{out}{err}");
+    assert!(out.contains("faults cleared"), "{out}");
 }
 
 #[test]
