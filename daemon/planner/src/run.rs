@@ -49,11 +49,29 @@ const TOP_K: usize = 5;
 const NOTICE_NS: u64 = 5_000_000_000;
 
 /// A command's outcome in the status (see `Planner::notice`).
+#[derive(Debug)]
 struct Notice {
     text: String,
     /// The reason it stands in for.
     replaced: String,
     until_ns: u64,
+}
+
+impl Notice {
+    /// The notice for `text`, noted at `now_ns` over the status reason `replaced`.
+    fn new(text: String, replaced: String, now_ns: u64) -> Self {
+        Self {
+            text,
+            replaced,
+            until_ns: now_ns.saturating_add(NOTICE_NS),
+        }
+    }
+
+    /// What the status shows at `now_ns` when its own reason is `reason`: the notice while it
+    /// stands (`None` once it has expired or the reason it stood in for has changed).
+    fn shown(&self, now_ns: u64, reason: &str) -> Option<&str> {
+        (self.replaced == reason && now_ns < self.until_ns).then_some(self.text.as_str())
+    }
 }
 
 struct Active {
@@ -340,11 +358,7 @@ impl Planner<'_> {
 
     fn note(&mut self, text: String) {
         info!("{text}");
-        self.notice = Some(Notice {
-            replaced: self.current_reason(),
-            text,
-            until_ns: now_ns().saturating_add(NOTICE_NS),
-        });
+        self.notice = Some(Notice::new(text, self.current_reason(), now_ns()));
     }
 
     fn on_command(&mut self, c: &ScanCommand) {
@@ -607,11 +621,9 @@ impl Planner<'_> {
             s.reason = FixedStr::new(&v.reason);
         }
         let reason = self.current_reason();
-        match &self.notice {
-            Some(n) if n.replaced == reason && now_ns < n.until_ns => {
-                s.reason = FixedStr::new(&n.text);
-            }
-            Some(_) => self.notice = None,
+        match self.notice.as_ref().map(|n| n.shown(now_ns, &reason)) {
+            Some(Some(text)) => s.reason = FixedStr::new(text),
+            Some(None) => self.notice = None,
             None => {}
         }
         s
@@ -657,4 +669,25 @@ pub fn fit_prior(config: &Config, demos_path: &str) -> anyhow::Result<demos::Pri
     )
     .with_context(|| "fitting the expert prior".to_string())?;
     Ok(demos::summarise(demos_path, &prior))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_notice_stands_for_its_time_then_the_reason_is_back() {
+        let n = Notice::new("CaptureDemo #4 ok".into(), "scan 2 Done".into(), 1_000);
+        assert_eq!(n.shown(1_000, "scan 2 Done"), Some("CaptureDemo #4 ok"));
+        assert_eq!(
+            n.shown(1_000 + NOTICE_NS - 1, "scan 2 Done"),
+            Some("CaptureDemo #4 ok")
+        );
+        assert_eq!(n.shown(1_000 + NOTICE_NS, "scan 2 Done"), None, "expired");
+        assert_eq!(
+            n.shown(2_000, "scan 3 Running"),
+            None,
+            "a new reason replaces it at once"
+        );
+    }
 }
