@@ -133,9 +133,10 @@ wire_enum! {
         /// Hand guiding, to show the robot a good view: from Hold in contact (enabled), x, y
         /// follow the lateral push of a hand on the probe (`[control.hand_guide]`: speed =
         /// gain x (push - deadband), capped), pressing on with the target force; the state's
-        /// phase is `HandGuide`. Ends with Hold (stays where it was left, then settles there,
-        /// so a demonstration can be captured), a target or Goto, Retract, or loss of contact
-        /// (held where it was). Refused (`OtherInvalid`) out of Hold or out of contact,
+        /// phase is `HandGuide` and the state's `target_seq` 0. Ends with Hold (stays where it
+        /// was left, then settles there, so a demonstration can be captured), a target or
+        /// Goto, Retract or Disable, loss of contact, a fault (held where it was) or an EStop.
+        /// Refused (`OtherInvalid`) out of Hold, out of contact or while a retract is pending,
         /// `NotEnabled` when not enabled.
         HandGuide = 8,
         /// Re-zero the force/torque sensor (only when out of contact).

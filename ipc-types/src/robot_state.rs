@@ -152,9 +152,11 @@ pub struct RobotState {
     pub torque_nm: [f64; 3],
     /// Contact force along the probe axis, positive when pressing.
     pub contact_force_n: f64,
-    /// Sequence number of the target being tracked (0 when none).
+    /// Sequence number of the target being tracked (0 when none, and from hand guiding until
+    /// the next target: the probe is where the hand put it, not where a client asked).
     pub target_seq: u64,
-    /// Target being tracked after safety shaping: region x, y and contact force.
+    /// Target being tracked after safety shaping: region x, y and contact force (from hand
+    /// guiding until the next target, x, y follow the probe's set-point).
     pub target_x_m: f64,
     /// See `target_x_m`.
     pub target_y_m: f64,

@@ -245,7 +245,8 @@ fn check_control(k: &mut Checker, c: &Config) {
     k.positive("control.ik.max_step_rad", ctl.ik.max_step_rad);
     let hg = &ctl.hand_guide;
     k.positive("control.hand_guide.gain_m_s_per_n", hg.gain_m_s_per_n);
-    k.range("control.hand_guide.deadband_n", hg.deadband_n, 0.0, 50.0);
+    // A zero deadband would let the sensor's noise and bias walk the probe.
+    k.range("control.hand_guide.deadband_n", hg.deadband_n, 0.5, 50.0);
     k.positive("control.hand_guide.max_speed_m_s", hg.max_speed_m_s);
     if hg.max_speed_m_s > ctl.xy.max_speed_m_s {
         k.fail(

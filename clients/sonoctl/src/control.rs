@@ -204,7 +204,8 @@ fn hand_guide(link: &Link, states: &sono_ipc::Subscriber<RobotState>) -> Result<
     if phase != Some(ContactPhase::Hold) || state.contact_force_n <= contact_n {
         let phase = phase.map_or_else(|| format!("phase {}", state.phase), |p| format!("{p:?}"));
         return Err(Exit::Refused(format!(
-            "cannot hand-guide: the probe is not holding a contact ({phase}, {:.1} N); press              first with `sonoctl goto X Y FORCE --wait`",
+            "cannot hand-guide: the probe is not holding a contact ({phase}, {:.1} N); press \
+             first with `sonoctl goto X Y FORCE --wait`",
             state.contact_force_n
         )));
     }
@@ -226,7 +227,9 @@ fn hand_guide(link: &Link, states: &sono_ipc::Subscriber<RobotState>) -> Result<
     }
     let hg = &link.config.control.hand_guide;
     println!(
-        "hand guiding at {:.1} N: push the probe sideways by more than {:.1} N to move it          ({:.0} mm/s per N beyond that, at most {:.0} mm/s); `sonoctl hold` leaves it where it          is, then `sonoctl demo capture --subject S` records the view",
+        "hand guiding at {:.1} N: push the probe sideways by more than {:.1} N to move it \
+         ({:.0} mm/s per N beyond that, at most {:.0} mm/s); `sonoctl hold` leaves it where it \
+         is, then `sonoctl demo capture --subject S` records the view",
         state.target_force_n,
         hg.deadband_n,
         hg.gain_m_s_per_n * 1e3,

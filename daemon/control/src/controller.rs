@@ -367,7 +367,11 @@ impl Controller {
                 self.target_follows_setpoint = false;
                 // A new target starts the approach from Idle, resumes a held law and ends hand
                 // guiding.
-                if matches!(self.law.phase(), Phase::Idle) || self.held || self.guided {
+                if matches!(self.law.phase(), Phase::Idle)
+                    || self.held
+                    || self.guided
+                    || self.pending_law == Some(LawCommand::HandGuide)
+                {
                     self.pending_law = Some(LawCommand::Enable);
                 }
             }
@@ -443,6 +447,14 @@ impl Controller {
             CommandKind::HandGuide => {
                 if self.mode() != ControlMode::Enabled {
                     return self.reject(RejectReason::NotEnabled);
+                }
+                // Never in place of a retract (a Disable, a shutdown, the safety layer's) that
+                // has not reached the law yet.
+                let leaving = self.disable_after_retract
+                    || self.lifecycle != Lifecycle::Running
+                    || self.pending_law == Some(LawCommand::Retract);
+                if leaving {
+                    return self.reject(RejectReason::OtherInvalid);
                 }
                 // From a contact the law holds (settled or not), never from an approach, a
                 // ramp or a retract: what the hand moves must already press on the tissue.
@@ -529,12 +541,17 @@ impl Controller {
         // The sensor reads the force the probe exerts, in tool axes: a hand pushing the probe
         // along +x reads -x. In region axes (parallel to the base's), sign flipped.
         let push = -(tool.rotation * Vector3::from(self.force_n)).xy();
-        let push = if push.iter().all(|v| v.is_finite()) {
+        let mode_before = self.mode();
+        // Only a fresh reading of a healthy sensor while enabled moves a guided probe: a stale
+        // one would repeat the last push, a faulted one push with nonsense.
+        let push = if mode_before == ControlMode::Enabled
+            && self.wrench_fresh
+            && push.iter().all(|v| v.is_finite())
+        {
             push
         } else {
             Vector2::zeros()
         };
-        let mode_before = self.mode();
 
         // The law and the shaper run on every tick once configured, so staleness, trips and
         // events are judged whatever the mode. Until the drives are enabled the law holds and
@@ -548,7 +565,11 @@ impl Controller {
             LawTarget::new(region_pos.x, region_pos.y, self.s.safety.force.force_min_n),
             |(t, _)| t,
         );
-        let command = self.pending_law.take();
+        let mut command = self.pending_law.take();
+        if self.guided && mode_before != ControlMode::Enabled && command.is_none() {
+            // A fault (e.g. the sensor's) ends hand guiding: held where it is.
+            command = Some(LawCommand::Hold);
+        }
         let law_out = self.law.step(
             &LawInput {
                 measured_pos_m: region_pos,
@@ -596,8 +617,11 @@ impl Controller {
             self.target_follows_setpoint = false;
         }
         if self.target_follows_setpoint
-            && let Some((target, _)) = &mut self.target
+            && let Some((target, seq)) = &mut self.target
         {
+            // No client's target any more: the hand's (0 on the wire), so that a client
+            // waiting for its own target to settle does not take the hand's pose for it.
+            *seq = 0;
             target.x_m = shaped.setpoint_m.x;
             target.y_m = shaped.setpoint_m.y;
             target.max_speed_m_s = None;

@@ -2,7 +2,8 @@
 //! axis under PI admittance force control, orientation fixed normal to the (flat) phantom.
 //!
 //! This module owns the law's phases (Idle, Approach, ForceRamp, Hold, Retract), hand guiding
-//! (an admittance in x, y entered from Hold), its set-point generation and the `settled` flag. It is a pure function of its state, its input and the time
+//! (an admittance in x, y entered from Hold), its set-point generation and the `settled` flag.
+//! It is a pure function of its state, its input and the time
 //! step passed in: no clock, no I/O, no allocation. Safety shaping (limits, trips, staleness) is
 //! not here but in [`crate::safety`], which the loop applies to every output of this law.
 //!
@@ -208,16 +209,16 @@ pub enum Phase {
 /// An operator or planner command, delivered on the tick it arrives (edge, not level).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum LawCommand {
-    /// From Idle: start the approach. While held: resume following the target.
+    /// From Idle: start the approach. While held or hand-guided: resume following the target.
     Enable,
     /// Freeze: stop x, y (braking within the acceleration limit), keep the current force
     /// set-point and pause an approach, ignoring target changes until the next Enable.
     Hold,
     /// Leave the tissue: move up to the retract height, then Idle. Accepted in every phase.
     Retract,
-    /// In Hold: follow the hand's push in x, y (pressing on with the target force) until Hold,
-    /// Enable or Retract, or until contact is lost (then held where it was). Ignored in other
-    /// phases.
+    /// In Hold and in contact: follow the hand's push in x, y (pressing on with the target
+    /// force) until Hold, Enable or Retract, or until contact is lost (then held where it was).
+    /// Ignored in other phases and out of contact.
     HandGuide,
 }
 
@@ -285,7 +286,8 @@ pub struct LawOutput {
     pub in_contact: bool,
     /// Position and force within tolerance for the whole settle time (Hold only).
     pub settled: bool,
-    /// A Hold command froze the law (cleared by Enable).
+    /// The law is frozen: by a Hold command, or by contact lost while hand-guided (cleared by
+    /// Enable, Retract or HandGuide).
     pub held: bool,
     /// The law follows the hand's push in x, y ([`LawCommand::HandGuide`]).
     pub guided: bool,
@@ -419,7 +421,7 @@ impl HybridController {
         self.settle_timer_s = 0.0;
     }
 
-    fn apply_command(&mut self, command: Option<LawCommand>) {
+    fn apply_command(&mut self, command: Option<LawCommand>, in_contact: bool) {
         match command {
             None => {}
             Some(LawCommand::Enable) => {
@@ -441,11 +443,11 @@ impl HybridController {
                 self.guided = false;
                 self.phase = Phase::Retract;
             }
-            Some(LawCommand::HandGuide) if self.phase == Phase::Hold => {
+            Some(LawCommand::HandGuide) if self.phase == Phase::Hold && in_contact => {
                 self.held = false;
                 self.guided = true;
             }
-            // Guiding starts from a settled contact, never from an approach or a ramp.
+            // Guiding starts from a held contact, never from an approach, a ramp or the air.
             Some(LawCommand::HandGuide) => {}
         }
     }
@@ -534,10 +536,10 @@ impl HybridController {
                 input_rejected: true,
             };
         }
-        self.apply_command(input.command);
         let p = self.config.phases;
         let force = input.measured_force_n;
         let in_contact = force > p.contact_force_n;
+        self.apply_command(input.command, in_contact);
         let last = input.last_setpoint_m;
         let last_xy = last.xy();
         let target_xy = Vector2::new(input.target.x_m, input.target.y_m);
@@ -927,6 +929,51 @@ mod tests {
         inp.command = Some(LawCommand::HandGuide);
         let out = law.step(&inp, DT);
         assert!(out.phase == Phase::Approach && !out.guided, "Approach");
+    }
+
+    #[test]
+    fn hand_guide_is_ignored_in_hold_out_of_contact_and_in_the_force_ramp() {
+        let mut law = holding_at_origin();
+        let mut inp = input(Vector3::zeros(), 0.5, TARGET);
+        inp.command = Some(LawCommand::HandGuide);
+        let out = law.step(&inp, DT);
+        assert!(
+            !out.guided && !out.held,
+            "out of contact: ignored, not a Hold"
+        );
+        let mut law = holding_at_origin();
+        law.phase = Phase::ForceRamp;
+        let mut inp = input(Vector3::zeros(), 8.0, TARGET);
+        inp.command = Some(LawCommand::HandGuide);
+        assert!(!law.step(&inp, DT).guided, "ForceRamp");
+    }
+
+    #[test]
+    fn retract_and_a_quick_stop_end_hand_guiding() {
+        let mut law = holding_at_origin();
+        let mut sp = Vector3::zeros();
+        start_guiding(&mut law, sp);
+        guide(&mut law, &mut sp, Vector2::new(4.0, 0.0), 300);
+        let mut inp = input(sp, 16.0, TARGET);
+        inp.push_n = Vector2::new(4.0, 0.0);
+        inp.command = Some(LawCommand::Retract);
+        let out = law.step(&inp, DT);
+        assert!(out.phase == Phase::Retract && !out.guided);
+        // Lifting, x, y brake to rest whatever the push; then the retract ends.
+        let mut phase = out.phase;
+        sp = out.setpoint_m;
+        for _ in 0..5000 {
+            let mut inp = input(sp, 0.0, TARGET);
+            inp.push_n = Vector2::new(4.0, 0.0);
+            let out = law.step(&inp, DT);
+            sp = out.setpoint_m;
+            phase = out.phase;
+        }
+        assert_eq!(phase, Phase::Idle, "the retract finished");
+        let mut law = holding_at_origin();
+        start_guiding(&mut law, Vector3::zeros());
+        law.stop();
+        assert!(!law.guided());
     }
 
     #[test]

@@ -81,6 +81,7 @@ fn per_tick_functions_do_not_allocate() {
     let target_pose: Isometry3<f64> = arm.forward(&q);
     let seed = q + JointVector::from_element(0.05);
 
+    let mut guided_ticks = 0;
     let count = allocations_during(|| {
         let _ = arm.forward(&q);
         let _ = arm.jacobian(&q);
@@ -101,6 +102,7 @@ fn per_tick_functions_do_not_allocate() {
                 },
             };
             let out = law.step(&input, 0.001);
+            guided_ticks += usize::from(out.guided);
             let shaped = shaper.shape(
                 &ShaperInput {
                     feedback_valid: i % 7 != 0,
@@ -127,4 +129,5 @@ fn per_tick_functions_do_not_allocate() {
         shaper.clear_faults();
     });
     assert_eq!(count, 0, "allocations on the hot path");
+    assert!(guided_ticks > 400, "hand guiding ran {guided_ticks} ticks");
 }

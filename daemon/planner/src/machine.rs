@@ -207,6 +207,9 @@ pub struct ScanMachine {
     reason: String,
     /// Why the latest controller state forbids moving (fault, e-stop, disabled), if it does.
     unhealthy: Option<String>,
+    /// The controller has shown the current target's sequence number: what it does from then
+    /// on (hand guiding, which renumbers the target 0) follows our target, not an older one.
+    target_taken: bool,
 }
 
 /// The median (mean of the two middle values for an even count); `None` when empty.
@@ -269,6 +272,7 @@ impl ScanMachine {
             phase: Phase::Ready,
             reason: String::new(),
             unhealthy: None,
+            target_taken: false,
         }
     }
 
@@ -353,6 +357,7 @@ impl ScanMachine {
     }
 
     fn move_to(&mut self, target: Target, now_ns: u64) -> Action {
+        self.target_taken = false;
         self.phase = Phase::Moving {
             target,
             since_ns: now_ns,
@@ -424,6 +429,7 @@ impl ScanMachine {
         if let Some(why) = &self.unhealthy {
             return Some(self.abort(format!("aborted, holding: {why}")));
         }
+        self.target_taken |= s.target_seq == target.seq;
         match &mut self.phase {
             Phase::Moving { .. } if s.target_seq == target.seq && s.settled => {
                 match target.goal {
@@ -451,11 +457,9 @@ impl ScanMachine {
                 }
                 None
             }
-            // Only on the scan's own target: a state from before the controller took it may
-            // still show the guiding that the target ended.
-            Phase::Moving { .. } | Phase::Scoring { .. }
-                if s.hand_guided && s.target_seq == target.seq =>
-            {
+            // Only once the controller took the scan's target: a state from before may still
+            // show the guiding that the target ended.
+            Phase::Moving { .. } | Phase::Scoring { .. } if s.hand_guided && self.target_taken => {
                 let reason = "aborted: the operator is hand-guiding the probe".to_string();
                 self.abort(reason.clone());
                 Some(Action::Yield { reason })

@@ -416,6 +416,15 @@ impl Planner<'_> {
                 "Start rejected: scan {id} is running (Stop it first)"
             ));
         }
+        if self
+            .latest_state
+            .is_some_and(|s| s.phase == ContactPhase::HandGuide as u32)
+        {
+            // The scan's first target would pull the probe out of the operator's hand.
+            return self.note(
+                "Start rejected: the probe is being hand-guided (`sonoctl hold` first)".into(),
+            );
+        }
         let request = self.request(c);
         match self.start(request) {
             Ok(action) => {

@@ -254,9 +254,13 @@ fn an_operator_hand_guiding_from_the_scans_target_aborts_it_without_a_hold() {
         if settled_first {
             m.on_state(10, &state(10, seq, true));
         }
+        if !settled_first {
+            m.on_state(8, &state(8, seq, false));
+        }
+        // The controller renumbers a hand-guided target 0.
         let guided = StateSample {
             hand_guided: true,
-            ..state(11, seq, false)
+            ..state(11, 0, false)
         };
         match m.on_state(11, &guided) {
             Some(Action::Yield { reason }) => assert!(reason.contains("hand-guiding"), "{reason}"),

@@ -333,7 +333,7 @@ fn a_hand_guided_probe_follows_the_push_keeps_pressing_and_settles_where_it_was_
     let start = rig.enable_and_settle(0.075, 0.075, 14.0);
     rig.command(CommandKind::HandGuide);
     rig.wait_for("hand guiding", Duration::from_secs(2), |s| {
-        s.phase == ContactPhase::HandGuide as u32 && s.settled == 0
+        s.phase == ContactPhase::HandGuide as u32 && s.settled == 0 && s.target_seq == 0
     });
     // A push inside the 3 N deadband moves nothing.
     inject(&rig, &["hand-push-x", "2"]);
@@ -344,15 +344,13 @@ fn a_hand_guided_probe_follows_the_push_keeps_pressing_and_settles_where_it_was_
         "{}",
         summary(&still)
     );
-    // 8 N along +x: it follows.
+    // 8 N along +x: it follows, along x only.
     inject(&rig, &["hand-push-x", "8"]);
     rig.wait_for("pushed 10 mm along +x", Duration::from_secs(10), |s| {
         s.region_pos_m[0] > start.region_pos_m[0] + 0.010
     });
     inject(&rig, &["hand-push-x", "0"]);
     std::thread::sleep(Duration::from_millis(300));
-    let left = rig.state().unwrap();
-    assert_eq!(left.phase, ContactPhase::HandGuide as u32);
     let guided: Vec<_> = rig
         .trace()
         .states
@@ -360,33 +358,61 @@ fn a_hand_guided_probe_follows_the_push_keeps_pressing_and_settles_where_it_was_
         .filter(|s| s.phase == ContactPhase::HandGuide as u32)
         .map(|s| (s.contact_force_n, s.region_pos_m[1]))
         .collect();
-    let lowest = guided.iter().map(|g| g.0).fold(f64::MAX, f64::min);
-    assert!(lowest > 10.0, "force dropped to {lowest:.2} N while guided");
     let drift = guided
         .iter()
         .map(|g| (g.1 - start.region_pos_m[1]).abs())
         .fold(0.0, f64::max);
     assert!(drift < 0.001, "y moved {drift} m under a push along x");
+    // 8 N along -y (the sensor's y axis is region -y: a sign slip would run the other way).
+    inject(&rig, &["hand-push-y", "-8"]);
+    rig.wait_for("pushed 10 mm along -y", Duration::from_secs(10), |s| {
+        s.region_pos_m[1] < start.region_pos_m[1] - 0.010
+    });
+    inject(&rig, &["hand-push-y", "0"]);
+    std::thread::sleep(Duration::from_millis(300));
+    let left = rig.state().unwrap();
+    assert_eq!(left.phase, ContactPhase::HandGuide as u32);
+    let lowest = rig
+        .trace()
+        .states
+        .iter()
+        .filter(|s| s.phase == ContactPhase::HandGuide as u32)
+        .map(|s| s.contact_force_n)
+        .fold(f64::MAX, f64::min);
+    assert!(lowest > 10.0, "force dropped to {lowest:.2} N while guided");
     // Hold: it settles where the hand left it, at the force it pressed with.
     rig.command(CommandKind::Hold);
     let settled = rig.wait_for("settled where left", Duration::from_secs(5), |s| {
         s.phase == ContactPhase::Hold as u32 && s.settled == 1
     });
+    let moved = |a: &sono_ipc_types::RobotState, b: &sono_ipc_types::RobotState| {
+        (a.region_pos_m[0] - b.region_pos_m[0]).hypot(a.region_pos_m[1] - b.region_pos_m[1])
+    };
     assert!(
-        (settled.region_pos_m[0] - left.region_pos_m[0]).abs() < 0.0015
-            && (settled.contact_force_n - 14.0).abs() < 0.5,
+        moved(&settled, &left) < 0.0015 && (settled.contact_force_n - 14.0).abs() < 0.5,
         "{}",
         summary(&settled)
     );
-    assert!((settled.target_x_m - settled.region_pos_m[0]).abs() < 0.001);
     // Now the push moves nothing.
     inject(&rig, &["hand-push-x", "8"]);
     std::thread::sleep(Duration::from_millis(500));
     let held = rig.state().unwrap();
+    assert!(moved(&held, &settled) < 0.0005, "{}", summary(&held));
+    // Guided again, still pushed: a target ends the guiding and the probe goes to it.
+    rig.command(CommandKind::HandGuide);
+    rig.wait_for("hand guiding again", Duration::from_secs(2), |s| {
+        s.phase == ContactPhase::HandGuide as u32
+    });
+    let seq = rig.target(0.075, 0.075, 14.0);
+    let back = rig.wait_for("settled at the target", Duration::from_secs(10), |s| {
+        s.target_seq == seq && s.settled == 1
+    });
     assert!(
-        (held.region_pos_m[0] - settled.region_pos_m[0]).abs() < 0.0005,
+        (back.region_pos_m[0] - 0.075).abs() < 0.001
+            && (back.region_pos_m[1] - 0.075).abs() < 0.001,
         "{}",
-        summary(&held)
+        summary(&back)
     );
+    inject(&rig, &["hand-push-x", "0"]);
     assert_force_stayed_bounded(&rig);
 }

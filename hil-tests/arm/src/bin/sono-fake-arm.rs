@@ -57,6 +57,8 @@ struct Cli {
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Publishes one fault command to a running fake arm.
+    // Negative values are values (a push along -y, `ft-noise -1`), not flags.
+    #[command(allow_negative_numbers = true)]
     Inject {
         /// What to do.
         fault: Injection,
