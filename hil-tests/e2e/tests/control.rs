@@ -330,6 +330,15 @@ fn a_hand_guided_probe_follows_the_push_keeps_pressing_and_settles_where_it_was_
     rig.wait_for("refused while disabled", Duration::from_secs(2), |s| {
         s.rejected[RejectReason::NotEnabled as usize] >= 1
     });
+    // Enabled but in the air: refused too.
+    rig.command(CommandKind::Enable);
+    rig.wait_for("enabled", Duration::from_secs(10), |s| {
+        s.mode == ControlMode::Enabled as u32
+    });
+    rig.command(CommandKind::HandGuide);
+    rig.wait_for("refused out of contact", Duration::from_secs(2), |s| {
+        s.rejected[RejectReason::OtherInvalid as usize] >= 1
+    });
     let start = rig.enable_and_settle(0.075, 0.075, 14.0);
     rig.command(CommandKind::HandGuide);
     rig.wait_for("hand guiding", Duration::from_secs(2), |s| {
@@ -413,6 +422,24 @@ fn a_hand_guided_probe_follows_the_push_keeps_pressing_and_settles_where_it_was_
         "{}",
         summary(&back)
     );
+    // An EStop while guided and pushed: stopped where it is, guiding over.
+    rig.command(CommandKind::HandGuide);
+    rig.wait_for("hand guiding a third time", Duration::from_secs(2), |s| {
+        s.phase == ContactPhase::HandGuide as u32
+    });
+    rig.command(CommandKind::EStop);
+    let stopped = rig.wait_for("EStopped", Duration::from_secs(2), |s| {
+        s.mode == ControlMode::EStopped as u32
+    });
+    std::thread::sleep(Duration::from_millis(300));
+    let after = rig.state().unwrap();
+    assert_ne!(
+        after.phase,
+        ContactPhase::HandGuide as u32,
+        "{}",
+        summary(&after)
+    );
+    assert!(moved(&after, &stopped) < 0.001, "{}", summary(&after));
     inject(&rig, &["hand-push-x", "0"]);
     assert_force_stayed_bounded(&rig);
 }
