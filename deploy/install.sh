@@ -18,6 +18,13 @@ if grep -Eq '^[[:space:]]*source[[:space:]]*=[[:space:]]*"v4l2"' /etc/sono/sono.
     echo "warning: /etc/sono/sono.toml asks for [imaging] source = \"v4l2\" but sono-imaging was" >&2
     echo "  built without it: cargo build --release --workspace --features sono-imaging/v4l2" >&2
 fi
+# An existing file kept from an older version may lack a section this one needs (e.g.
+# [control.hand_guide]): the services would refuse to start on it.
+if ! /usr/bin/sonoctl config check /etc/sono/sono.toml >/dev/null 2>&1; then
+    echo "warning: /etc/sono/sono.toml does not pass this version's check (compare it with" >&2
+    echo "  config/sono-real-arm.toml for sections added since it was written):" >&2
+    /usr/bin/sonoctl config check /etc/sono/sono.toml >&2 || true
+fi
 install -m 0644 models/*.onnx models/*.json /usr/share/sono/models/ 2>/dev/null || true
 install -m 0644 deploy/systemd/*.service deploy/systemd/*.target /etc/systemd/system/
 systemctl daemon-reload
