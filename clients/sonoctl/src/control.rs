@@ -169,8 +169,9 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
                 println!("moving to x {x_m} m, y {y_m} m, {force_n} N");
                 return Ok(());
             }
+            // Done when settled on this target, or when something else took over from it.
             let s = wait_for(link, &states, timeout, "settled", |s| {
-                s.target_seq == seq && s.settled == 1
+                s.target_seq != seq || s.settled == 1
             })
             .map_err(|e| match e {
                 // The controller goes on with the move: only this command stopped waiting.
@@ -179,6 +180,16 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
                 )),
                 other => other,
             })?;
+            if s.target_seq != seq {
+                let by = if s.target_seq == 0 {
+                    "hand guiding, a clear-fault or a disable".to_owned()
+                } else {
+                    format!("target {}", s.target_seq)
+                };
+                return Err(Exit::Refused(format!(
+                    "the move was superseded by {by} before it settled"
+                )));
+            }
             println!(
                 "settled at x {:.4} m, y {:.4} m, {:.1} N",
                 s.region_pos_m[0], s.region_pos_m[1], s.contact_force_n

@@ -133,6 +133,8 @@ pub struct Controller {
     held: bool,
     guided: bool,
     target_follows_setpoint: bool,
+    /// A target was taken since the last tick.
+    target_this_tick: bool,
     /// Frames produced while taking in frames (SDO answers), sent with the next tick's.
     pending_out: Outbox,
     // Output.
@@ -201,6 +203,7 @@ impl Controller {
             held: false,
             guided: false,
             target_follows_setpoint: false,
+            target_this_tick: false,
             pending_out: Outbox::new(),
             state: RobotState::new(Header::new(0, 0)),
             sync_counter: 0,
@@ -358,13 +361,20 @@ impl Controller {
     /// "configured") as the law's next target, if the controller is enabled and the shaper
     /// accepts it.
     fn accept_target(&mut self, request: TargetRequest, seq: u64, now_ns: u64) {
-        if self.mode() != ControlMode::Enabled {
+        // Leaving (a Disable's retract, a shutdown, a retract asked this tick) is not enabled
+        // for new moves: the target must not replace the retract.
+        if self.mode() != ControlMode::Enabled
+            || self.disable_after_retract
+            || self.lifecycle != Lifecycle::Running
+            || self.pending_law == Some(LawCommand::Retract)
+        {
             return self.reject(RejectReason::NotEnabled);
         }
         match self.shaper.validate_target(&request, now_ns) {
             Ok(law_target) => {
                 self.target = Some((law_target, seq));
                 self.target_follows_setpoint = false;
+                self.target_this_tick = true;
                 // A new target starts the approach from Idle, resumes a held law and ends hand
                 // guiding.
                 if matches!(self.law.phase(), Phase::Idle)
@@ -450,10 +460,11 @@ impl Controller {
                 }
                 // Never in place of a retract (a Disable, a shutdown, the safety layer's) that
                 // has not reached the law yet.
+                // Nor in place of a target taken this tick (its client waits for it).
                 let leaving = self.disable_after_retract
                     || self.lifecycle != Lifecycle::Running
                     || self.pending_law == Some(LawCommand::Retract);
-                if leaving {
+                if leaving || self.target_this_tick {
                     return self.reject(RejectReason::OtherInvalid);
                 }
                 // From a contact the law holds (settled or not), never from an approach, a
@@ -566,7 +577,10 @@ impl Controller {
             |(t, _)| t,
         );
         let mut command = self.pending_law.take();
-        if self.guided && mode_before != ControlMode::Enabled && command.is_none() {
+        if self.guided
+            && mode_before != ControlMode::Enabled
+            && command != Some(LawCommand::Retract)
+        {
             // A fault (e.g. the sensor's) ends hand guiding: held where it is.
             command = Some(LawCommand::Hold);
         }
@@ -583,6 +597,11 @@ impl Controller {
         );
         self.held = law_out.held;
         self.guided = law_out.guided;
+        self.target_this_tick = false;
+        if command == Some(LawCommand::HandGuide) && !law_out.guided {
+            // The law found no contact to guide (checked on this tick's reading): say so.
+            self.reject(RejectReason::OtherInvalid);
+        }
         let shaped = self.shaper.shape(
             &ShaperInput {
                 feedback_valid: feedback_valid || self.lifecycle == Lifecycle::Starting,

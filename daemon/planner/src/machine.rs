@@ -210,6 +210,8 @@ pub struct ScanMachine {
     /// The controller has shown the current target's sequence number: what it does from then
     /// on (hand guiding, which renumbers the target 0) follows our target, not an older one.
     target_taken: bool,
+    /// The latest controller state showed hand guiding.
+    hand_guided: bool,
 }
 
 /// The median (mean of the two middle values for an even count); `None` when empty.
@@ -273,6 +275,7 @@ impl ScanMachine {
             reason: String::new(),
             unhealthy: None,
             target_taken: false,
+            hand_guided: false,
         }
     }
 
@@ -343,6 +346,7 @@ impl ScanMachine {
                     returned.rule.as_str(),
                     returned.mean
                 );
+                self.target_taken = false;
                 self.phase = Phase::Moving {
                     target,
                     since_ns: now_ns,
@@ -380,6 +384,13 @@ impl ScanMachine {
             Goal::Probe => format!("evaluation {}", self.optimizer.observations().len() + 1),
             Goal::Best(_) => "final move to the returned pose".to_string(),
         };
+        if self.hand_guided {
+            // Whether or not the controller ever showed our target: a retry's new one would
+            // pull the probe out of the operator's hand.
+            let reason = format!("aborted: {what_for}: the operator is hand-guiding the probe");
+            self.abort(reason.clone());
+            return Action::Yield { reason };
+        }
         if target.attempt == 0 {
             let retry = Target {
                 seq: self.seq(),
@@ -421,6 +432,7 @@ impl ScanMachine {
         } else {
             None
         };
+        self.hand_guided = s.hand_guided;
         let target = self.target()?;
         if matches!(self.phase, Phase::Recording { .. }) {
             // The evaluation is complete; a fault now stops the scan at its next move.
@@ -460,15 +472,31 @@ impl ScanMachine {
             // Only once the controller took the scan's target: a state from before may still
             // show the guiding that the target ended.
             Phase::Moving { .. } | Phase::Scoring { .. } if s.hand_guided && self.target_taken => {
+                if let Goal::Best(t) = target.goal {
+                    // The scan is over and logged: the operator took the probe on its way to
+                    // the returned pose.
+                    self.reason = format!(
+                        "{} after {} evaluations; the operator took the probe by hand on its \
+                         way to the returned pose",
+                        termination_text(&t),
+                        self.optimizer.observations().len()
+                    );
+                    self.phase = Phase::Done(t);
+                    return None;
+                }
                 let reason = "aborted: the operator is hand-guiding the probe".to_string();
                 self.abort(reason.clone());
                 Some(Action::Yield { reason })
             }
             Phase::Scoring { .. } if s.target_seq != target.seq => {
-                let reason = format!(
-                    "aborted: the controller follows target {} of another client now",
-                    s.target_seq
-                );
+                let reason = if s.target_seq == 0 {
+                    "aborted: the operator is hand-guiding the probe".to_string()
+                } else {
+                    format!(
+                        "aborted: the controller follows target {} of another client now",
+                        s.target_seq
+                    )
+                };
                 self.abort(reason.clone());
                 Some(Action::Yield { reason })
             }

@@ -245,10 +245,11 @@ fn an_operator_hand_guiding_from_the_scans_target_aborts_it_without_a_hold() {
     for settled_first in [false, true] {
         let mut m = machine(5);
         let (seq, _) = move_to(m.start(0));
-        // A state from before the controller took the target still shows the guiding: no abort.
+        // A state from before the controller took the target still shows the guiding (the
+        // controller numbers a hand-guided target 0): no abort.
         let before = StateSample {
             hand_guided: true,
-            ..state(5, 3, false)
+            ..state(5, 0, false)
         };
         assert_eq!(m.on_state(5, &before), None);
         if settled_first {
@@ -268,6 +269,59 @@ fn an_operator_hand_guiding_from_the_scans_target_aborts_it_without_a_hold() {
         }
         assert_eq!(m.status().state, ScanState::Aborted);
     }
+}
+
+#[test]
+fn a_timeout_while_hand_guided_yields_instead_of_retrying() {
+    let mut m = machine(5);
+    let (seq, _) = move_to(m.start(0));
+    // The controller never showed the target (refused, or its echo missed): guided all along.
+    let guided = StateSample {
+        hand_guided: true,
+        ..state(5, 0, false)
+    };
+    assert_eq!(m.on_state(5, &guided), None);
+    match m.on_tick(TIMING.settle_timeout_ns + 1) {
+        Some(Action::Yield { reason }) => assert!(reason.contains("hand-guiding"), "{reason}"),
+        other => panic!("expected Yield, not a retry to {seq}'s pose: {other:?}"),
+    }
+    assert_eq!(m.status().state, ScanState::Aborted);
+}
+
+#[test]
+fn hand_guiding_on_the_way_to_the_returned_pose_ends_the_scan_done() {
+    let mut m = machine(2);
+    let mut a = m.start(0);
+    let mut t = 0;
+    for q in [0.3, 0.7] {
+        let (seq, _) = move_to(a);
+        t += 100;
+        // Guiding states from the last evaluation's target must not count for the final move.
+        let e = evaluate(&mut m, t, seq, q);
+        a = Some(m.commit(t + 10, &e).unwrap());
+    }
+    let Some(Action::Finish { seq, .. }) = a else {
+        panic!("expected Finish, got {a:?}");
+    };
+    let early = StateSample {
+        hand_guided: true,
+        ..state(t + 20, 0, false)
+    };
+    assert_eq!(m.on_state(t + 20, &early), None);
+    assert_eq!(
+        m.status().state,
+        ScanState::Running,
+        "the target not taken yet"
+    );
+    m.on_state(t + 30, &state(t + 30, seq, false));
+    let guided = StateSample {
+        hand_guided: true,
+        ..state(t + 40, 0, false)
+    };
+    assert_eq!(m.on_state(t + 40, &guided), None, "no Hold, no Yield");
+    let status = m.status();
+    assert_eq!(status.state, ScanState::Done);
+    assert!(status.reason.contains("by hand"), "{}", status.reason);
 }
 
 #[test]
