@@ -598,7 +598,13 @@ impl Controller {
         self.held = law_out.held;
         self.guided = law_out.guided;
         self.target_this_tick = false;
-        if command == Some(LawCommand::HandGuide) && !law_out.guided {
+        if law_out.input_rejected {
+            // The law drops the command of a tick it cannot use (a non-finite reading): a
+            // Retract or Hold (never lost: they only ever stop things) waits for the next one.
+            if matches!(command, Some(LawCommand::Retract | LawCommand::Hold)) {
+                self.pending_law = self.pending_law.or(command);
+            }
+        } else if command == Some(LawCommand::HandGuide) && !law_out.guided {
             // The law found no contact to guide (checked on this tick's reading): say so.
             self.reject(RejectReason::OtherInvalid);
         }
