@@ -158,9 +158,7 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
                 |s| s.target_seq == seq,
             );
             if accepted.is_err() {
-                let state = link.latest_state(&states, STATE_TIMEOUT)?;
-                let reason = RejectReason::from_code(state.last_reject_reason)
-                    .map_or("unknown".to_owned(), |r| format!("{r:?}"));
+                let reason = last_rejection(&link.latest_state(&states, STATE_TIMEOUT)?);
                 return Err(Exit::Refused(format!(
                     "the controller did not take the target (last rejection: {reason})"
                 )));
@@ -229,9 +227,7 @@ fn hand_guide(link: &Link, states: &sono_ipc::Subscriber<RobotState>) -> Result<
         |s| s.phase == ContactPhase::HandGuide as u32,
     );
     if started.is_err() {
-        let state = link.latest_state(states, STATE_TIMEOUT)?;
-        let reason = RejectReason::from_code(state.last_reject_reason)
-            .map_or("unknown".to_owned(), |r| format!("{r:?}"));
+        let reason = last_rejection(&link.latest_state(states, STATE_TIMEOUT)?);
         return Err(Exit::Refused(format!(
             "the controller did not start hand guiding (last rejection: {reason})"
         )));
@@ -247,6 +243,12 @@ fn hand_guide(link: &Link, states: &sono_ipc::Subscriber<RobotState>) -> Result<
         hg.max_speed_m_s * 1e3
     );
     Ok(())
+}
+
+/// The controller's last rejection, named.
+fn last_rejection(state: &RobotState) -> String {
+    RejectReason::from_code(state.last_reject_reason)
+        .map_or("unknown".to_owned(), |r| format!("{r:?}"))
 }
 
 fn mode(state: &RobotState) -> ControlMode {

@@ -131,7 +131,6 @@ pub struct Controller {
     rejected: [u32; REJECT_REASONS],
     last_reject: u32,
     held: bool,
-    guided: bool,
     target_follows_setpoint: bool,
     /// A target was taken since the last tick.
     target_this_tick: bool,
@@ -201,7 +200,6 @@ impl Controller {
             rejected: [0; REJECT_REASONS],
             last_reject: u32::MAX,
             held: false,
-            guided: false,
             target_follows_setpoint: false,
             target_this_tick: false,
             pending_out: Outbox::new(),
@@ -361,13 +359,8 @@ impl Controller {
     /// "configured") as the law's next target, if the controller is enabled and the shaper
     /// accepts it.
     fn accept_target(&mut self, request: TargetRequest, seq: u64, now_ns: u64) {
-        // Leaving (a Disable's retract, a shutdown, a retract asked this tick) is not enabled
-        // for new moves: the target must not replace the retract.
-        if self.mode() != ControlMode::Enabled
-            || self.disable_after_retract
-            || self.lifecycle != Lifecycle::Running
-            || self.pending_law == Some(LawCommand::Retract)
-        {
+        // Leaving is not enabled for new moves: the target must not replace the retract.
+        if self.mode() != ControlMode::Enabled || self.leaving() {
             return self.reject(RejectReason::NotEnabled);
         }
         match self.shaper.validate_target(&request, now_ns) {
@@ -379,7 +372,7 @@ impl Controller {
                 // guiding.
                 if matches!(self.law.phase(), Phase::Idle)
                     || self.held
-                    || self.guided
+                    || self.law.guided()
                     || self.pending_law == Some(LawCommand::HandGuide)
                 {
                     self.pending_law = Some(LawCommand::Enable);
@@ -458,25 +451,23 @@ impl Controller {
                 if self.mode() != ControlMode::Enabled {
                     return self.reject(RejectReason::NotEnabled);
                 }
-                // Never in place of a retract (a Disable, a shutdown, the safety layer's) that
-                // has not reached the law yet.
-                // Nor in place of a target taken this tick (its client waits for it).
-                let leaving = self.disable_after_retract
-                    || self.lifecycle != Lifecycle::Running
-                    || self.pending_law == Some(LawCommand::Retract);
-                if leaving || self.target_this_tick {
-                    return self.reject(RejectReason::OtherInvalid);
-                }
-                // From a contact the law holds (settled or not), never from an approach, a
-                // ramp or a retract: what the hand moves must already press on the tissue.
-                let holding = matches!(self.law.phase(), Phase::Hold)
-                    && self.state.contact_force_n > self.s.law.phases.contact_force_n;
-                if !holding {
+                // Never in place of a retract that has not reached the law yet, nor of a target
+                // taken this tick (its client waits for it). Whether there is a held contact to
+                // guide, the law decides on this tick's reading (refused after its step if not).
+                if self.leaving() || self.target_this_tick {
                     return self.reject(RejectReason::OtherInvalid);
                 }
                 self.pending_law = Some(LawCommand::HandGuide);
             }
         }
+    }
+
+    /// A retract is on its way that no new move may replace: a Disable's, a shutdown's, or one
+    /// asked this tick (by a client or the safety layer).
+    fn leaving(&self) -> bool {
+        self.disable_after_retract
+            || self.lifecycle != Lifecycle::Running
+            || self.pending_law == Some(LawCommand::Retract)
     }
 
     fn clear_faults(&mut self) {
@@ -577,7 +568,7 @@ impl Controller {
             |(t, _)| t,
         );
         let mut command = self.pending_law.take();
-        if self.guided
+        if self.law.guided()
             && mode_before != ControlMode::Enabled
             && command != Some(LawCommand::Retract)
         {
@@ -596,7 +587,6 @@ impl Controller {
             self.s.period_s,
         );
         self.held = law_out.held;
-        self.guided = law_out.guided;
         self.target_this_tick = false;
         if law_out.input_rejected {
             // The law drops the command of a tick it cannot use (a non-finite reading): a
@@ -854,7 +844,7 @@ impl Controller {
         settled: bool,
     ) {
         let mode = self.mode_code();
-        let guided = self.guided;
+        let guided = self.law.guided();
         // Latched faults only: holding a tick or two on missing feedback is the shaper doing its
         // job, not a fault for clients to abort on.
         let fault_bits = self.shaper.latched().bits() | self.controller_faults;

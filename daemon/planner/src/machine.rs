@@ -23,6 +23,9 @@ use serde::{Deserialize, Serialize};
 use sono_bo::{BoError, Observation, Optimizer, Pose, Step, Termination};
 use sono_ipc_types::{ControlMode, FAULT_BITS, ScanState};
 
+/// Why a scan yielded to an operator hand-guiding the probe.
+const HAND_GUIDED: &str = "aborted: the operator is hand-guiding the probe";
+
 /// Timing and sampling of one evaluation.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Timing {
@@ -484,13 +487,13 @@ impl ScanMachine {
                     self.phase = Phase::Done(t);
                     return None;
                 }
-                let reason = "aborted: the operator is hand-guiding the probe".to_string();
+                let reason = HAND_GUIDED.to_string();
                 self.abort(reason.clone());
                 Some(Action::Yield { reason })
             }
             Phase::Scoring { .. } if s.target_seq != target.seq => {
                 let reason = if s.target_seq == 0 {
-                    "aborted: the operator is hand-guiding the probe".to_string()
+                    HAND_GUIDED.to_string()
                 } else {
                     format!(
                         "aborted: the controller follows target {} of another client now",
