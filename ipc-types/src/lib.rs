@@ -27,7 +27,7 @@ pub use header::{Header, WIRE_VERSION};
 pub use quality::{QUALITY_CLASSES, QualityMethod, QualityScore};
 pub use robot_state::{
     ContactPhase, ControlMode, FAULT_BITS, LoopStats, MAX_JOINTS, Percentiles, REJECT_REASONS,
-    RejectReason, RobotState,
+    RejectReason, RobotState, SensorAxes,
 };
 pub use scan::{
     PriorKind, ScanCommand, ScanCommandKind, ScanState, ScanStatus, SearchVars, capture_reply,

@@ -63,11 +63,28 @@ wire_enum! {
         NotEnabled = 6,
         /// Any other invalid value (e.g. a speed out of range).
         OtherInvalid = 7,
+        /// Hand guiding refused: sliding friction showed the F/T sensor mounted otherwise than
+        /// `[kinematics] ft_sensor_rpy_deg` says (see `RobotState::sensor_axes`).
+        SensorAxes = 8,
     }
 }
 
 /// Number of [`RejectReason`]s, the length of `RobotState::rejected`.
-pub const REJECT_REASONS: usize = 8;
+pub const REJECT_REASONS: usize = 9;
+
+wire_enum! {
+    /// What the friction of a sliding probe says about the F/T sensor's configured mounting
+    /// (`sono_motion::sensor_axes`).
+    pub enum SensorAxes {
+        /// Not enough sliding in contact, or too little friction, to judge yet.
+        Unchecked = 0,
+        /// The drag on the surface runs along the motion, as it should.
+        Agrees = 1,
+        /// The drag runs more than 60 degrees off the motion: the sensor is turned from what
+        /// the config says; hand guiding is refused.
+        Disagrees = 2,
+    }
+}
 
 /// The meaning of each bit of `RobotState::fault_bits` (bits 0..16 from the safety shaper of
 /// `sono-motion`, 16.. from the controller itself); `sono-control` tests that both agree.
@@ -152,6 +169,10 @@ pub struct RobotState {
     pub torque_nm: [f64; 3],
     /// Contact force along the probe axis, positive when pressing.
     pub contact_force_n: f64,
+    /// Angle from the probe's sliding motion to the drag its F/T sensor reads, counter-clockwise
+    /// about region z, degrees (about 0 with the sensor mounted as configured); 0 while
+    /// `sensor_axes` is `Unchecked`.
+    pub sensor_axes_angle_deg: f64,
     /// Sequence number of the target being tracked (0 when none, and from hand guiding until
     /// the next target: the probe is where the hand put it, not where a client asked).
     pub target_seq: u64,
@@ -168,6 +189,8 @@ pub struct RobotState {
     pub joint_vel_rad_s: [f64; MAX_JOINTS],
     /// Rejected targets and commands since start, indexed by [`RejectReason`] code.
     pub rejected: [u32; REJECT_REASONS],
+    /// [`SensorAxes`] code: the check of the F/T sensor's mounting.
+    pub sensor_axes: u32,
     /// Loop timing.
     pub loop_stats: LoopStats,
 }
@@ -195,6 +218,7 @@ impl RobotState {
             force_n: [0.0; 3],
             torque_nm: [0.0; 3],
             contact_force_n: 0.0,
+            sensor_axes_angle_deg: 0.0,
             target_seq: 0,
             target_x_m: 0.0,
             target_y_m: 0.0,
@@ -202,6 +226,7 @@ impl RobotState {
             joint_pos_rad: [0.0; MAX_JOINTS],
             joint_vel_rad_s: [0.0; MAX_JOINTS],
             rejected: [0; REJECT_REASONS],
+            sensor_axes: SensorAxes::Unchecked as u32,
             loop_stats: LoopStats::default(),
         }
     }
@@ -226,12 +251,19 @@ impl RobotState {
         all_finite("force_n", &self.force_n)?;
         all_finite("torque_nm", &self.torque_nm)?;
         all_finite("contact_force_n", &[self.contact_force_n])?;
+        all_finite("sensor_axes_angle_deg", &[self.sensor_axes_angle_deg])?;
+        self.sensor_axes()?;
         all_finite(
             "target",
             &[self.target_x_m, self.target_y_m, self.target_force_n],
         )?;
         all_finite("joint_pos_rad", &self.joint_pos_rad)?;
         all_finite("joint_vel_rad_s", &self.joint_vel_rad_s)
+    }
+
+    /// The sensor mounting check, or an error for an unknown code.
+    pub fn sensor_axes(&self) -> Result<SensorAxes, ValidationError> {
+        code("sensor_axes", self.sensor_axes)
     }
 
     /// The mode, or an error for an unknown code.

@@ -371,11 +371,12 @@ fn plain_data_messages_have_no_padding() {
     assert_eq!(
         size_of::<RobotState>(),
         24 + 6 * 4
-            + (3 + 4 + 3 + 3 + 3 + 1) * 8
+            + (3 + 4 + 3 + 3 + 3 + 1 + 1) * 8
             + 8
             + 3 * 8
             + 2 * 8 * MAX_JOINTS
             + 4 * REJECT_REASONS
+            + 4
             + size_of::<LoopStats>()
     );
     assert_eq!(size_of::<ProbeTarget>(), 24 + 4 * 8 + 4 * 8 + 8);

@@ -225,6 +225,10 @@ pub struct Kinematics {
     pub joint_max_rad: Vec<f64>,
     /// Probe tip relative to the flange, along the flange axes, m.
     pub tool_offset_m: [f64; 3],
+    /// How the force/torque sensor is mounted: its axes in the tool frame as roll, pitch, yaw
+    /// about the tool's x, y, z axes (applied in that order, fixed axes), degrees; `[0, 0, 0]`
+    /// when its axes are the tool's. Readings are turned into tool axes with it before any use.
+    pub ft_sensor_rpy_deg: [f64; 3],
     /// Corner of the scan region A (on the phantom surface) in the base frame, m.
     pub region_origin_m: [f64; 3],
     /// Joint angles the controller starts from (drives must be near them), rad.

@@ -170,6 +170,14 @@ fn cross_section_rules_are_checked() {
             "one entry per joint",
         ),
         (
+            with(
+                "ft_sensor_rpy_deg = [0.0, 0.0, 0.0]",
+                "ft_sensor_rpy_deg = [0.0, 0.0, 540.0]",
+            ),
+            "kinematics.ft_sensor_rpy_deg",
+            "within [-360, 360] degrees",
+        ),
+        (
             with("source = \"hil\"", "source = \"v4l2\""),
             "imaging.device",
             "must name the V4L2 device",

@@ -373,6 +373,17 @@ fn check_kinematics(k: &mut Checker, c: &Config) {
             "tool_offset_m and region_origin_m must be finite",
         );
     }
+    if !kin
+        .ft_sensor_rpy_deg
+        .iter()
+        .all(|a| a.is_finite() && a.abs() <= 360.0)
+    {
+        k.fail(
+            "kinematics.ft_sensor_rpy_deg",
+            format!("{:?}", kin.ft_sensor_rpy_deg),
+            "must be three finite angles within [-360, 360] degrees",
+        );
+    }
 }
 
 fn check_safety(k: &mut Checker, s: &Safety, rate_hz: f64) {

@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 use sono_ipc::now_ns;
 use sono_ipc_types::{
     CommandKind, ContactPhase, ControlCommand, ControlMode, FAULT_BITS, Header, RejectReason,
-    RobotState, WireEnum, topics,
+    RobotState, SensorAxes, WireEnum, topics,
 };
 
 use crate::Command;
@@ -218,6 +218,9 @@ fn hand_guide(link: &Link, states: &sono_ipc::Subscriber<RobotState>) -> Result<
             state.contact_force_n
         )));
     }
+    if state.sensor_axes() == Ok(SensorAxes::Disagrees) {
+        return Err(Exit::Refused(sensor_axes_refusal(&state)));
+    }
     send(link, CommandKind::HandGuide)?;
     let started = wait_for(
         link,
@@ -227,10 +230,20 @@ fn hand_guide(link: &Link, states: &sono_ipc::Subscriber<RobotState>) -> Result<
         |s| s.phase == ContactPhase::HandGuide as u32,
     );
     if started.is_err() {
-        let reason = last_rejection(&link.latest_state(states, STATE_TIMEOUT)?);
+        let now = link.latest_state(states, STATE_TIMEOUT)?;
+        if now.last_reject_reason == RejectReason::SensorAxes as u32 {
+            return Err(Exit::Refused(sensor_axes_refusal(&now)));
+        }
+        let reason = last_rejection(&now);
         return Err(Exit::Refused(format!(
             "the controller did not start hand guiding (last rejection: {reason})"
         )));
+    }
+    if state.sensor_axes() != Ok(SensorAxes::Agrees) {
+        println!(
+            "note: the F/T sensor's mounting is not checked yet (the probe has not slid in \
+             contact since the controller started): make sure the probe follows a light push"
+        );
     }
     let hg = &link.config.control.hand_guide;
     println!(
@@ -243,6 +256,35 @@ fn hand_guide(link: &Link, states: &sono_ipc::Subscriber<RobotState>) -> Result<
         hg.max_speed_m_s * 1e3
     );
     Ok(())
+}
+
+/// Why hand guiding is refused when the sensor reads friction off the motion.
+fn sensor_axes_refusal(state: &RobotState) -> String {
+    format!(
+        "hand guiding refused: the F/T sensor is mounted otherwise than [kinematics] \
+         ft_sensor_rpy_deg says (the friction of the sliding probe reads {:.0} degrees off its \
+         motion, about 0 expected); fix the mounting angle in the config and restart sono-control",
+        state.sensor_axes_angle_deg
+    )
+}
+
+/// What `status` says about the sensor's mounting.
+fn sensor_axes_text(s: &RobotState) -> String {
+    match s.sensor_axes() {
+        Ok(SensorAxes::Unchecked) => {
+            "mounting not checked yet (no sliding in contact since start)".to_owned()
+        }
+        Ok(SensorAxes::Agrees) => format!(
+            "mounted as configured (sliding friction {:+.0} degrees off the motion)",
+            s.sensor_axes_angle_deg
+        ),
+        Ok(SensorAxes::Disagrees) => format!(
+            "NOT mounted as configured: sliding friction reads {:+.0} degrees off the motion; \
+             hand guiding refused (fix [kinematics] ft_sensor_rpy_deg)",
+            s.sensor_axes_angle_deg
+        ),
+        Err(_) => format!("unknown check code {}", s.sensor_axes),
+    }
 }
 
 /// The controller's last rejection, named.
@@ -416,6 +458,10 @@ fn status_json(s: &RobotState) -> serde_json::Value {
         "fault_bits": s.fault_bits,
         "faults": fault_names(s.fault_bits),
         "rejected": s.rejected,
+        "sensor_axes": {
+            "check": s.sensor_axes().map_or("?".to_owned(), |c| format!("{c:?}")),
+            "angle_deg": s.sensor_axes_angle_deg,
+        },
         "joint_pos_rad": &s.joint_pos_rad[..s.joint_count.min(8) as usize],
         "loop": {
             "ticks": l.ticks, "late_ticks": l.late_ticks, "longest_late_run": l.longest_late_run,
@@ -430,7 +476,7 @@ fn status_text(s: &RobotState) -> String {
     let l = &s.loop_stats;
     let faults = fault_names(s.fault_bits);
     format!(
-        "mode {:?}, phase {}, {}\n  probe  x {:.4} m  y {:.4} m  z {:+.4} m   force {:.2} N\n  target x {:.4} m  y {:.4} m  force {:.2} N (seq {})\n  faults {}\n  loop   {} ticks, {} late (longest run {}), wake p50/p99/max {:.0}/{:.0}/{:.0} us, compute p50/p99/max {:.0}/{:.0}/{:.0} us",
+        "mode {:?}, phase {}, {}\n  probe  x {:.4} m  y {:.4} m  z {:+.4} m   force {:.2} N\n  target x {:.4} m  y {:.4} m  force {:.2} N (seq {})\n  faults {}\n  F/T    {}\n  loop   {} ticks, {} late (longest run {}), wake p50/p99/max {:.0}/{:.0}/{:.0} us, compute p50/p99/max {:.0}/{:.0}/{:.0} us",
         mode(s),
         s.phase().map_or("?".to_owned(), |p| format!("{p:?}")),
         if s.settled == 1 {
@@ -451,6 +497,7 @@ fn status_text(s: &RobotState) -> String {
         } else {
             faults.join(", ")
         },
+        sensor_axes_text(s),
         l.ticks,
         l.late_ticks,
         l.longest_late_run,

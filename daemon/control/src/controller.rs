@@ -18,12 +18,14 @@ use sono_canopen::startup::{StartupDriver, StartupStatus};
 use sono_canopen::{CanFrame, Message};
 use sono_ipc_types::{
     CommandKind, ContactPhase, ControlCommand, ControlMode, Header, MAX_JOINTS, ProbeTarget,
-    REJECT_REASONS, RejectReason, RobotState,
+    REJECT_REASONS, RejectReason, RobotState, SensorAxes,
 };
 use sono_motion::kinematics::{JOINTS, JointVector, pose_error};
 use sono_motion::law::{LawInput, LawTarget, Phase};
 use sono_motion::safety::{SafetyAction, SafetyEvents, ShaperInput, TargetRequest};
-use sono_motion::{FaultBits, HybridController, LawCommand, SafetyShaper};
+use sono_motion::{
+    AxesVerdict, FaultBits, HybridController, LawCommand, SafetyShaper, SensorAxesCheck,
+};
 
 use crate::events::{Event, EventSink};
 use crate::settings::{CONTROLLER_NODE_ID, Settings};
@@ -111,10 +113,14 @@ pub struct Controller {
     qd_meas: JointVector,
     joint_fresh: [bool; JOINTS],
     joint_seen: [bool; JOINTS],
+    /// Force and torque in tool axes (the sensor's reading turned by the configured mounting).
     force_n: [f64; 3],
     torque_nm: [f64; 3],
     wrench_fresh: bool,
     wrench_seen: bool,
+    /// The sensor's mounting judged by the friction of sliding in contact, and its last verdict.
+    axes: SensorAxesCheck,
+    axes_verdict: AxesVerdict,
     // Events of the current tick.
     emcy: bool,
     heartbeat_lost: bool,
@@ -186,6 +192,8 @@ impl Controller {
             torque_nm: [0.0; 3],
             wrench_fresh: false,
             wrench_seen: false,
+            axes: SensorAxesCheck::new(),
+            axes_verdict: AxesVerdict::Unknown,
             emcy: false,
             heartbeat_lost: false,
             estop: false,
@@ -251,8 +259,9 @@ impl Controller {
         if let Some(result) = self.ft.on_frame(frame) {
             match result {
                 Ok(w) => {
-                    self.force_n = w.force_n;
-                    self.torque_nm = w.torque_nm;
+                    let mount = self.s.ft_mount;
+                    self.force_n = (mount * Vector3::from(w.force_n)).into();
+                    self.torque_nm = (mount * Vector3::from(w.torque_nm)).into();
                     self.wrench_fresh =
                         w.status.0 & 0x80 == 0 && w.force_n.iter().all(|f| f.is_finite());
                     self.wrench_seen = true;
@@ -457,6 +466,11 @@ impl Controller {
                 if self.leaving() || self.target_this_tick {
                     return self.reject(RejectReason::OtherInvalid);
                 }
+                // A sensor turned from its configured mounting would move the probe off the
+                // hand's push, or (from 90 degrees) let friction push it on by itself.
+                if self.axes_verdict.disagrees() {
+                    return self.reject(RejectReason::SensorAxes);
+                }
                 self.pending_law = Some(LawCommand::HandGuide);
             }
         }
@@ -540,9 +554,12 @@ impl Controller {
         let tool = self.s.arm.forward(&self.q_meas);
         let region_pos = tool.translation.vector - self.s.region_origin_m;
         let contact_force = self.force_n[2];
-        // The sensor reads the force the probe exerts, in tool axes: a hand pushing the probe
-        // along +x reads -x. In region axes (parallel to the base's), sign flipped.
-        let push = -(tool.rotation * Vector3::from(self.force_n)).xy();
+        // The sensor reads the force the probe exerts (in tool axes, once turned by the
+        // mounting): the drag on the surface of a sliding probe reads along its motion, a hand
+        // pushing the probe along +x reads -x. The push is that in region axes (parallel to the
+        // base's), sign flipped.
+        let drag = (tool.rotation * Vector3::from(self.force_n)).xy();
+        let push = -drag;
         let mode_before = self.mode();
         // Only a fresh reading of a healthy sensor while enabled moves a guided probe: a stale
         // one would repeat the last push, a faulted one push with nonsense.
@@ -567,6 +584,7 @@ impl Controller {
             LawTarget::new(region_pos.x, region_pos.y, self.s.safety.force.force_min_n),
             |(t, _)| t,
         );
+        let setpoint_before = self.shaper.last_setpoint_m();
         let mut command = self.pending_law.take();
         if self.law.guided()
             && mode_before != ControlMode::Enabled
@@ -623,6 +641,16 @@ impl Controller {
             SafetyAction::QuickStop => self.law.stop(),
             SafetyAction::Pass | SafetyAction::Hold => {}
         }
+        self.check_sensor_axes(
+            drag,
+            (shaped.setpoint_m - setpoint_before).xy() / self.s.period_s,
+            mode_before == ControlMode::Enabled
+                && self.wrench_fresh
+                && !quick_stop
+                && !law_out.guided
+                && matches!(law_out.phase, Phase::Hold | Phase::ForceRamp)
+                && contact_force >= self.s.law.phases.contact_force_n,
+        );
         // From hand guiding until a new target or Enable, through the Hold that ends it and the
         // braking after it, the target follows the set-point: so the probe settles where the
         // hand left it, and the state shows where it is.
@@ -703,6 +731,26 @@ impl Controller {
         self.joint_fresh = [false; JOINTS];
         self.wrench_fresh = false;
         (out, &self.state)
+    }
+
+    /// Feeds the sensor mounting check one tick and reports a changed verdict. RT-safe.
+    fn check_sensor_axes(&mut self, drag: Vector2<f64>, velocity: Vector2<f64>, sliding: bool) {
+        self.axes.observe(drag, velocity, sliding, self.s.period_s);
+        let verdict = self.axes.verdict();
+        let (code, angle) = match verdict {
+            AxesVerdict::Unknown => (SensorAxes::Unchecked, 0.0),
+            AxesVerdict::Agrees { angle_rad } => (SensorAxes::Agrees, angle_rad),
+            AxesVerdict::Disagrees { angle_rad } => (SensorAxes::Disagrees, angle_rad),
+        };
+        if core::mem::discriminant(&verdict) != core::mem::discriminant(&self.axes_verdict) {
+            self.events.push(Event::SensorAxes {
+                verdict: code as u8,
+                angle_deg: angle.to_degrees().round() as i16,
+            });
+        }
+        self.axes_verdict = verdict;
+        self.state.sensor_axes = code as u32;
+        self.state.sensor_axes_angle_deg = angle.to_degrees();
     }
 
     fn drive_goal(&self, quick_stop: bool) -> Goal {
@@ -890,7 +938,9 @@ impl Controller {
             st.joint_vel_rad_s[j] = if j < JOINTS { self.qd_meas[j] } else { 0.0 };
         }
         for (i, slot) in st.rejected.iter_mut().enumerate() {
-            *slot = self.reject_base[i] + shaper_counts[i] + self.rejected[i];
+            // The shaper counts the reasons it can give (the first ones); the rest are ours.
+            let shaper = shaper_counts.get(i).copied().unwrap_or(0);
+            *slot = self.reject_base[i] + shaper + self.rejected[i];
         }
         st.last_reject_reason = last_reject;
     }

@@ -75,6 +75,13 @@ pub enum Event {
     ShutdownRequested,
     /// Shutdown finished.
     ShutdownComplete,
+    /// The check of the F/T sensor's mounting reached a verdict, or changed it.
+    SensorAxes {
+        /// `SensorAxes` code (1 agrees, 2 disagrees).
+        verdict: u8,
+        /// Angle from the sliding motion to the drag read, degrees.
+        angle_deg: i16,
+    },
     /// A tick finished after the next deadline.
     LateTick {
         /// How late, µs.
@@ -101,6 +108,7 @@ impl Event {
             | Self::DriveFault { .. }
             | Self::FaultLatched { .. }
             | Self::SensorTareFailed => Level::ERROR,
+            Self::SensorAxes { verdict: 2, .. } => Level::ERROR,
             Self::LateTick { late_us } if *late_us < 1000 => Level::DEBUG,
             Self::Emcy { .. }
             | Self::DriveRebooted { .. }
@@ -111,6 +119,7 @@ impl Event {
             | Self::Command { .. }
             | Self::FaultsCleared
             | Self::SensorTared
+            | Self::SensorAxes { .. }
             | Self::ShutdownRequested
             | Self::ShutdownComplete => Level::INFO,
         }
@@ -139,6 +148,20 @@ impl std::fmt::Display for Event {
                 }
                 write!(f, " ({bits:#x})")
             }
+            Self::SensorAxes {
+                verdict: 2,
+                angle_deg,
+            } => write!(
+                f,
+                "the F/T sensor is mounted otherwise than [kinematics] ft_sensor_rpy_deg says: \
+                 sliding friction reads {angle_deg} degrees off the motion (about 0 expected); \
+                 hand guiding is refused until the config is fixed and the controller restarted"
+            ),
+            Self::SensorAxes { angle_deg, .. } => write!(
+                f,
+                "F/T sensor mounting checked: sliding friction reads {angle_deg} degrees off \
+                 the motion, as configured"
+            ),
             Self::LateTick { late_us } => write!(f, "tick late by {late_us} us"),
             Self::Emcy { node, code } => write!(f, "EMCY from node {node}: error code {code:#06x}"),
             Self::BadFrame { can_id } => write!(f, "undecodable frame, COB-ID {can_id:#05x}"),
@@ -203,5 +226,16 @@ mod tests {
             Event::LateTick { late_us: 400 }.level(),
             tracing::Level::DEBUG
         );
+        let turned = Event::SensorAxes {
+            verdict: 2,
+            angle_deg: 178,
+        };
+        assert_eq!(turned.level(), tracing::Level::ERROR);
+        assert!(turned.to_string().contains("178 degrees off"), "{turned}");
+        let fine = Event::SensorAxes {
+            verdict: 1,
+            angle_deg: -3,
+        };
+        assert_eq!(fine.level(), tracing::Level::INFO);
     }
 }

@@ -54,6 +54,8 @@ pub struct Settings {
     pub scale: PositionScale,
     /// Kinematics.
     pub arm: Arm,
+    /// The F/T sensor's axes in the tool frame: tool reading = `ft_mount * sensor reading`.
+    pub ft_mount: UnitQuaternion<f64>,
     /// Region frame in the base frame (axes parallel, origin at the corner of A on the surface).
     pub region_origin_m: Vector3<f64>,
     /// Start pose of the joints.
@@ -183,6 +185,7 @@ impl Settings {
             heartbeat_producer_ms: c.arm.heartbeat_producer_ms,
             scale,
             arm,
+            ft_mount: sono_motion::sensor_axes::mounting(k.ft_sensor_rpy_deg),
             region_origin_m: Vector3::from(k.region_origin_m),
             home_q_rad: joints(&k.home_joints_rad),
             ik: IkParams::new(

@@ -78,6 +78,11 @@ pub struct ArmParams {
     pub region_origin_m: [f64; 3],
     /// Lateral (Coulomb) friction coefficient between probe and surface; Fx/Fy = mu * F.
     pub friction_coeff: f64,
+    /// How the F/T sensor is really mounted: its axes in the tool frame (a reading in sensor
+    /// axes is `ft_mount⁻¹ *` the force in tool axes). From the config's
+    /// `[kinematics] ft_sensor_rpy_deg`; set otherwise to rehearse a sensor mounted other than
+    /// the config says.
+    pub ft_mount: UnitQuaternion<f64>,
     /// Seed of the fault-injection RNG (frame drops).
     pub fault_seed: u64,
 }
@@ -96,7 +101,8 @@ impl ArmParams {
     /// period from `[arm]` (the heartbeat already runs before the start-up writes 0x1017, so a
     /// controller that watches early does not see a silent node), kinematics and the start pose
     /// (`home_joints_rad`) from `[kinematics]`. The rest are the library defaults
-    /// ([`DriveParams::new`], [`FtParams::new`], friction 0.1, fault seed 1).
+    /// ([`DriveParams::new`], [`FtParams::new`], friction 0.1, fault seed 1), the sensor
+    /// mounted as `ft_sensor_rpy_deg` says.
     pub fn from_config(cfg: &Config) -> Result<Self, BuildError> {
         let k = &cfg.kinematics;
         let ids = six("arm.drive_node_ids", &cfg.arm.drive_node_ids)?;
@@ -133,6 +139,7 @@ impl ArmParams {
             kinematics: sono_motion::Arm::with_tool(dh, limits, tool),
             region_origin_m: k.region_origin_m,
             friction_coeff: 0.1,
+            ft_mount: sono_motion::sensor_axes::mounting(k.ft_sensor_rpy_deg),
             fault_seed: 1,
         })
     }
@@ -158,7 +165,8 @@ pub struct WorldView {
     pub contact_force_n: f64,
     /// Depth of the tip below the surface, m (0 out of contact).
     pub penetration_m: f64,
-    /// The true force on the sensor in the tool frame, N (before offset, noise and bias).
+    /// The true force on the sensor in its own axes (the tool frame turned by
+    /// [`ArmParams::ft_mount`]), N (before offset, noise and bias).
     pub sensor_force_n: [f64; 3],
     /// CiA 402 state of each drive.
     pub drive_states: [DriveState; JOINTS],
@@ -545,7 +553,8 @@ impl<C: Contact> FakeArm<C> {
         let [push_x, push_y] = self.faults.hand_push_n;
         let read = applied - Vector3::new(push_x, push_y, 0.0);
         let in_tool = pose.rotation.inverse_transform_vector(&read);
-        let sensor_force = [in_tool.x, in_tool.y, in_tool.z];
+        let in_sensor = self.params.ft_mount.inverse_transform_vector(&in_tool);
+        let sensor_force = [in_sensor.x, in_sensor.y, in_sensor.z];
         self.ft.set_wrench(sensor_force, [0.0; 3]);
         let quat = pose.rotation.quaternion();
         self.world = WorldView {

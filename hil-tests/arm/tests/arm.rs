@@ -441,3 +441,32 @@ fn a_hand_push_reads_on_the_sensor_flipped_in_tool_axes_until_let_go() {
     let f = force(&mut arm, 2000);
     assert!(f[0].abs() < 0.05 && f[1].abs() < 0.05, "let go: {f:?}");
 }
+
+#[test]
+fn a_sensor_mounted_a_quarter_turn_about_the_probe_axis_reads_the_push_in_its_own_axes() {
+    let mut p = quiet_params();
+    p.ft_mount = sono_motion::sensor_axes::mounting([0.0, 0.0, 90.0]);
+    let q = pose_below_surface(&p, 0.004);
+    for (d, q) in p.drives.iter_mut().zip(q) {
+        d.initial_position_rad = q;
+    }
+    let mut arm = FakeArm::new(p, FlatSpring::default());
+    poll(&mut arm, 0);
+    let mut rx = FtReceiver::new(NodeId::new(16).unwrap());
+    FaultCommand::new(FaultKind::HandPushX, NodeMask(0), 5.0, 0.0)
+        .apply(&mut arm, 0)
+        .unwrap();
+    let f = feed(&mut arm, &sync(), 1000)
+        .iter()
+        .find_map(|f| rx.on_frame(f))
+        .unwrap()
+        .unwrap()
+        .force_n;
+    // In tool axes the push reads (-5, 0, 16) (see the test above); the sensor's x axis is the
+    // tool's y, its y the tool's -x: it reads (0, 5, 16), and the configured mounting turns that
+    // back.
+    assert!(f[0].abs() < 0.05 && (f[1] - 5.0).abs() < 0.05, "{f:?}");
+    assert!((f[2] - 16.0).abs() < 0.05, "{f:?}");
+    let back = sono_motion::sensor_axes::mounting([0.0, 0.0, 90.0]) * nalgebra::Vector3::from(f);
+    assert!((back.x + 5.0).abs() < 0.05 && back.y.abs() < 0.05, "{back}");
+}

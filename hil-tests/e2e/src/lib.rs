@@ -284,8 +284,16 @@ impl Rig {
 
     /// Starts world + controller and waits until the controller has configured the drives.
     pub fn start_controller_on_flat_surface(&mut self) {
+        self.start_controller_on_flat_surface_with(&[]);
+    }
+
+    /// As [`Rig::start_controller_on_flat_surface`], with more arguments for `sono-fake-arm`
+    /// (e.g. `--ft-mount-rpy-deg`, a sensor mounted otherwise than the config says).
+    pub fn start_controller_on_flat_surface_with(&mut self, arm_args: &[&str]) {
         let config = self.config.display().to_string();
-        self.spawn("sono-fake-arm", &["--config", &config]);
+        let mut args = vec!["--config", &config];
+        args.extend_from_slice(arm_args);
+        self.spawn("sono-fake-arm", &args);
         self.spawn(
             "sono-control",
             &["--config", &config, "--rt", "best-effort"],

@@ -6,7 +6,9 @@
 use std::time::Duration;
 
 use sono_hil_e2e::{Rig, summary};
-use sono_ipc_types::{CommandKind, ContactPhase, ControlMode, Header, ProbeTarget, RejectReason};
+use sono_ipc_types::{
+    CommandKind, ContactPhase, ControlMode, Header, ProbeTarget, RejectReason, SensorAxes,
+};
 
 const FORCE_LIMIT_N: f64 = 20.0;
 const FORCE_MARGIN_N: f64 = 2.0;
@@ -441,5 +443,134 @@ fn a_hand_guided_probe_follows_the_push_keeps_pressing_and_settles_where_it_was_
     );
     assert!(moved(&after, &stopped) < 0.001, "{}", summary(&after));
     inject(&rig, &["hand-push-x", "0"]);
+    assert_force_stayed_bounded(&rig);
+}
+
+/// Slides the settled probe in contact through a 20 mm square's corners, as a scan moves it
+/// between poses; returns the last settled state.
+fn slide_in_contact(rig: &Rig) -> sono_ipc_types::RobotState {
+    let mut last = None;
+    for (x, y) in [
+        (0.095, 0.075),
+        (0.095, 0.095),
+        (0.075, 0.095),
+        (0.075, 0.075),
+    ] {
+        let seq = rig.target(x, y, 14.0);
+        last = Some(
+            rig.wait_for("settled after sliding", Duration::from_secs(10), |s| {
+                s.target_seq == seq && s.settled == 1
+            }),
+        );
+    }
+    last.unwrap()
+}
+
+#[test]
+fn a_sensor_turned_as_the_config_says_passes_the_friction_check_and_guides_along_the_push() {
+    // The sensor is mounted a quarter turn about the probe axis, and the config says so.
+    let mut rig = Rig::new("axes-configured", |c| {
+        c.replacen(
+            "ft_sensor_rpy_deg = [0.0, 0.0, 0.0]",
+            "ft_sensor_rpy_deg = [0.0, 0.0, 90.0]",
+            1,
+        )
+    });
+    rig.start_controller_on_flat_surface();
+    let start = rig.enable_and_settle(0.075, 0.075, 14.0);
+    assert_eq!(
+        start.sensor_axes,
+        SensorAxes::Unchecked as u32,
+        "no sliding yet"
+    );
+    assert!(
+        (start.force_n[2] - 14.0).abs() < 0.5,
+        "the probe-axis force reads through the mounting: {:?}",
+        start.force_n
+    );
+    let slid = slide_in_contact(&rig);
+    assert_eq!(
+        slid.sensor_axes,
+        SensorAxes::Agrees as u32,
+        "{} deg",
+        slid.sensor_axes_angle_deg
+    );
+    assert!(
+        slid.sensor_axes_angle_deg.abs() < 20.0,
+        "friction read {} deg off the motion",
+        slid.sensor_axes_angle_deg
+    );
+    rig.command(CommandKind::HandGuide);
+    rig.wait_for("hand guiding", Duration::from_secs(2), |s| {
+        s.phase == ContactPhase::HandGuide as u32
+    });
+    inject(&rig, &["hand-push-x", "8"]);
+    rig.wait_for("pushed 10 mm along +x", Duration::from_secs(10), |s| {
+        s.region_pos_m[0] > slid.region_pos_m[0] + 0.010
+    });
+    inject(&rig, &["hand-push-x", "0"]);
+    let guided = rig.state().unwrap();
+    assert!(
+        (guided.region_pos_m[1] - slid.region_pos_m[1]).abs() < 0.001,
+        "a push along x moved y: {}",
+        summary(&guided)
+    );
+    rig.command(CommandKind::Hold);
+    assert_force_stayed_bounded(&rig);
+}
+
+#[test]
+fn a_sensor_turned_otherwise_than_configured_is_found_by_friction_and_refuses_hand_guiding() {
+    // The config says the sensor's axes are the tool's; it is mounted half a turn about the
+    // probe axis. The probe-axis force is right (the scan's contact works), the lateral reading
+    // is reversed: guided, the probe would run from the hand and friction would push it on.
+    let mut rig = Rig::new("axes-turned", |c| c);
+    rig.start_controller_on_flat_surface_with(&["--ft-mount-rpy-deg", "0,0,180"]);
+    rig.enable_and_settle(0.075, 0.075, 14.0);
+    let slid = slide_in_contact(&rig);
+    assert_eq!(
+        slid.sensor_axes,
+        SensorAxes::Disagrees as u32,
+        "{} deg",
+        slid.sensor_axes_angle_deg
+    );
+    assert!(
+        slid.sensor_axes_angle_deg.abs() > 160.0,
+        "friction read {} deg off the motion",
+        slid.sensor_axes_angle_deg
+    );
+    rig.command(CommandKind::HandGuide);
+    rig.wait_for("hand guiding refused", Duration::from_secs(2), |s| {
+        s.rejected[RejectReason::SensorAxes as usize] == 1
+            && s.last_reject_reason == RejectReason::SensorAxes as u32
+    });
+    let config = rig.config.display().to_string();
+    let (code, out, err) = rig.run(
+        "sonoctl",
+        &[
+            "--config",
+            &config,
+            "--namespace",
+            &rig.namespace,
+            "hand-guide",
+        ],
+    );
+    assert_eq!(code, 4, "{out}{err}");
+    assert!(err.contains("ft_sensor_rpy_deg"), "{err}");
+    let (code, out, err) = rig.run(
+        "sonoctl",
+        &["--config", &config, "--namespace", &rig.namespace, "status"],
+    );
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(out.contains("NOT mounted as configured"), "{out}");
+    // Hand guiding never started; scans go on (position control does not use the lateral
+    // reading).
+    let now = rig.state().unwrap();
+    assert_eq!(now.phase, ContactPhase::Hold as u32, "{}", summary(&now));
+    assert!(
+        rig.logs().contains("mounted otherwise than"),
+        "the controller's log says why:\n{}",
+        rig.logs()
+    );
     assert_force_stayed_bounded(&rig);
 }

@@ -3,6 +3,7 @@
 //! ```text
 //! sono-fake-arm [--config config/sono.toml] [--namespace NS] [--root-dir DIR]
 //!               [--comm-timeout-floor-ms MS] [--ft-noise-n STD] [--seed N]
+//!               [--ft-mount-rpy-deg ROLL,PITCH,YAW]
 //! sono-fake-arm inject [--config FILE] [--namespace NS] [--root-dir DIR]
 //!               <clear|drop|delay|freeze|mute|stop-heartbeats|ft-noise|force-spike|drive-fault|
 //!                hand-push-x|hand-push-y>
@@ -50,6 +51,11 @@ struct Cli {
     /// Seed of the sensor noise and of the frame-drop injection.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// How the F/T sensor is really mounted, roll, pitch, yaw in degrees (default: as the
+    /// config's [kinematics] ft_sensor_rpy_deg says). Another value rehearses a sensor mounted
+    /// otherwise than the controller's config says.
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+    ft_mount_rpy_deg: Option<Vec<f64>>,
     #[command(subcommand)]
     command: Option<Command>,
 }
@@ -190,6 +196,16 @@ fn run(cli: &Cli, cfg: &Config, settings: &IpcSettings) -> anyhow::Result<()> {
     }
     params.ft.seed = cli.seed;
     params.fault_seed = cli.seed;
+    if let Some(rpy) = &cli.ft_mount_rpy_deg {
+        let rpy: [f64; 3] = rpy
+            .as_slice()
+            .try_into()
+            .ok()
+            .filter(|a: &[f64; 3]| a.iter().all(|v| v.is_finite()))
+            .with_context(|| format!("--ft-mount-rpy-deg {rpy:?}: expected three finite angles"))?;
+        params.ft_mount = sono_motion::sensor_axes::mounting(rpy);
+        eprintln!("sono-fake-arm: F/T sensor mounted at roll, pitch, yaw {rpy:?} degrees");
+    }
     let mut arm = FakeArm::new(params, FlatSpring::default());
     let ipc = Ipc::open(settings, "sono-fake-arm").context("opening the IPC node")?;
     let mut bus = ShmBus::open(&ipc).context("opening the shared-memory CAN bus")?;
