@@ -1,0 +1,309 @@
+//! The controller's tick logic ([`Controller`]) in-process against the HIL fake arm, in
+//! simulated time: every tick the arm's frames go to `on_frame`, then `step` runs and its frames
+//! go to the arm. No processes, no clock, no scheduler: what these tests check (allocation,
+//! what a faulted or silent sensor does to a hand-guided probe) does not depend on the VM's
+//! stalls. The real-process tests are in `hil-tests/e2e`.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use sono_canopen::ft_sensor::{FtHalf, FtHalfKind, FtStatus};
+use sono_canopen::{CanFrame, CobKind, NodeId, PdoNum};
+use sono_control::controller::faults;
+use sono_control::events::{Event, EventSink};
+use sono_control::{Controller, Settings};
+use sono_fake_arm::{ArmParams, FakeArm, FlatSpring, NodeMask};
+use sono_ipc_types::{
+    CommandKind, ContactPhase, ControlCommand, ControlMode, Header, ProbeTarget, RobotState,
+    SensorAxes,
+};
+use sono_rt_config::Config;
+
+/// Counts each thread's allocations while that thread has armed it (tests run in parallel).
+struct Counting;
+
+thread_local! {
+    static ARMED: Cell<bool> = const { Cell::new(false) };
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+/// This thread's counted allocations so far.
+fn allocations() -> usize {
+    ALLOCATIONS.with(Cell::get)
+}
+
+// SAFETY: every call is forwarded unchanged to the system allocator; counting touches only a
+// const-initialised thread-local cell, which never allocates.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if ARMED.with(Cell::get) {
+            ALLOCATIONS.with(|n| n.set(n.get() + 1));
+        }
+        // SAFETY: forwarded unchanged to the system allocator.
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: forwarded unchanged to the system allocator.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Runs `f` with this thread's allocations counted.
+fn counted<T>(f: impl FnOnce() -> T) -> T {
+    ARMED.with(|a| a.set(true));
+    let out = f();
+    ARMED.with(|a| a.set(false));
+    out
+}
+
+const SENSOR_NODE: u8 = 16;
+
+/// A controller and the fake arm it drives, one simulated tick at a time.
+struct Bench {
+    ctl: Controller,
+    arm: FakeArm<FlatSpring>,
+    period_ns: u64,
+    now_ns: u64,
+    seq: u64,
+    allocations: usize,
+    events: Vec<Event>,
+    /// Sets the fault bit in every force frame of the sensor (a sensor reporting a fault).
+    sensor_faulted: bool,
+    frames: Vec<CanFrame>,
+}
+
+impl Bench {
+    /// The shipped simulated rig's config, the sensor noise-free.
+    fn new() -> Self {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/sono.toml");
+        let cfg = Config::load(path).unwrap();
+        let settings = Settings::from_config(&cfg).unwrap();
+        let period_ns = settings.period_ns;
+        let mut params = ArmParams::from_config(&cfg).unwrap();
+        params.ft.force_noise_n = 0.0;
+        params.ft.torque_noise_nm = 0.0;
+        Self {
+            ctl: Controller::new(settings, EventSink::new(1024)),
+            arm: FakeArm::new(params, FlatSpring::default()),
+            period_ns,
+            now_ns: 1_000_000_000,
+            seq: 0,
+            allocations: 0,
+            events: Vec::new(),
+            sensor_faulted: false,
+            frames: Vec::with_capacity(4096),
+        }
+    }
+
+    /// One tick; the controller's share (frames in, step) is counted for allocations.
+    fn tick(&mut self) -> RobotState {
+        self.now_ns += self.period_ns;
+        self.seq += 1;
+        let now_us = self.now_ns / 1000;
+        self.arm.poll(now_us);
+        self.frames.clear();
+        self.frames.extend(self.arm.drain_outbox());
+        if self.sensor_faulted {
+            for f in &mut self.frames {
+                if f.kind() == CobKind::Tpdo(PdoNum::Pdo1, NodeId::new(SENSOR_NODE).unwrap()) {
+                    let mut half = FtHalf::decode(f).unwrap();
+                    assert_eq!(half.kind, FtHalfKind::Force);
+                    half.status = FtStatus(half.status.0 | FtStatus::FAULT);
+                    *f = half.encode(NodeId::new(SENSOR_NODE).unwrap());
+                }
+            }
+        }
+        let before = allocations();
+        let (ctl, frames, now_ns, seq) = (&mut self.ctl, &self.frames, self.now_ns, self.seq);
+        let (out, state) = counted(|| {
+            for f in frames {
+                ctl.on_frame(f, now_ns);
+            }
+            let (out, state) = ctl.step(now_ns, seq);
+            (out, *state)
+        });
+        self.allocations += allocations() - before;
+        for f in out.iter() {
+            self.arm.on_frame(f, now_us);
+        }
+        while let Some(e) = self.ctl.events().pop() {
+            self.events.push(e);
+        }
+        state
+    }
+
+    /// Ticks until `done`, at most `seconds` of simulated time.
+    fn run_until(
+        &mut self,
+        what: &str,
+        seconds: f64,
+        done: impl Fn(&RobotState) -> bool,
+    ) -> RobotState {
+        let ticks = (seconds * 1e9 / self.period_ns as f64) as usize;
+        let mut last = None;
+        for _ in 0..ticks {
+            let s = self.tick();
+            if done(&s) {
+                return s;
+            }
+            last = Some(s);
+        }
+        let s = last.unwrap();
+        panic!(
+            "{what}: not within {seconds} s; mode {} phase {} faults {:#x} pos {:?} force {:.2}",
+            s.mode, s.phase, s.fault_bits, s.region_pos_m, s.contact_force_n
+        );
+    }
+
+    /// Ticks `seconds` of simulated time; returns the last state.
+    fn run_for(&mut self, seconds: f64) -> RobotState {
+        let ticks = (seconds * 1e9 / self.period_ns as f64) as usize;
+        let mut last = self.tick();
+        for _ in 1..ticks {
+            last = self.tick();
+        }
+        last
+    }
+
+    fn command(&mut self, kind: CommandKind) {
+        let cmd = ControlCommand::new(Header::new(self.seq, self.now_ns), kind);
+        let (ctl, now) = (&mut self.ctl, self.now_ns);
+        let before = allocations();
+        counted(|| ctl.on_command(&cmd, now));
+        self.allocations += allocations() - before;
+    }
+
+    fn target(&mut self, x_m: f64, y_m: f64, force_n: f64) -> u64 {
+        let seq = self.now_ns;
+        let target = ProbeTarget::new(Header::new(seq, self.now_ns), x_m, y_m, force_n);
+        let (ctl, now) = (&mut self.ctl, self.now_ns);
+        let before = allocations();
+        counted(|| ctl.on_target(&target, now));
+        self.allocations += allocations() - before;
+        seq
+    }
+
+    fn settle_at(&mut self, x_m: f64, y_m: f64, force_n: f64) -> RobotState {
+        let seq = self.target(x_m, y_m, force_n);
+        self.run_until("settled at the target", 15.0, |s| {
+            s.target_seq == seq && s.settled == 1
+        })
+    }
+
+    /// Started, enabled, pressing 14 N at the centre of the region.
+    fn pressing() -> Self {
+        let mut b = Self::new();
+        b.run_until("drives configured", 10.0, |s| {
+            s.mode == ControlMode::Disabled as u32
+        });
+        b.command(CommandKind::Enable);
+        b.run_until("enabled", 5.0, |s| s.mode == ControlMode::Enabled as u32);
+        b.settle_at(0.075, 0.075, 14.0);
+        b
+    }
+
+    fn hand_guided(&mut self) -> RobotState {
+        self.command(CommandKind::HandGuide);
+        self.run_until("hand guiding", 0.1, |s| {
+            s.phase == ContactPhase::HandGuide as u32
+        })
+    }
+}
+
+fn lateral(a: &RobotState, b: &RobotState) -> f64 {
+    (a.region_pos_m[0] - b.region_pos_m[0]).hypot(a.region_pos_m[1] - b.region_pos_m[1])
+}
+
+#[test]
+fn the_controller_allocates_nothing_from_start_up_through_contact_sliding_guiding_and_stops() {
+    // The counter counts (a test that cannot fail is no test).
+    let before = allocations();
+    counted(|| drop(std::hint::black_box(Box::new(1u64))));
+    assert_eq!(allocations() - before, 1);
+    let mut b = Bench::pressing();
+    // Sliding in contact feeds the sensor-mounting check.
+    b.settle_at(0.095, 0.075, 14.0);
+    let slid = b.settle_at(0.075, 0.095, 14.0);
+    assert_eq!(slid.sensor_axes, SensorAxes::Agrees as u32);
+    b.hand_guided();
+    b.arm.faults_mut().hand_push_n = [8.0, 0.0];
+    b.run_for(0.5);
+    b.arm.faults_mut().hand_push_n = [0.0, 0.0];
+    b.command(CommandKind::Hold);
+    b.run_until("settled after guiding", 5.0, |s| s.settled == 1);
+    b.command(CommandKind::Retract);
+    b.run_until("retracted", 10.0, |s| s.phase == ContactPhase::Idle as u32);
+    b.command(CommandKind::EStop);
+    b.run_until("EStopped", 1.0, |s| s.mode == ControlMode::EStopped as u32);
+    b.command(CommandKind::ClearFault);
+    b.run_for(0.5);
+    assert!(b.seq > 5000, "only {} ticks", b.seq);
+    assert_eq!(
+        b.allocations, 0,
+        "the controller allocated {} times in {} ticks",
+        b.allocations, b.seq
+    );
+}
+
+#[test]
+fn a_sensor_reporting_a_fault_while_hand_guided_stops_the_probe_where_it_is() {
+    let mut b = Bench::pressing();
+    let guided = b.hand_guided();
+    b.arm.faults_mut().hand_push_n = [8.0, 0.0];
+    let moving = b.run_for(0.5);
+    b.sensor_faulted = true;
+    let faulted = b.run_until("sensor fault latched", 0.05, |s| {
+        s.fault_bits & faults::SENSOR_FAULT != 0
+    });
+    let after = b.run_for(1.0);
+    assert_ne!(after.phase, ContactPhase::HandGuide as u32);
+    assert!(
+        lateral(&moving, &guided) > 0.003,
+        "the push moved the probe before the fault"
+    );
+    // Braking from at most 20 mm/s within 1 m/s^2 takes 0.2 mm; the push goes on.
+    assert!(
+        lateral(&after, &faulted) < 0.002,
+        "moved {:.4} m after the fault",
+        lateral(&after, &faulted)
+    );
+    assert!(
+        b.events
+            .iter()
+            .any(|e| matches!(e, Event::FaultLatched { bits } if bits & faults::SENSOR_FAULT != 0))
+    );
+}
+
+#[test]
+fn a_silent_sensor_while_hand_guided_stops_the_push_and_the_staleness_policy_retracts() {
+    let mut b = Bench::pressing();
+    let guided = b.hand_guided();
+    b.arm.faults_mut().hand_push_n = [8.0, 0.0];
+    b.run_for(0.5);
+    let muted_at = b.tick();
+    assert!(
+        lateral(&muted_at, &guided) > 0.003,
+        "the push moved the probe"
+    );
+    let sw = b.arm.faults_mut();
+    sw.nodes = NodeMask::SENSOR;
+    sw.mute = true;
+    let stale_bit = sono_motion::FaultBits::FEEDBACK_STALE.bits();
+    let stale = b.run_until("feedback stale latched", 1.0, |s| {
+        s.fault_bits & stale_bit != 0
+    });
+    // The last push is not repeated: no fresh reading, no push.
+    assert!(
+        lateral(&stale, &muted_at) < 0.002,
+        "moved {:.4} m on a silent sensor",
+        lateral(&stale, &muted_at)
+    );
+    let retracted = b.run_until("retracted off the surface", 10.0, |s| {
+        s.region_pos_m[2] > 0.0 && s.phase != ContactPhase::HandGuide as u32
+    });
+    assert!(lateral(&retracted, &muted_at) < 0.002);
+}
