@@ -273,6 +273,14 @@ fn sonoctl_runs_a_scan_with_progress_and_exports_its_map() {
         "holding {} for {returned}",
         summary(&held)
     );
+    // The scan slid the probe between its poses on the phantom: the sensor mounting check has
+    // judged it, and agrees (no false alarm from the phantom's own contact and friction).
+    assert_eq!(
+        held.sensor_axes,
+        sono_ipc_types::SensorAxes::Agrees as u32,
+        "{} deg",
+        held.sensor_axes_angle_deg
+    );
 
     // Settled on the returned pose: a demonstration of it, into a file of the test's own (the
     // planner may still lack K settled scores: sonoctl asks again until it has them).
