@@ -219,7 +219,7 @@ fn hand_guide(link: &Link, states: &sono_ipc::Subscriber<RobotState>) -> Result<
         )));
     }
     if state.sensor_axes() == Ok(SensorAxes::Disagrees) {
-        return Err(Exit::Refused(sensor_axes_refusal(&state)));
+        return Err(Exit::Refused(sensor_axes_refusal(link, &state)));
     }
     send(link, CommandKind::HandGuide)?;
     let started = wait_for(
@@ -232,7 +232,7 @@ fn hand_guide(link: &Link, states: &sono_ipc::Subscriber<RobotState>) -> Result<
     if started.is_err() {
         let now = link.latest_state(states, STATE_TIMEOUT)?;
         if now.last_reject_reason == RejectReason::SensorAxes as u32 {
-            return Err(Exit::Refused(sensor_axes_refusal(&now)));
+            return Err(Exit::Refused(sensor_axes_refusal(link, &now)));
         }
         let reason = last_rejection(&now);
         return Err(Exit::Refused(format!(
@@ -259,17 +259,36 @@ fn hand_guide(link: &Link, states: &sono_ipc::Subscriber<RobotState>) -> Result<
 }
 
 /// Why hand guiding is refused when the sensor reads friction off the motion.
-fn sensor_axes_refusal(state: &RobotState) -> String {
+fn sensor_axes_refusal(link: &Link, state: &RobotState) -> String {
     format!(
         "hand guiding refused: the F/T sensor is mounted otherwise than [kinematics] \
-         ft_sensor_rpy_deg says (the friction of the sliding probe reads {:.0} degrees off its \
-         motion, about 0 expected); fix the mounting angle in the config and restart sono-control",
-        state.sensor_axes_angle_deg
+         ft_sensor_rpy_deg = {} says (the friction of the sliding probe reads {:.0} degrees off \
+         its motion, about 0 expected); {}, then restart sono-control",
+        rpy_text(link.config.kinematics.ft_sensor_rpy_deg),
+        state.sensor_axes_angle_deg,
+        sensor_axes_fix(link, state)
     )
 }
 
+/// The mounting the friction points to, as the config would say it.
+fn sensor_axes_fix(link: &Link, state: &RobotState) -> String {
+    let fixed = sono_motion::sensor_axes::corrected_mounting(
+        link.config.kinematics.ft_sensor_rpy_deg,
+        state.sensor_axes_angle_deg.to_radians(),
+    );
+    format!(
+        "the friction puts it at about ft_sensor_rpy_deg = {} (check the mounting; a turn \
+         about the probe axis is assumed)",
+        rpy_text(fixed)
+    )
+}
+
+fn rpy_text(rpy_deg: [f64; 3]) -> String {
+    format!("[{:.1}, {:.1}, {:.1}]", rpy_deg[0], rpy_deg[1], rpy_deg[2])
+}
+
 /// What `status` says about the sensor's mounting.
-fn sensor_axes_text(s: &RobotState) -> String {
+fn sensor_axes_text(link: &Link, s: &RobotState) -> String {
     match s.sensor_axes() {
         Ok(SensorAxes::Unchecked) => {
             "mounting not checked yet (no sliding in contact since start)".to_owned()
@@ -280,8 +299,9 @@ fn sensor_axes_text(s: &RobotState) -> String {
         ),
         Ok(SensorAxes::Disagrees) => format!(
             "NOT mounted as configured: sliding friction reads {:+.0} degrees off the motion; \
-             hand guiding refused (fix [kinematics] ft_sensor_rpy_deg)",
-            s.sensor_axes_angle_deg
+             hand guiding refused; {}",
+            s.sensor_axes_angle_deg,
+            sensor_axes_fix(link, s)
         ),
         Err(_) => format!("unknown check code {}", s.sensor_axes),
     }
@@ -405,9 +425,9 @@ fn status(
     loop {
         let state = link.latest_state(states, STATE_TIMEOUT)?;
         if json {
-            println!("{}", status_json(&state));
+            println!("{}", status_json(link, &state));
         } else {
-            println!("{}", status_text(&state));
+            println!("{}", status_text(link, &state));
             if let Some(warning) = pressing_warning(link, &state) {
                 println!("  warning: {warning}");
             }
@@ -445,7 +465,13 @@ fn fault_names(bits: u32) -> Vec<&'static str> {
         .collect()
 }
 
-fn status_json(s: &RobotState) -> serde_json::Value {
+fn status_json(link: &Link, s: &RobotState) -> serde_json::Value {
+    let suggested = (s.sensor_axes() == Ok(SensorAxes::Disagrees)).then(|| {
+        sono_motion::sensor_axes::corrected_mounting(
+            link.config.kinematics.ft_sensor_rpy_deg,
+            s.sensor_axes_angle_deg.to_radians(),
+        )
+    });
     let l = &s.loop_stats;
     serde_json::json!({
         "seq": s.header.seq,
@@ -461,6 +487,7 @@ fn status_json(s: &RobotState) -> serde_json::Value {
         "sensor_axes": {
             "check": s.sensor_axes().map_or("?".to_owned(), |c| format!("{c:?}")),
             "angle_deg": s.sensor_axes_angle_deg,
+            "suggested_rpy_deg": suggested,
         },
         "joint_pos_rad": &s.joint_pos_rad[..s.joint_count.min(8) as usize],
         "loop": {
@@ -472,7 +499,7 @@ fn status_json(s: &RobotState) -> serde_json::Value {
     })
 }
 
-fn status_text(s: &RobotState) -> String {
+fn status_text(link: &Link, s: &RobotState) -> String {
     let l = &s.loop_stats;
     let faults = fault_names(s.fault_bits);
     format!(
@@ -497,7 +524,7 @@ fn status_text(s: &RobotState) -> String {
         } else {
             faults.join(", ")
         },
-        sensor_axes_text(s),
+        sensor_axes_text(link, s),
         l.ticks,
         l.late_ticks,
         l.longest_late_run,

@@ -79,11 +79,19 @@ struct Bench {
 impl Bench {
     /// The shipped simulated rig's config, the sensor noise-free.
     fn new() -> Self {
+        Self::mounted([0.0; 3], [0.0; 3])
+    }
+
+    /// As [`Bench::new`], the config saying the F/T sensor is mounted at `configured_rpy_deg`
+    /// and the fake arm's really mounted at `true_rpy_deg`.
+    fn mounted(configured_rpy_deg: [f64; 3], true_rpy_deg: [f64; 3]) -> Self {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/sono.toml");
-        let cfg = Config::load(path).unwrap();
+        let mut cfg = Config::load(path).unwrap();
+        cfg.kinematics.ft_sensor_rpy_deg = configured_rpy_deg;
         let settings = Settings::from_config(&cfg).unwrap();
         let period_ns = settings.period_ns;
         let mut params = ArmParams::from_config(&cfg).unwrap();
+        params.ft_mount = sono_motion::sensor_axes::mounting(true_rpy_deg);
         params.ft.force_noise_n = 0.0;
         params.ft.torque_noise_nm = 0.0;
         Self {
@@ -196,7 +204,12 @@ impl Bench {
 
     /// Started, enabled, pressing 14 N at the centre of the region.
     fn pressing() -> Self {
-        let mut b = Self::new();
+        Self::new().press()
+    }
+
+    /// Starts, enables and presses 14 N at the centre of the region.
+    fn press(self) -> Self {
+        let mut b = self;
         b.run_until("drives configured", 10.0, |s| {
             s.mode == ControlMode::Disabled as u32
         });
@@ -306,4 +319,74 @@ fn a_silent_sensor_while_hand_guided_stops_the_push_and_the_staleness_policy_ret
         s.region_pos_m[2] > 0.0 && s.phase != ContactPhase::HandGuide as u32
     });
     assert!(lateral(&retracted, &muted_at) < 0.002);
+}
+
+/// Slides the pressing probe through a 20 mm square's corners, as a scan moves it.
+fn slide(b: &mut Bench) -> RobotState {
+    for (x, y) in [(0.095, 0.075), (0.095, 0.095), (0.075, 0.095)] {
+        b.settle_at(x, y, 14.0);
+    }
+    b.settle_at(0.075, 0.075, 14.0)
+}
+
+#[test]
+fn a_quarter_turned_sensor_is_found_and_the_suggested_mounting_makes_it_guide_along_the_push() {
+    // Mounted a quarter turn about the probe axis; the config says it is not turned.
+    let mut b = Bench::mounted([0.0; 3], [0.0, 0.0, 90.0]).press();
+    let slid = slide(&mut b);
+    assert_eq!(slid.sensor_axes, SensorAxes::Disagrees as u32);
+    assert!(
+        (slid.sensor_axes_angle_deg.abs() - 90.0).abs() < 5.0,
+        "{} deg",
+        slid.sensor_axes_angle_deg
+    );
+    b.command(CommandKind::HandGuide);
+    let refused = b.run_for(0.05);
+    assert_ne!(refused.phase, ContactPhase::HandGuide as u32);
+    assert_eq!(
+        refused.rejected[sono_ipc_types::RejectReason::SensorAxes as usize],
+        1
+    );
+    assert!(
+        b.events
+            .iter()
+            .any(|e| matches!(e, Event::SensorAxes { verdict: 2, .. }))
+    );
+
+    // The mounting the friction points to is the real one; configured so, all agrees.
+    let fixed = sono_motion::sensor_axes::corrected_mounting(
+        [0.0; 3],
+        slid.sensor_axes_angle_deg.to_radians(),
+    );
+    let turned = sono_motion::sensor_axes::mounting(fixed);
+    let real = sono_motion::sensor_axes::mounting([0.0, 0.0, 90.0]);
+    assert!(
+        turned.angle_to(&real).to_degrees() < 5.0,
+        "suggested {fixed:?} for a sensor at [0, 0, 90]"
+    );
+    let mut b = Bench::mounted(fixed, [0.0, 0.0, 90.0]).press();
+    let slid = slid_and_checked(&mut b);
+    let guided = b.hand_guided();
+    b.arm.faults_mut().hand_push_n = [8.0, 0.0];
+    let pushed = b.run_for(0.5);
+    let (dx, dy) = (
+        pushed.region_pos_m[0] - guided.region_pos_m[0],
+        pushed.region_pos_m[1] - guided.region_pos_m[1],
+    );
+    assert!(
+        dx > 0.003 && dy.abs() < 0.1 * dx,
+        "pushed along +x, moved ({dx:.4}, {dy:.4}) m; check at {} deg",
+        slid.sensor_axes_angle_deg
+    );
+}
+
+fn slid_and_checked(b: &mut Bench) -> RobotState {
+    let slid = slide(b);
+    assert_eq!(slid.sensor_axes, SensorAxes::Agrees as u32);
+    assert!(
+        slid.sensor_axes_angle_deg.abs() < 5.0,
+        "{} deg",
+        slid.sensor_axes_angle_deg
+    );
+    slid
 }

@@ -27,6 +27,23 @@ pub fn mounting(rpy_deg: [f64; 3]) -> UnitQuaternion<f64> {
     UnitQuaternion::from_euler_angles(roll, pitch, yaw)
 }
 
+/// The mounting the friction points to: `configured_rpy_deg` turned about the probe axis so
+/// that drag read `angle_rad` off the motion (counter-clockwise about region z, as in
+/// [`AxesVerdict`]) would read along it. Assumes what the law holds: the probe points down the
+/// region's z axis (so a turn about tool z is the opposite turn about region z), and the
+/// configured mounting is wrong about the probe axis only (a roll or pitch error tilts the
+/// probe-axis force and shows as a contact-force error instead). Degrees, as the config takes
+/// them.
+pub fn corrected_mounting(configured_rpy_deg: [f64; 3], angle_rad: f64) -> [f64; 3] {
+    let turn = UnitQuaternion::from_axis_angle(&nalgebra::Vector3::z_axis(), angle_rad);
+    let (roll, pitch, yaw) = (turn * mounting(configured_rpy_deg)).euler_angles();
+    [roll, pitch, yaw].map(|a| {
+        let deg = a.to_degrees();
+        // -0.0 and 1e-14 read badly in a message.
+        if deg.abs() < 1e-9 { 0.0 } else { deg }
+    })
+}
+
 /// Lowest set-point speed counted as sliding, m/s: slower, Coulomb friction has not built up.
 pub const MIN_SLIDING_SPEED_M_S: f64 = 0.003;
 /// Sliding time the check needs before it judges, s.
@@ -133,7 +150,7 @@ impl SensorAxesCheck {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::Rotation2;
+    use nalgebra::{Rotation2, Vector3};
 
     const DT: f64 = 0.001;
 
@@ -167,11 +184,47 @@ mod tests {
     fn a_sensor_turned_a_quarter_about_the_probe_axis_reads_tool_x_on_its_minus_y() {
         let m = mounting([0.0, 0.0, 90.0]);
         // The sensor's x axis is the tool's y: a force along tool +x reads along sensor -y.
-        let in_tool = m * nalgebra::Vector3::new(0.0, -1.0, 0.0);
-        assert!((in_tool - nalgebra::Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-12);
-        let flipped = mounting([180.0, 0.0, 0.0]) * nalgebra::Vector3::new(0.0, 0.0, 5.0);
+        let in_tool = m * Vector3::new(0.0, -1.0, 0.0);
+        assert!((in_tool - Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-12);
+        let flipped = mounting([180.0, 0.0, 0.0]) * Vector3::new(0.0, 0.0, 5.0);
         assert!((flipped.z + 5.0).abs() < 1e-12, "{flipped}");
         assert_eq!(mounting([0.0; 3]), UnitQuaternion::identity());
+    }
+
+    /// What the controller reads, in region axes, for drag `drag_region` with the sensor
+    /// mounted at `true_rpy` and configured as `cfg_rpy`; the probe points down (tool = a half
+    /// turn about region x), as the law holds it.
+    fn read_in_region(
+        drag_region: Vector3<f64>,
+        true_rpy: [f64; 3],
+        cfg_rpy: [f64; 3],
+    ) -> Vector3<f64> {
+        let tool = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), core::f64::consts::PI);
+        let sensor = mounting(true_rpy).inverse() * (tool.inverse() * drag_region);
+        tool * (mounting(cfg_rpy) * sensor)
+    }
+
+    #[test]
+    fn the_corrected_mounting_turns_the_read_drag_back_onto_the_motion() {
+        let drag = Vector3::new(1.5, 0.0, 0.0); // sliding along region +x
+        for (true_rpy, cfg_rpy) in [
+            ([0.0, 0.0, 90.0], [0.0, 0.0, 0.0]),
+            ([0.0, 0.0, 180.0], [0.0, 0.0, 0.0]),
+            ([0.0, 0.0, -30.0], [0.0, 0.0, 60.0]),
+            ([180.0, 0.0, 45.0], [180.0, 0.0, -45.0]),
+        ] {
+            let read = read_in_region(drag, true_rpy, cfg_rpy);
+            let angle = read.y.atan2(read.x);
+            let fixed = corrected_mounting(cfg_rpy, angle);
+            let again = read_in_region(drag, true_rpy, fixed);
+            assert!(
+                (again - drag).norm() < 1e-9,
+                "true {true_rpy:?}, configured {cfg_rpy:?}: corrected to {fixed:?} reads {again}"
+            );
+            let same = mounting(fixed).angle_to(&mounting(true_rpy));
+            assert!(same < 1e-9, "{fixed:?} is not {true_rpy:?}");
+        }
+        assert_eq!(corrected_mounting([0.0; 3], 0.0), [0.0; 3]);
     }
 
     #[test]

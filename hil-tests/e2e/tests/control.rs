@@ -556,7 +556,17 @@ fn a_sensor_turned_otherwise_than_configured_is_found_by_friction_and_refuses_ha
         ],
     );
     assert_eq!(code, 4, "{out}{err}");
-    assert!(err.contains("ft_sensor_rpy_deg"), "{err}");
+    // It names the mounting the friction points to: half a turn about the probe axis.
+    let suggested: Vec<f64> = err
+        .split("puts it at about ft_sensor_rpy_deg = [")
+        .nth(1)
+        .and_then(|rest| rest.split(']').next())
+        .map(|list| list.split(',').map(|v| v.trim().parse().unwrap()).collect())
+        .unwrap_or_else(|| panic!("no suggested mounting in: {err}"));
+    assert!(
+        suggested[0].abs() < 1.0 && suggested[1].abs() < 1.0 && suggested[2].abs() > 175.0,
+        "{suggested:?}: {err}"
+    );
     let (code, out, err) = rig.run(
         "sonoctl",
         &["--config", &config, "--namespace", &rig.namespace, "status"],
