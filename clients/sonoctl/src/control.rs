@@ -30,7 +30,8 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
                 }
                 other => {
                     return Err(Exit::Refused(format!(
-                        "cannot enable: the controller is {other:?}{}",
+                        "cannot enable: the controller is {other:?}{}; see `sonoctl status`, \
+                         then `sonoctl clear-fault`",
                         faults_text(&state)
                     )));
                 }
@@ -317,12 +318,14 @@ fn mode(state: &RobotState) -> ControlMode {
     state.mode().unwrap_or(ControlMode::Faulted)
 }
 
+/// The latched faults by name, for a message: empty when there are none.
 fn faults_text(state: &RobotState) -> String {
     if state.fault_bits == 0 {
         String::new()
     } else {
         format!(
-            " (fault bits {:#x}; see `sonoctl status`, then `sonoctl clear-fault`)",
+            " (faults: {}; bits {:#x})",
+            fault_names(state.fault_bits).join(", "),
             state.fault_bits
         )
     }
@@ -339,13 +342,9 @@ pub fn not_enabled(what: &str, state: &RobotState) -> Exit {
         ControlMode::Starting => "wait until it has configured the drives (`sonoctl status`)",
         _ => "run `sonoctl enable` first",
     };
-    let bits = if state.fault_bits == 0 {
-        String::new()
-    } else {
-        format!(" (fault bits {:#x})", state.fault_bits)
-    };
     Exit::Refused(format!(
-        "cannot {what}: the controller is {mode:?}{bits}; {next}"
+        "cannot {what}: the controller is {mode:?}{}; {next}",
+        faults_text(state)
     ))
 }
 
