@@ -63,8 +63,11 @@ wire_enum! {
         NotEnabled = 6,
         /// Any other invalid value (e.g. a speed out of range).
         OtherInvalid = 7,
-        /// Hand guiding refused: sliding friction showed the F/T sensor mounted otherwise than
-        /// `[kinematics] ft_sensor_rpy_deg` says (see `RobotState::sensor_axes`).
+        /// Hand guiding refused because of the F/T sensor's lateral reading: sliding friction
+        /// showed the sensor turned from `[kinematics] ft_sensor_rpy_deg`, or has not
+        /// confirmed it yet where `control.hand_guide.require_sensor_check` asks for that (see
+        /// `RobotState::sensor_axes`), or it found a standing lateral reading (fitted apart
+        /// from the friction) of more than half the deadband.
         SensorAxes = 8,
     }
 }
@@ -76,12 +79,14 @@ wire_enum! {
     /// What the friction of a sliding probe says about the F/T sensor's configured mounting
     /// (`sono_motion::sensor_axes`).
     pub enum SensorAxes {
-        /// Not enough sliding in contact, or too little friction, to judge yet.
+        /// Not enough sliding in contact, in varied enough directions, or too little friction,
+        /// to judge yet.
         Unchecked = 0,
-        /// The drag on the surface runs along the motion, as it should.
+        /// The friction on the surface runs along the motion, as it should (a turn about the
+        /// probe axis only is checked).
         Agrees = 1,
-        /// The drag runs more than 60 degrees off the motion: the sensor is turned from what
-        /// the config says; hand guiding is refused.
+        /// The friction runs more than 60 degrees off the motion: the sensor is turned from
+        /// what the config says; hand guiding is refused. Kept until the controller restarts.
         Disagrees = 2,
     }
 }

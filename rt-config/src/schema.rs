@@ -157,6 +157,10 @@ pub struct HandGuide {
     pub deadband_n: f64,
     /// Highest hand-guided x, y speed, m/s (at most control.xy.max_speed_m_s).
     pub max_speed_m_s: f64,
+    /// Refuse hand guiding until sliding friction has confirmed the F/T sensor's mounting
+    /// (slides in contact in more than one direction since the controller started, e.g.
+    /// `sonoctl check-sensor`); false: refuse only once it has found the mounting wrong.
+    pub require_sensor_check: bool,
 }
 
 /// `[control.ik]`

@@ -116,6 +116,33 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
             Ok(())
         }
         Command::HandGuide => hand_guide(link, &states),
+        Command::CheckSensor { side_m } => check_sensor(link, &states, *side_m),
+        Command::Tare => {
+            let state = link.latest_state(&states, STATE_TIMEOUT)?;
+            let contact_n = link.config.control.phases.contact_force_n;
+            if state.phase != ContactPhase::Idle as u32 || state.contact_force_n.abs() >= contact_n
+            {
+                return Err(Exit::Refused(format!(
+                    "cannot tare in contact ({:.1} N): `sonoctl retract` first",
+                    state.contact_force_n
+                )));
+            }
+            let refused_before = state.rejected[RejectReason::OtherInvalid as usize];
+            send(link, CommandKind::TareForceSensor)?;
+            let s = wait_for(link, &states, Duration::from_secs(2), "the tare", |s| {
+                s.rejected[RejectReason::OtherInvalid as usize] != refused_before
+                    || norm(s.force_n) < 0.2
+            })?;
+            if s.rejected[RejectReason::OtherInvalid as usize] != refused_before {
+                return Err(Exit::Refused(
+                    "the controller refused the tare (in contact, or the sensor did not take \
+                     it: see its log)"
+                        .to_owned(),
+                ));
+            }
+            println!("tared: the sensor reads {:.2} N", norm(s.force_n));
+            Ok(())
+        }
         Command::Goto {
             x_m,
             y_m,
@@ -147,80 +174,193 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
                     ))
                 })?;
             require_enabled(link, &states, "goto")?;
-            let seq = publish(link, |header| ControlCommand {
-                max_speed_m_s: speed,
-                ..ControlCommand::goto(header, *x_m, *y_m, *force_n)
-            })?;
-            let accepted = wait_for(
+            let wait_for_settling = wait.then_some(timeout);
+            match move_to(
                 link,
                 &states,
-                Duration::from_secs(2),
-                "the controller to accept the target",
-                |s| s.target_seq == seq,
-            );
-            if accepted.is_err() {
-                let reason = last_rejection(&link.latest_state(&states, STATE_TIMEOUT)?);
-                return Err(Exit::Refused(format!(
-                    "the controller did not take the target (last rejection: {reason})"
-                )));
+                [*x_m, *y_m, *force_n],
+                speed,
+                wait_for_settling,
+            )? {
+                None => println!("moving to x {x_m} m, y {y_m} m, {force_n} N"),
+                Some(s) => println!(
+                    "settled at x {:.4} m, y {:.4} m, {:.1} N",
+                    s.region_pos_m[0], s.region_pos_m[1], s.contact_force_n
+                ),
             }
-            if !*wait {
-                println!("moving to x {x_m} m, y {y_m} m, {force_n} N");
-                return Ok(());
-            }
-            // Done when settled on this target, or when something else took over from it.
-            let s = wait_for(link, &states, timeout, "settled", |s| {
-                s.target_seq != seq || s.settled == 1
-            })
-            .map_err(|e| match e {
-                // The controller goes on with the move: only this command stopped waiting.
-                Exit::Timeout(m) => Exit::Timeout(format!(
-                    "{m}; the move goes on (`sonoctl status`, `sonoctl hold` stops it)"
-                )),
-                other => other,
-            })?;
-            if s.target_seq != seq {
-                let by = if s.target_seq == 0 {
-                    "hand guiding, a clear-fault or a disable".to_owned()
-                } else {
-                    format!("target {}", s.target_seq)
-                };
-                return Err(Exit::Refused(format!(
-                    "the move was superseded by {by} before it settled"
-                )));
-            }
-            println!(
-                "settled at x {:.4} m, y {:.4} m, {:.1} N",
-                s.region_pos_m[0], s.region_pos_m[1], s.contact_force_n
-            );
             Ok(())
         }
         _ => unreachable!("dispatched in main"),
     }
 }
 
-/// Starts hand guiding from a held contact and says how it works.
-fn hand_guide(link: &Link, states: &sono_ipc::Subscriber<RobotState>) -> Result<(), Exit> {
+/// Sends a Goto to region x, y and force `to` (speed 0: the configured one) and, with
+/// `settle_timeout`, waits until it has settled there (the state then) or something else took
+/// over from it (refused).
+fn move_to(
+    link: &Link,
+    states: &sono_ipc::Subscriber<RobotState>,
+    to: [f64; 3],
+    max_speed_m_s: f64,
+    settle_timeout: Option<Duration>,
+) -> Result<Option<RobotState>, Exit> {
+    let [x_m, y_m, force_n] = to;
+    let seq = publish(link, |header| ControlCommand {
+        max_speed_m_s,
+        ..ControlCommand::goto(header, x_m, y_m, force_n)
+    })?;
+    let accepted = wait_for(
+        link,
+        states,
+        Duration::from_secs(2),
+        "the controller to accept the target",
+        |s| s.target_seq == seq,
+    );
+    if accepted.is_err() {
+        let reason = last_rejection(&link.latest_state(states, STATE_TIMEOUT)?);
+        return Err(Exit::Refused(format!(
+            "the controller did not take the target (last rejection: {reason})"
+        )));
+    }
+    let Some(timeout) = settle_timeout else {
+        return Ok(None);
+    };
+    // Done when settled on this target, or when something else took over from it.
+    let s = wait_for(link, states, timeout, "settled", |s| {
+        s.target_seq != seq || s.settled == 1
+    })
+    .map_err(|e| match e {
+        // The controller goes on with the move: only this command stopped waiting.
+        Exit::Timeout(m) => Exit::Timeout(format!(
+            "{m}; the move goes on (`sonoctl status`, `sonoctl hold` stops it)"
+        )),
+        other => other,
+    })?;
+    if s.target_seq != seq {
+        let by = if s.target_seq == 0 {
+            "hand guiding, a clear-fault or a disable".to_owned()
+        } else {
+            format!("target {}", s.target_seq)
+        };
+        return Err(Exit::Refused(format!(
+            "the move was superseded by {by} before it settled"
+        )));
+    }
+    Ok(Some(s))
+}
+
+/// Slides a held contact round a square and back, then says what the controller's sensor
+/// mounting check found.
+fn check_sensor(
+    link: &Link,
+    states: &sono_ipc::Subscriber<RobotState>,
+    side_m: f64,
+) -> Result<(), Exit> {
+    if !(side_m.is_finite() && (0.005..=0.05).contains(&side_m)) {
+        return Err(Exit::BadInput(format!(
+            "--side-m {side_m}: must be within 0.005..=0.05 m"
+        )));
+    }
+    let state = held_contact(link, states, "check the sensor")?;
+    let (x0, y0, f) = (state.target_x_m, state.target_y_m, state.target_force_n);
+    // Away from the workspace's nearer edge on each axis, so that the square stays inside.
+    let s = &link.config.safety;
+    let toward = |v: f64, [lo, hi]: [f64; 2]| {
+        if v + side_m <= hi {
+            side_m
+        } else if v - side_m >= lo {
+            -side_m
+        } else {
+            0.0
+        }
+    };
+    let (dx, dy) = (toward(x0, s.workspace_x_m), toward(y0, s.workspace_y_m));
+    if dx == 0.0 || dy == 0.0 {
+        return Err(Exit::Refused(format!(
+            "cannot slide a {side_m} m square from x {x0:.4} m, y {y0:.4} m inside the \
+             workspace; give a smaller --side-m"
+        )));
+    }
+    // Slow enough for a first slide on a new rig, fast enough for friction (>= 3 mm/s).
+    let speed = 0.01_f64.min(link.config.control.xy.max_speed_m_s);
+    let timeout = Duration::from_secs_f64(10.0 + 2.0 * side_m / speed);
+    for (x, y) in [(x0 + dx, y0), (x0 + dx, y0 + dy), (x0, y0 + dy), (x0, y0)] {
+        move_to(link, states, [x, y, f], speed, Some(timeout))?;
+    }
+    let now = link.latest_state(states, STATE_TIMEOUT)?;
+    match now.sensor_axes() {
+        Ok(SensorAxes::Agrees) => {
+            println!("F/T sensor {}", sensor_axes_text(link, &now));
+            Ok(())
+        }
+        Ok(SensorAxes::Disagrees) => Err(Exit::Refused(format!(
+            "F/T sensor {}",
+            sensor_axes_text(link, &now)
+        ))),
+        _ => Err(Exit::Failed(format!(
+            "F/T sensor mounting still unchecked after sliding round a {side_m} m square: the \
+             friction read is too small to judge (under 0.3 N: a lubricated surface?), or the \
+             slides were too slow; try a larger --side-m or a higher force"
+        ))),
+    }
+}
+
+/// The state, if the probe holds a contact (enabled, phase Hold, pressing); else why not.
+fn held_contact(
+    link: &Link,
+    states: &sono_ipc::Subscriber<RobotState>,
+    what: &str,
+) -> Result<RobotState, Exit> {
     let state = link.latest_state(states, STATE_TIMEOUT)?;
     if mode(&state) != ControlMode::Enabled {
-        return Err(not_enabled("hand-guide", &state));
+        return Err(not_enabled(what, &state));
     }
     let contact_n = link.config.control.phases.contact_force_n;
     let phase = ContactPhase::from_code(state.phase);
-    if phase == Some(ContactPhase::HandGuide) {
-        println!("already hand guiding");
-        return Ok(());
-    }
     if phase != Some(ContactPhase::Hold) || state.contact_force_n <= contact_n {
         let phase = phase.map_or_else(|| format!("phase {}", state.phase), |p| format!("{p:?}"));
         return Err(Exit::Refused(format!(
-            "cannot hand-guide: the probe is not holding a contact ({phase}, {:.1} N); press \
+            "cannot {what}: the probe is not holding a contact ({phase}, {:.1} N); press \
              first with `sonoctl goto X Y FORCE --wait`",
             state.contact_force_n
         )));
     }
-    if state.sensor_axes() == Ok(SensorAxes::Disagrees) {
-        return Err(Exit::Refused(sensor_axes_refusal(link, &state)));
+    Ok(state)
+}
+
+fn norm(v: [f64; 3]) -> f64 {
+    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+/// Why the controller would refuse hand guiding because of the sensor's lateral reading, if
+/// it would (the same rules as its own).
+fn sensor_refusal(link: &Link, state: &RobotState) -> Option<String> {
+    let hg = &link.config.control.hand_guide;
+    match state.sensor_axes() {
+        Ok(SensorAxes::Disagrees) => return Some(sensor_axes_refusal(link, state)),
+        Ok(SensorAxes::Agrees) => {}
+        _ if hg.require_sensor_check => {
+            return Some(
+                "hand guiding refused until the controller has checked the F/T sensor's \
+                 mounting against sliding friction: run `sonoctl check-sensor` first"
+                    .to_owned(),
+            );
+        }
+        _ => {}
+    }
+    None
+}
+
+/// Starts hand guiding from a held contact and says how it works.
+fn hand_guide(link: &Link, states: &sono_ipc::Subscriber<RobotState>) -> Result<(), Exit> {
+    let state = link.latest_state(states, STATE_TIMEOUT)?;
+    if state.phase == ContactPhase::HandGuide as u32 && mode(&state) == ControlMode::Enabled {
+        println!("already hand guiding");
+        return Ok(());
+    }
+    let state = held_contact(link, states, "hand-guide")?;
+    if let Some(why) = sensor_refusal(link, &state) {
+        return Err(Exit::Refused(why));
     }
     send(link, CommandKind::HandGuide)?;
     let started = wait_for(
@@ -233,7 +373,18 @@ fn hand_guide(link: &Link, states: &sono_ipc::Subscriber<RobotState>) -> Result<
     if started.is_err() {
         let now = link.latest_state(states, STATE_TIMEOUT)?;
         if now.last_reject_reason == RejectReason::SensorAxes as u32 {
-            return Err(Exit::Refused(sensor_axes_refusal(link, &now)));
+            let why = sensor_refusal(link, &now).unwrap_or_else(|| {
+                format!(
+                    "hand guiding refused: while sliding, the F/T sensor read a standing lateral \
+                     force (one that does not turn with the motion) of more than half the \
+                     {:.1} N deadband, which would move a released probe by itself: a sloped \
+                     surface, a tilted sensor or drift since the tare (the controller's log \
+                     gives it); `sonoctl retract`, `sonoctl tare`, then `sonoctl check-sensor` \
+                     on a level spot",
+                    link.config.control.hand_guide.deadband_n
+                )
+            });
+            return Err(Exit::Refused(why));
         }
         let reason = last_rejection(&now);
         return Err(Exit::Refused(format!(
@@ -242,8 +393,8 @@ fn hand_guide(link: &Link, states: &sono_ipc::Subscriber<RobotState>) -> Result<
     }
     if state.sensor_axes() != Ok(SensorAxes::Agrees) {
         println!(
-            "note: the F/T sensor's mounting is not checked yet (the probe has not slid in \
-             contact since the controller started): make sure the probe follows a light push"
+            "note: the F/T sensor's mounting is not checked yet (`sonoctl check-sensor`): make \
+             sure the probe follows a light push"
         );
     }
     let hg = &link.config.control.hand_guide;
@@ -292,7 +443,9 @@ fn rpy_text(rpy_deg: [f64; 3]) -> String {
 fn sensor_axes_text(link: &Link, s: &RobotState) -> String {
     match s.sensor_axes() {
         Ok(SensorAxes::Unchecked) => {
-            "mounting not checked yet (no sliding in contact since start)".to_owned()
+            "mounting not checked yet (no slides in contact in varied directions since the \
+             controller started: `sonoctl check-sensor`)"
+                .to_owned()
         }
         Ok(SensorAxes::Agrees) => format!(
             "mounted as configured (sliding friction {:+.0} degrees off the motion)",

@@ -66,6 +66,18 @@ enum Command {
     /// probe follows a hand pushing it sideways, pressing on with the same force, until `hold`
     /// (then `demo capture`), a `goto`, a `retract` or loss of contact.
     HandGuide,
+    /// Tare the F/T sensor (zero its reading), out of contact only: after mounting the probe,
+    /// or when it reads a force with nothing touching it.
+    Tare,
+    /// Check the F/T sensor's mounting: from a held contact, slide the probe round a square
+    /// (and back to where it was) at the same force, so that the controller compares the
+    /// friction it reads with the motion; prints the verdict. Hand guiding needs it first
+    /// (`control.hand_guide.require_sensor_check`).
+    CheckSensor {
+        /// Side of the square, m (kept inside the workspace).
+        #[arg(long, default_value_t = 0.015, value_name = "M")]
+        side_m: f64,
+    },
     /// Move the probe to region x, y (m) and press with FORCE (N).
     // A negative coordinate is a value (refused as outside the workspace), not a flag.
     #[command(allow_negative_numbers = true)]

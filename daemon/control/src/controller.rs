@@ -118,9 +118,8 @@ pub struct Controller {
     torque_nm: [f64; 3],
     wrench_fresh: bool,
     wrench_seen: bool,
-    /// The sensor's mounting judged by the friction of sliding in contact, and its last verdict.
+    /// The sensor's mounting judged by the friction of sliding in contact.
     axes: SensorAxesCheck,
-    axes_verdict: AxesVerdict,
     // Events of the current tick.
     emcy: bool,
     heartbeat_lost: bool,
@@ -193,7 +192,6 @@ impl Controller {
             wrench_fresh: false,
             wrench_seen: false,
             axes: SensorAxesCheck::new(),
-            axes_verdict: AxesVerdict::Unknown,
             emcy: false,
             heartbeat_lost: false,
             estop: false,
@@ -467,8 +465,20 @@ impl Controller {
                     return self.reject(RejectReason::OtherInvalid);
                 }
                 // A sensor turned from its configured mounting would move the probe off the
-                // hand's push, or (from 90 degrees) let friction push it on by itself.
-                if self.axes_verdict.disagrees() {
+                // hand's push, or (from 90 degrees) let friction push it on by itself; a
+                // standing lateral reading (fitted apart from the friction while sliding: a
+                // sloped surface, a tilted sensor, drift since the tare) would move a released
+                // probe with nobody touching it. (Out of a held contact the law refuses it
+                // anyway, for that reason.)
+                let verdict = self.axes.verdict();
+                let unconfirmed = self.s.hand_guide_requires_sensor_check && !verdict.agrees();
+                let half_deadband = 0.5 * self.s.law.hand_guide.deadband_n;
+                let standing = self
+                    .axes
+                    .last_fit()
+                    .is_some_and(|fit| fit.bias_n.norm() > half_deadband);
+                let holding = matches!(self.law.phase(), Phase::Hold);
+                if holding && (verdict.disagrees() || unconfirmed || standing) {
                     return self.reject(RejectReason::SensorAxes);
                 }
                 self.pending_law = Some(LawCommand::HandGuide);
@@ -619,8 +629,10 @@ impl Controller {
         let shaped = self.shaper.shape(
             &ShaperInput {
                 feedback_valid: feedback_valid || self.lifecycle == Lifecycle::Starting,
+                // The trip judges the whole force on the patient (the norm, which no mounting
+                // error can turn away from the probe axis), not only its probe-axis part.
                 measured_force_n: if contact_force.is_finite() {
-                    contact_force
+                    contact_force.max(Vector3::from(self.force_n).norm())
                 } else {
                     f64::NAN
                 },
@@ -735,20 +747,24 @@ impl Controller {
 
     /// Feeds the sensor mounting check one tick and reports a changed verdict. RT-safe.
     fn check_sensor_axes(&mut self, drag: Vector2<f64>, velocity: Vector2<f64>, sliding: bool) {
-        self.axes.observe(drag, velocity, sliding, self.s.period_s);
-        let verdict = self.axes.verdict();
+        let before = self.axes.verdict();
+        let verdict = self.axes.observe(drag, velocity, sliding, self.s.period_s);
         let (code, angle) = match verdict {
             AxesVerdict::Unknown => (SensorAxes::Unchecked, 0.0),
             AxesVerdict::Agrees { angle_rad } => (SensorAxes::Agrees, angle_rad),
             AxesVerdict::Disagrees { angle_rad } => (SensorAxes::Disagrees, angle_rad),
         };
-        if core::mem::discriminant(&verdict) != core::mem::discriminant(&self.axes_verdict) {
+        if core::mem::discriminant(&verdict) != core::mem::discriminant(&before)
+            && let Some(fit) = self.axes.fit()
+        {
+            let tenths = |n: f64| (n * 10.0).round().clamp(0.0, f64::from(u16::MAX)) as u16;
             self.events.push(Event::SensorAxes {
                 verdict: code as u8,
-                angle_deg: angle.to_degrees().round() as i16,
+                angle_deg: fit.angle_rad.to_degrees().round() as i16,
+                friction_dn: tenths(fit.friction_n),
+                bias_dn: tenths(fit.bias_n.norm()),
             });
         }
-        self.axes_verdict = verdict;
         self.state.sensor_axes = code as u32;
         self.state.sensor_axes_angle_deg = angle.to_degrees();
     }
@@ -897,11 +913,9 @@ impl Controller {
         // job, not a fault for clients to abort on.
         let fault_bits = self.shaper.latched().bits() | self.controller_faults;
         let shaper_counts = self.shaper.rejects().counts;
-        let last_reject = self
-            .shaper
-            .rejects()
-            .last
-            .map_or(self.last_reject, |r| r as u32);
+        // The shaper's own last reason would hide every later one of ours; `accept_target`
+        // records the shaper's in `last_reject` as they happen.
+        let last_reject = self.last_reject;
         let settled = settled && self.target.is_some();
         let st = &mut self.state;
         st.header = Header::new(seq, now_ns);
@@ -968,6 +982,29 @@ fn speed_limit(wire_m_s: f64) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_shapers_reject_reasons_are_the_first_wire_reasons_by_code_and_name() {
+        use sono_ipc_types::WireEnum;
+        let ours = [
+            sono_motion::RejectReason::WrongVersion,
+            sono_motion::RejectReason::NonFinite,
+            sono_motion::RejectReason::OutsideWorkspace,
+            sono_motion::RejectReason::ForceOutOfRange,
+            sono_motion::RejectReason::Stale,
+            sono_motion::RejectReason::UnknownCode,
+            sono_motion::RejectReason::NotEnabled,
+            sono_motion::RejectReason::OtherInvalid,
+        ];
+        assert_eq!(ours.len(), sono_motion::safety::REJECT_REASONS);
+        for (code, reason) in ours.into_iter().enumerate() {
+            assert_eq!(reason as usize, code);
+            let wire = RejectReason::from_code(code as u32).unwrap();
+            assert_eq!(map_reason(reason), wire);
+            assert_eq!(format!("{reason:?}"), format!("{wire:?}"));
+        }
+        const { assert!(sono_motion::safety::REJECT_REASONS <= REJECT_REASONS) };
+    }
 
     #[test]
     fn fault_bits_on_the_wire_mean_what_the_shaper_and_controller_mean() {

@@ -79,8 +79,12 @@ pub enum Event {
     SensorAxes {
         /// `SensorAxes` code (1 agrees, 2 disagrees).
         verdict: u8,
-        /// Angle from the sliding motion to the drag read, degrees.
+        /// Angle from the sliding motion to the friction read, degrees.
         angle_deg: i16,
+        /// Friction fitted, 0.1 N.
+        friction_dn: u16,
+        /// Lateral bias fitted (drag that does not turn with the motion), 0.1 N.
+        bias_dn: u16,
     },
     /// A tick finished after the next deadline.
     LateTick {
@@ -151,16 +155,28 @@ impl std::fmt::Display for Event {
             Self::SensorAxes {
                 verdict: 2,
                 angle_deg,
+                friction_dn,
+                bias_dn,
             } => write!(
                 f,
-                "the F/T sensor is mounted otherwise than [kinematics] ft_sensor_rpy_deg says: \
-                 sliding friction reads {angle_deg} degrees off the motion (about 0 expected); \
-                 hand guiding is refused until the config is fixed and the controller restarted"
+                "the F/T sensor is turned from what [kinematics] ft_sensor_rpy_deg says: \
+                 sliding friction ({:.1} N) reads {angle_deg} degrees off the motion (about 0 \
+                 expected; lateral bias {:.1} N); hand guiding is refused until the config is \
+                 fixed and the controller restarted",
+                f64::from(friction_dn) / 10.0,
+                f64::from(bias_dn) / 10.0
             ),
-            Self::SensorAxes { angle_deg, .. } => write!(
+            Self::SensorAxes {
+                angle_deg,
+                friction_dn,
+                bias_dn,
+                ..
+            } => write!(
                 f,
-                "F/T sensor mounting checked: sliding friction reads {angle_deg} degrees off \
-                 the motion, as configured"
+                "F/T sensor mounting checked: sliding friction ({:.1} N) reads {angle_deg} \
+                 degrees off the motion, as configured (lateral bias {:.1} N)",
+                f64::from(friction_dn) / 10.0,
+                f64::from(bias_dn) / 10.0
             ),
             Self::LateTick { late_us } => write!(f, "tick late by {late_us} us"),
             Self::Emcy { node, code } => write!(f, "EMCY from node {node}: error code {code:#06x}"),
@@ -229,12 +245,16 @@ mod tests {
         let turned = Event::SensorAxes {
             verdict: 2,
             angle_deg: 178,
+            friction_dn: 14,
+            bias_dn: 2,
         };
         assert_eq!(turned.level(), tracing::Level::ERROR);
         assert!(turned.to_string().contains("178 degrees off"), "{turned}");
         let fine = Event::SensorAxes {
             verdict: 1,
             angle_deg: -3,
+            friction_dn: 14,
+            bias_dn: 2,
         };
         assert_eq!(fine.level(), tracing::Level::INFO);
     }

@@ -64,6 +64,9 @@ pub struct Settings {
     pub ik: IkParams,
     /// The hybrid law.
     pub law: LawConfig,
+    /// Hand guiding waits for the sensor mounting check to agree (not only for it not to
+    /// disagree).
+    pub hand_guide_requires_sensor_check: bool,
     /// Safety shaping.
     pub safety: SafetyConfig,
     /// Targets and Goto commands are checked against this before the shaper sees them.
@@ -196,6 +199,7 @@ impl Settings {
                 ctl.ik.max_step_rad,
             ),
             law,
+            hand_guide_requires_sensor_check: ctl.hand_guide.require_sensor_check,
             safety,
             target_limits: c.target_limits(),
             command_max_age_ns: (ctl.command_max_age_ms * 1e6) as u64,

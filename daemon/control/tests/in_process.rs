@@ -219,6 +219,13 @@ impl Bench {
         b
     }
 
+    /// Gives the fake sensor a constant offset (in its axes), as an untared or drifting one.
+    fn arm_mut_ft_offset(&mut self, offset_n: [f64; 3]) {
+        let mut params = self.arm.params().clone();
+        params.ft.force_offset_n = offset_n;
+        self.arm = FakeArm::new(params, FlatSpring::default());
+    }
+
     fn hand_guided(&mut self) -> RobotState {
         self.command(CommandKind::HandGuide);
         self.run_until("hand guiding", 0.1, |s| {
@@ -239,8 +246,7 @@ fn the_controller_allocates_nothing_from_start_up_through_contact_sliding_guidin
     assert_eq!(allocations() - before, 1);
     let mut b = Bench::pressing();
     // Sliding in contact feeds the sensor-mounting check.
-    b.settle_at(0.095, 0.075, 14.0);
-    let slid = b.settle_at(0.075, 0.095, 14.0);
+    let slid = slide(&mut b);
     assert_eq!(slid.sensor_axes, SensorAxes::Agrees as u32);
     b.hand_guided();
     b.arm.faults_mut().hand_push_n = [8.0, 0.0];
@@ -265,6 +271,7 @@ fn the_controller_allocates_nothing_from_start_up_through_contact_sliding_guidin
 #[test]
 fn a_sensor_reporting_a_fault_while_hand_guided_stops_the_probe_where_it_is() {
     let mut b = Bench::pressing();
+    slide(&mut b);
     let guided = b.hand_guided();
     b.arm.faults_mut().hand_push_n = [8.0, 0.0];
     let moving = b.run_for(0.5);
@@ -294,6 +301,7 @@ fn a_sensor_reporting_a_fault_while_hand_guided_stops_the_probe_where_it_is() {
 #[test]
 fn a_silent_sensor_while_hand_guided_stops_the_push_and_the_staleness_policy_retracts() {
     let mut b = Bench::pressing();
+    slide(&mut b);
     let guided = b.hand_guided();
     b.arm.faults_mut().hand_push_n = [8.0, 0.0];
     b.run_for(0.5);
@@ -389,4 +397,85 @@ fn slid_and_checked(b: &mut Bench) -> RobotState {
         slid.sensor_axes_angle_deg
     );
     slid
+}
+
+#[test]
+fn a_lateral_bias_is_fitted_apart_from_friction_and_a_large_one_refuses_hand_guiding() {
+    // The sensor reads 2 N sideways with nothing pushing (untared, drifting, or a sloped pad).
+    let mut b = Bench::new();
+    b.arm_mut_ft_offset([2.0, 0.0, 0.0]);
+    let mut b = b.press();
+    // A slide one way cannot tell the bias from friction: no verdict, however long.
+    b.settle_at(0.125, 0.075, 14.0);
+    let one_way = b.settle_at(0.135, 0.075, 14.0);
+    assert_eq!(one_way.sensor_axes, SensorAxes::Unchecked as u32);
+    // Round a square it can: the friction runs along the motion, the bias is fitted apart.
+    b.settle_at(0.075, 0.075, 14.0);
+    let slid = slide(&mut b);
+    assert_eq!(slid.sensor_axes, SensorAxes::Agrees as u32);
+    assert!(
+        slid.sensor_axes_angle_deg.abs() < 5.0,
+        "{}",
+        slid.sensor_axes_angle_deg
+    );
+    let logged = b.events.iter().find_map(|e| match e {
+        Event::SensorAxes {
+            bias_dn,
+            friction_dn,
+            ..
+        } => Some((*bias_dn, *friction_dn)),
+        _ => None,
+    });
+    let (bias_dn, friction_dn) = logged.expect("the verdict is logged");
+    assert!((18..=22).contains(&bias_dn), "bias {bias_dn} dN");
+    assert!(
+        (10..=18).contains(&friction_dn),
+        "friction {friction_dn} dN (0.1 x 14 N)"
+    );
+    // 2 N standing is more than half the 3 N deadband: guided, a released probe would move by
+    // itself.
+    b.command(CommandKind::HandGuide);
+    let refused = b.run_for(0.05);
+    assert_ne!(refused.phase, ContactPhase::HandGuide as u32);
+    assert_eq!(
+        refused.rejected[sono_ipc_types::RejectReason::SensorAxes as usize],
+        1
+    );
+}
+
+#[test]
+fn a_config_that_turns_the_sensor_upside_down_cannot_hide_an_overload_from_the_trip() {
+    // Roll 180 degrees in the config, none on the arm: pressing reads as pulling, so the
+    // approach never sees contact and keeps going down. The trip judges the force's norm.
+    let mut b = Bench::mounted([180.0, 0.0, 0.0], [0.0; 3]);
+    b.run_until("drives configured", 10.0, |s| {
+        s.mode == ControlMode::Disabled as u32
+    });
+    b.command(CommandKind::Enable);
+    b.run_until("enabled", 5.0, |s| s.mode == ControlMode::Enabled as u32);
+    b.target(0.075, 0.075, 14.0);
+    let mut worst: f64 = 0.0;
+    let trip = sono_motion::FaultBits::FORCE_TRIP.bits();
+    for _ in 0..20_000 {
+        let s = b.tick();
+        worst = worst.max(b.arm.contact_force_n());
+        if s.fault_bits & trip != 0 {
+            break;
+        }
+    }
+    let s = b.run_for(3.0);
+    assert_ne!(
+        s.fault_bits & trip,
+        0,
+        "no trip; the probe pressed {worst:.1} N"
+    );
+    assert!(
+        worst < 27.0,
+        "the probe pressed {worst:.1} N before the trip"
+    );
+    assert!(
+        b.arm.contact_force_n() < 1.0,
+        "still pressing {:.1} N after the trip",
+        b.arm.contact_force_n()
+    );
 }

@@ -10,12 +10,14 @@
 //!
 //! Friction is a reference the rig always has: while the probe slides in contact under position
 //! control (between a scan's poses, or to a `goto`), the surface drags against the motion, so the
-//! force the probe exerts on the tissue points along its velocity. [`SensorAxesCheck`] averages
-//! the angle between the two (weighted by the drag) over the sliding it has seen, and its
-//! [`AxesVerdict`] says whether the configured mounting agrees with the friction. A lateral bias
-//! of the sensor or the probe's inertia average out over moves in different directions; a
-//! lubricated surface that drags too little gives no verdict (the check never refuses without
-//! evidence).
+//! force the probe exerts on the tissue points along its velocity. [`SensorAxesCheck`] fits the
+//! drag it reads to a bias plus the friction turned by an angle (least squares over the sliding
+//! it has seen), and its [`AxesVerdict`] says whether the configured mounting agrees with the
+//! friction. A lateral bias (a sloped surface, a slightly tilted sensor, drift since the tare)
+//! is told from friction only on slides in more than one direction: slides all one way give no
+//! verdict, whatever they read. A lubricated surface that drags too little gives none either.
+//! Only a turn about the probe axis is checked: a roll or pitch error of the config shows as a
+//! lateral bias and a lower (or negative) probe-axis force, not as an angle.
 
 use nalgebra::{UnitQuaternion, Vector2};
 
@@ -32,7 +34,7 @@ pub fn mounting(rpy_deg: [f64; 3]) -> UnitQuaternion<f64> {
 /// [`AxesVerdict`]) would read along it. Assumes what the law holds: the probe points down the
 /// region's z axis (so a turn about tool z is the opposite turn about region z), and the
 /// configured mounting is wrong about the probe axis only (a roll or pitch error tilts the
-/// probe-axis force and shows as a contact-force error instead). Degrees, as the config takes
+/// probe-axis force into a lateral bias, which this cannot see). Degrees, as the config takes
 /// them.
 pub fn corrected_mounting(configured_rpy_deg: [f64; 3], angle_rad: f64) -> [f64; 3] {
     let turn = UnitQuaternion::from_axis_angle(&nalgebra::Vector3::z_axis(), angle_rad);
@@ -47,26 +49,34 @@ pub fn corrected_mounting(configured_rpy_deg: [f64; 3], angle_rad: f64) -> [f64;
 /// Lowest set-point speed counted as sliding, m/s: slower, Coulomb friction has not built up.
 pub const MIN_SLIDING_SPEED_M_S: f64 = 0.003;
 /// Sliding time the check needs before it judges, s.
-pub const MIN_EVIDENCE_S: f64 = 0.5;
-/// Mean drag (the norm of the averaged drag vector, in the motion's frame) below which the
-/// check does not judge, N: sensor noise and bias, not friction.
-pub const MIN_MEAN_DRAG_N: f64 = 0.3;
+pub const MIN_EVIDENCE_S: f64 = 1.0;
+/// How varied the directions of the sliding must be before the check judges: 1 - |mean
+/// direction|^2 (0 for slides all one way, 1 for slides evenly both ways or round a square).
+/// A lateral bias (a sloped surface, a tilted sensor, drift since the tare) cannot be told
+/// from friction on slides one way: it is fitted together with the friction, which needs slides
+/// in more than one direction.
+pub const MIN_DIRECTION_SPREAD: f64 = 0.5;
+/// Friction (the fitted drag along the motion, bias removed) below which the check does not
+/// judge, N: sensor noise, not friction.
+pub const MIN_FRICTION_N: f64 = 0.3;
 /// Largest angle between the drag and the motion that still agrees, rad (60 degrees). At 90
 /// degrees friction stops braking a hand-guided probe; this keeps a margin below that.
 pub const MAX_AGREEING_ANGLE_RAD: f64 = core::f64::consts::FRAC_PI_3;
 
-/// What the sliding seen so far says about the configured mounting.
+/// What the sliding seen so far says about the configured mounting. Once judged, the verdict
+/// never goes back to `Unknown`, and `Disagrees` is kept (until the controller restarts with
+/// a corrected config): a later stretch of agreeing evidence does not make a turned sensor safe.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum AxesVerdict {
-    /// Not enough sliding, or too little drag, to judge.
+    /// Not enough sliding, too little friction, or slides in too few directions to judge.
     Unknown,
     /// The drag runs along the motion within [`MAX_AGREEING_ANGLE_RAD`].
     Agrees {
         /// Angle from the motion to the drag, counter-clockwise about the region z axis, rad.
         angle_rad: f64,
     },
-    /// The drag runs more than [`MAX_AGREEING_ANGLE_RAD`] off the motion: the sensor is mounted
-    /// otherwise than the config says (about the probe axis by about this angle).
+    /// The drag runs more than [`MAX_AGREEING_ANGLE_RAD`] off the motion: the sensor is turned
+    /// from the configured mounting (about the probe axis by about this angle).
     Disagrees {
         /// Angle from the motion to the drag, counter-clockwise about the region z axis, rad.
         angle_rad: f64,
@@ -78,50 +88,105 @@ impl AxesVerdict {
     pub const fn disagrees(&self) -> bool {
         matches!(self, AxesVerdict::Disagrees { .. })
     }
+
+    /// True for [`AxesVerdict::Agrees`].
+    pub const fn agrees(&self) -> bool {
+        matches!(self, AxesVerdict::Agrees { .. })
+    }
 }
 
-/// Running evidence: the drag integrated along and across the motion over the sliding time.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+/// The drag model fitted to the sliding: drag = bias + friction * (the motion's direction
+/// turned by `angle_rad`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AxesFit {
+    /// Angle from the motion to the friction, counter-clockwise about region z, rad.
+    pub angle_rad: f64,
+    /// Friction, N.
+    pub friction_n: f64,
+    /// Lateral drag that does not turn with the motion (region axes), N.
+    pub bias_n: Vector2<f64>,
+}
+
+/// Running evidence (time integrals over the sliding ticks) and the verdict.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SensorAxesCheck {
+    sliding_s: f64,
+    /// Motion direction, integrated.
+    dir_s: Vector2<f64>,
+    /// Drag, integrated.
+    drag_n_s: Vector2<f64>,
+    /// Drag along and across (counter-clockwise of) the motion, integrated.
     along_n_s: f64,
     across_n_s: f64,
-    sliding_s: f64,
+    verdict: AxesVerdict,
+    /// The latest fit there was.
+    last_fit: Option<AxesFit>,
+}
+
+impl Default for SensorAxesCheck {
+    fn default() -> Self {
+        Self::new()
+    }
 }
 
 impl SensorAxesCheck {
     /// No evidence yet.
     pub const fn new() -> Self {
         Self {
+            sliding_s: 0.0,
+            dir_s: Vector2::new(0.0, 0.0),
+            drag_n_s: Vector2::new(0.0, 0.0),
             along_n_s: 0.0,
             across_n_s: 0.0,
-            sliding_s: 0.0,
+            verdict: AxesVerdict::Unknown,
+            last_fit: None,
         }
     }
 
-    /// One tick of `dt_s`. `drag_n`: the lateral force the probe exerts on the surface, region
-    /// axes, as the configured mounting reads it. `velocity_m_s`: the probe's lateral set-point
-    /// velocity. `sliding`: in contact and under position control (not hand-guided: a hand's
-    /// push is no reference), with a fresh reading. Ticks that are not sliding, or slower than
-    /// [`MIN_SLIDING_SPEED_M_S`], or not finite, add nothing. RT-safe.
+    /// One tick of `dt_s`; returns the verdict after it. `drag_n`: the lateral force the probe
+    /// exerts on the surface, region axes, as the configured mounting reads it. `velocity_m_s`:
+    /// the probe's lateral set-point velocity. `sliding`: in contact and under position control
+    /// (not hand-guided: a hand's push is no reference), with a fresh reading. Ticks that are
+    /// not sliding, or slower than [`MIN_SLIDING_SPEED_M_S`], or not finite, add nothing.
+    /// RT-safe.
     pub fn observe(
         &mut self,
         drag_n: Vector2<f64>,
         velocity_m_s: Vector2<f64>,
         sliding: bool,
         dt_s: f64,
-    ) {
+    ) -> AxesVerdict {
         let speed = velocity_m_s.norm();
         let usable = drag_n.iter().all(|v| v.is_finite())
             && speed.is_finite()
             && dt_s.is_finite()
             && dt_s > 0.0;
         if !sliding || !usable || speed < MIN_SLIDING_SPEED_M_S {
-            return;
+            return self.verdict;
         }
         let dir = velocity_m_s / speed;
+        self.sliding_s += dt_s;
+        self.dir_s += dir * dt_s;
+        self.drag_n_s += drag_n * dt_s;
         self.along_n_s += drag_n.dot(&dir) * dt_s;
         self.across_n_s += dir.perp(&drag_n) * dt_s;
-        self.sliding_s += dt_s;
+        if let Some(fit) = self.fit() {
+            self.last_fit = Some(fit);
+            let judged = if fit.angle_rad.abs() <= MAX_AGREEING_ANGLE_RAD {
+                AxesVerdict::Agrees {
+                    angle_rad: fit.angle_rad,
+                }
+            } else {
+                AxesVerdict::Disagrees {
+                    angle_rad: fit.angle_rad,
+                }
+            };
+            // A disagreement is kept; an agreement follows the evidence.
+            if !self.verdict.disagrees() {
+                self.verdict = judged;
+            }
+        }
+        self.verdict
     }
 
     /// Sliding time seen, s.
@@ -129,21 +194,44 @@ impl SensorAxesCheck {
         self.sliding_s
     }
 
-    /// The verdict on the evidence so far. RT-safe.
-    pub fn verdict(&self) -> AxesVerdict {
+    /// The latest fit there was (the evidence may since have become one-sided). RT-safe.
+    pub const fn last_fit(&self) -> Option<AxesFit> {
+        self.last_fit
+    }
+
+    /// The verdict so far. RT-safe.
+    pub const fn verdict(&self) -> AxesVerdict {
+        self.verdict
+    }
+
+    /// The least-squares fit of drag = bias + R(angle) * friction * direction to the sliding
+    /// seen, once there is enough of it in varied enough directions with enough friction.
+    /// Closed form: with m the mean direction, D the mean drag and a, c the mean drag along and
+    /// across the motion, friction * (cos, sin)(angle) = (a - m.D, c - m x D) / (1 - |m|^2) and
+    /// bias = D - R(angle) * friction * m. RT-safe.
+    pub fn fit(&self) -> Option<AxesFit> {
         if self.sliding_s < MIN_EVIDENCE_S {
-            return AxesVerdict::Unknown;
+            return None;
         }
-        let mean = Vector2::new(self.along_n_s, self.across_n_s) / self.sliding_s;
-        if mean.norm() < MIN_MEAN_DRAG_N {
-            return AxesVerdict::Unknown;
+        let t = self.sliding_s;
+        let m = self.dir_s / t;
+        let d = self.drag_n_s / t;
+        let spread = 1.0 - m.norm_squared();
+        if spread < MIN_DIRECTION_SPREAD {
+            return None;
         }
-        let angle_rad = mean.y.atan2(mean.x);
-        if angle_rad.abs() <= MAX_AGREEING_ANGLE_RAD {
-            AxesVerdict::Agrees { angle_rad }
-        } else {
-            AxesVerdict::Disagrees { angle_rad }
+        let along = (self.along_n_s / t - m.dot(&d)) / spread;
+        let across = (self.across_n_s / t - m.perp(&d)) / spread;
+        let friction_n = along.hypot(across);
+        if friction_n < MIN_FRICTION_N {
+            return None;
         }
+        let turned_m = Vector2::new(along * m.x - across * m.y, along * m.y + across * m.x);
+        Some(AxesFit {
+            angle_rad: across.atan2(along),
+            friction_n,
+            bias_n: d - turned_m,
+        })
     }
 }
 
@@ -154,21 +242,46 @@ mod tests {
 
     const DT: f64 = 0.001;
 
-    /// Slides for `seconds` along `dir_rad` at 10 mm/s with friction `mu_n` read through a
-    /// sensor turned by `mount_error_rad`, plus a constant lateral `bias_n`.
+    /// Slides for `seconds` along `dir_deg` at 10 mm/s with friction `mu_n` read through a
+    /// sensor turned by `mount_error_deg`, plus a constant lateral `bias_n`; returns the last
+    /// verdict.
     fn slide(
         check: &mut SensorAxesCheck,
-        dir_rad: f64,
+        dir_deg: f64,
         seconds: f64,
         mu_n: f64,
-        mount_error_rad: f64,
+        mount_error_deg: f64,
         bias_n: Vector2<f64>,
-    ) {
-        let v = Rotation2::new(dir_rad) * Vector2::new(0.01, 0.0);
-        let drag = Rotation2::new(mount_error_rad) * (v.normalize() * mu_n) + bias_n;
+    ) -> AxesVerdict {
+        let v = Rotation2::new(dir_deg.to_radians()) * Vector2::new(0.01, 0.0);
+        let drag = Rotation2::new(mount_error_deg.to_radians()) * (v.normalize() * mu_n) + bias_n;
+        let mut verdict = check.verdict();
         for _ in 0..(seconds / DT).round() as usize {
-            check.observe(drag, v, true, DT);
+            verdict = check.observe(drag, v, true, DT);
         }
+        verdict
+    }
+
+    /// Round a square: four slides, a quarter turn apart, starting along `first_deg`.
+    fn square(
+        check: &mut SensorAxesCheck,
+        first_deg: f64,
+        mu_n: f64,
+        error_deg: f64,
+        bias_n: Vector2<f64>,
+    ) -> AxesVerdict {
+        let mut v = AxesVerdict::Unknown;
+        for k in 0..4 {
+            v = slide(
+                check,
+                first_deg + 90.0 * f64::from(k),
+                0.4,
+                mu_n,
+                error_deg,
+                bias_n,
+            );
+        }
+        v
     }
 
     fn angle_deg(v: AxesVerdict) -> f64 {
@@ -178,6 +291,19 @@ mod tests {
             }
             AxesVerdict::Unknown => f64::NAN,
         }
+    }
+
+    fn wrapped_deg(a: f64) -> f64 {
+        (a + 540.0).rem_euclid(360.0) - 180.0
+    }
+
+    #[test]
+    fn the_mounting_is_roll_then_pitch_then_yaw_about_the_fixed_tool_axes() {
+        let (r, p, y) = (10.0_f64, -20.0_f64, 30.0_f64);
+        let explicit = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), y.to_radians())
+            * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), p.to_radians())
+            * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), r.to_radians());
+        assert!(mounting([r, p, y]).angle_to(&explicit) < 1e-12);
     }
 
     #[test]
@@ -228,58 +354,90 @@ mod tests {
     }
 
     #[test]
-    fn friction_along_the_motion_agrees_and_a_turned_sensor_disagrees_by_its_angle() {
-        for (error_deg, disagrees) in [
-            (0.0, false),
-            (30.0, false),
-            (-45.0, false),
-            (75.0, true),
-            (-90.0, true),
-            (180.0, true),
-        ] {
-            let mut check = SensorAxesCheck::new();
-            // Moves in four directions, as a scan makes them.
-            for dir in [0.0_f64, 100.0, 200.0, 300.0] {
-                slide(
-                    &mut check,
-                    dir.to_radians(),
-                    0.3,
-                    1.5,
-                    f64::to_radians(error_deg),
-                    Vector2::zeros(),
+    fn friction_along_the_motion_agrees_and_a_turned_sensor_disagrees_by_its_angle_bias_or_not() {
+        for bias in [Vector2::zeros(), Vector2::new(0.7, -0.4)] {
+            for (error_deg, disagrees) in [
+                (0.0, false),
+                (30.0, false),
+                (-45.0, false),
+                (75.0, true),
+                (-90.0, true),
+                (180.0, true),
+            ] {
+                let mut check = SensorAxesCheck::new();
+                let verdict = square(&mut check, 20.0, 1.5, error_deg, bias);
+                assert_eq!(
+                    verdict.disagrees(),
+                    disagrees,
+                    "{error_deg} deg: {verdict:?}"
                 );
+                let got = angle_deg(verdict);
+                assert!(
+                    wrapped_deg(got - error_deg).abs() < 1e-6,
+                    "{error_deg} deg read as {got} with bias {bias}"
+                );
+                let fit = check.fit().unwrap();
+                assert!((fit.friction_n - 1.5).abs() < 1e-9, "{fit:?}");
+                assert!((fit.bias_n - bias).norm() < 1e-9, "{fit:?}");
             }
-            let verdict = check.verdict();
-            assert_eq!(
-                verdict.disagrees(),
-                disagrees,
-                "{error_deg} deg: {verdict:?}"
-            );
-            let got = angle_deg(verdict);
-            let wrapped = (got - error_deg + 540.0).rem_euclid(360.0) - 180.0;
-            assert!(wrapped.abs() < 1e-6, "{error_deg} deg read as {got}");
         }
     }
 
     #[test]
-    fn no_verdict_without_enough_sliding_or_drag() {
+    fn slides_one_way_never_judge_so_a_bias_against_them_is_not_taken_for_a_turned_sensor() {
+        // A sloped pad pulls the probe back by 1 N against a 0.4 N friction: read one way,
+        // that is drag at 180 degrees. One-way slides give no verdict...
         let mut check = SensorAxesCheck::new();
-        slide(&mut check, 0.0, 0.4, 1.5, 0.0, Vector2::zeros());
-        assert_eq!(check.verdict(), AxesVerdict::Unknown, "0.4 s is too little");
-        slide(&mut check, 0.0, 0.2, 1.5, 0.0, Vector2::zeros());
-        assert!(matches!(check.verdict(), AxesVerdict::Agrees { .. }));
-
-        // A lubricated surface: 0.1 N of drag is not told from noise.
-        let mut slick = SensorAxesCheck::new();
-        slide(
-            &mut slick,
-            0.5,
-            2.0,
-            0.1,
-            core::f64::consts::PI,
-            Vector2::zeros(),
+        let bias = Vector2::new(-1.0, 0.0);
+        assert_eq!(
+            slide(&mut check, 0.0, 5.0, 0.4, 0.0, bias),
+            AxesVerdict::Unknown
         );
-        assert_eq!(slick.verdict(), AxesVerdict::Unknown);
+        // ... the way back separates the two: friction along the motion, the bias fitted.
+        let verdict = slide(&mut check, 180.0, 5.0, 0.4, 0.0, bias);
+        assert!(
+            verdict.agrees() && angle_deg(verdict).abs() < 1e-6,
+            "{verdict:?}"
+        );
+        assert!((check.fit().unwrap().bias_n - bias).norm() < 1e-9);
+    }
+
+    #[test]
+    fn no_verdict_without_enough_sliding_or_friction() {
+        let mut check = SensorAxesCheck::new();
+        assert_eq!(
+            slide(&mut check, 0.0, 0.45, 1.5, 0.0, Vector2::zeros()),
+            AxesVerdict::Unknown
+        );
+        assert_eq!(
+            slide(&mut check, 180.0, 0.45, 1.5, 0.0, Vector2::zeros()),
+            AxesVerdict::Unknown,
+            "0.9 s is too little"
+        );
+        assert!(slide(&mut check, 90.0, 0.2, 1.5, 0.0, Vector2::zeros()).agrees());
+
+        // A lubricated surface: 0.1 N of friction is not told from noise.
+        let mut slick = SensorAxesCheck::new();
+        let v = square(&mut slick, 0.0, 0.1, 180.0, Vector2::zeros());
+        assert_eq!(v, AxesVerdict::Unknown);
+    }
+
+    #[test]
+    fn a_disagreement_is_kept_and_a_verdict_never_goes_back_to_unknown() {
+        let mut check = SensorAxesCheck::new();
+        assert!(square(&mut check, 0.0, 1.5, 120.0, Vector2::zeros()).disagrees());
+        // Much more agreeing evidence later: still refused.
+        for _ in 0..10 {
+            square(&mut check, 0.0, 1.5, 0.0, Vector2::zeros());
+        }
+        assert!(check.verdict().disagrees(), "{:?}", check.verdict());
+
+        let mut check = SensorAxesCheck::new();
+        assert!(square(&mut check, 0.0, 1.5, 0.0, Vector2::zeros()).agrees());
+        // Then a long one-way slide makes the fit unavailable: the verdict stays.
+        slide(&mut check, 0.0, 20.0, 1.5, 0.0, Vector2::zeros());
+        assert!(check.fit().is_none());
+        assert!(check.verdict().agrees());
     }
 
     #[test]
@@ -300,15 +458,6 @@ mod tests {
         }
         assert_eq!(check.sliding_s(), 0.0);
         assert_eq!(check.verdict(), AxesVerdict::Unknown);
-    }
-
-    #[test]
-    fn a_lateral_bias_averages_out_over_moves_both_ways() {
-        let mut check = SensorAxesCheck::new();
-        let bias = Vector2::new(0.0, 1.0); // as large as two thirds of the friction
-        slide(&mut check, 0.0, 0.5, 1.5, 0.0, bias);
-        slide(&mut check, core::f64::consts::PI, 0.5, 1.5, 0.0, bias);
-        let angle = angle_deg(check.verdict());
-        assert!(angle.abs() < 1e-9, "{angle}");
+        assert_eq!(check.fit(), None);
     }
 }

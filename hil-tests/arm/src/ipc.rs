@@ -261,7 +261,8 @@ pub struct WorldState {
     pub contact_force_n: f64,
     /// Penetration below the surface, m.
     pub penetration_m: f64,
-    /// True force on the sensor, tool frame, N.
+    /// True force on the sensor, in its own axes (the tool frame turned by
+    /// `ArmParams::ft_mount`), N.
     pub sensor_force_n: [f64; 3],
     /// Joint positions, rad.
     pub joints_rad: [f64; JOINTS],

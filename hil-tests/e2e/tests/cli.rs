@@ -4,7 +4,7 @@ use std::time::Duration;
 
 use sono_hil_e2e::{Rig, binary, summary};
 use sono_ipc::Ipc;
-use sono_ipc_types::{ContactPhase, ControlMode, Namespace};
+use sono_ipc_types::{ContactPhase, ControlMode, Namespace, SensorAxes};
 
 #[test]
 fn config_check_accepts_the_shipped_files_and_explains_a_bad_one() {
@@ -48,6 +48,11 @@ fn sonoctl_drives_the_controller_and_refuses_moves_when_not_enabled() {
     assert_eq!(code, 0);
     let status: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert_eq!(status["mode"], "Disabled");
+    assert_eq!(status["sensor_axes"]["check"], "Unchecked", "{out}");
+    // In the air: the sensor can be tared (the fake sensor's tare zeroes its offset).
+    let (code, out, err) = ctl(&["tare"]);
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(out.starts_with("tared"), "{out}");
     let (code, _, err) = ctl(&["goto", "0.08", "0.07", "14"]);
     assert_eq!(code, 4, "goto must be refused while disabled: {err}");
     assert!(err.contains("Disabled"), "{err}");
@@ -70,6 +75,11 @@ fn sonoctl_drives_the_controller_and_refuses_moves_when_not_enabled() {
         "{}",
         summary(&settled)
     );
+    // Pressing, but no slide in contact yet: hand guiding waits for the sensor check.
+    assert_eq!(settled.sensor_axes, SensorAxes::Unchecked as u32);
+    let (code, out, err) = ctl(&["hand-guide"]);
+    assert_eq!(code, 4, "{out}{err}");
+    assert!(err.contains("sonoctl check-sensor"), "{err}");
     // A Goto's own speed limit: 0 and more than the safety limit (0.10 m/s) are bad input;
     // 20 mm at 10 mm/s take at least 1.8 s to come within the 1 mm settle tolerance (a lower
     // bound on the wall clock: stalls can only lengthen it; at the configured 50 mm/s: 0.4 s).
@@ -153,8 +163,17 @@ fn sonoctl_drives_the_controller_and_refuses_moves_when_not_enabled() {
         3
     );
 
-    // Hand guiding: started from the held contact, shown in the status, ended by hold (the
-    // controller side of it is hil-tests/e2e/tests/control.rs).
+    // Hand guiding (refused above until the sensor's mounting was checked): check-sensor
+    // slides round a square and reports; then hand guiding starts from the held contact, shows
+    // in the status and ends by hold (the controller side: hil-tests/e2e/tests/control.rs).
+    let (code, out, err) = ctl(&["check-sensor", "--side-m", "0.3"]);
+    assert_eq!(
+        code, 2,
+        "a square larger than allowed is bad input: {out}{err}"
+    );
+    let (code, out, err) = ctl(&["check-sensor"]);
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(out.contains("mounted as configured"), "{out}");
     let (code, out, err) = ctl(&["hand-guide"]);
     assert_eq!(code, 0, "{out}{err}");
     assert!(out.contains("sonoctl hold"), "{out}");
@@ -188,6 +207,10 @@ fn sonoctl_drives_the_controller_and_refuses_moves_when_not_enabled() {
     let (code, out, err) = ctl(&["clear-fault"]);
     assert_eq!(code, 0, "{out}{err}");
     assert!(out.contains("faults cleared"), "{out}");
+    // A tare is refused in contact (the controller refuses it too).
+    let (code, _, err) = ctl(&["tare"]);
+    assert_eq!(code, 4, "{err}");
+    assert!(err.contains("retract"), "{err}");
 }
 
 #[test]
@@ -277,7 +300,7 @@ fn sonoctl_runs_a_scan_with_progress_and_exports_its_map() {
     // judged it, and agrees (no false alarm from the phantom's own contact and friction).
     assert_eq!(
         held.sensor_axes,
-        sono_ipc_types::SensorAxes::Agrees as u32,
+        SensorAxes::Agrees as u32,
         "{} deg",
         held.sensor_axes_angle_deg
     );

@@ -341,7 +341,13 @@ fn a_hand_guided_probe_follows_the_push_keeps_pressing_and_settles_where_it_was_
     rig.wait_for("refused out of contact", Duration::from_secs(2), |s| {
         s.rejected[RejectReason::OtherInvalid as usize] >= 1
     });
-    let start = rig.enable_and_settle(0.075, 0.075, 14.0);
+    rig.enable_and_settle(0.075, 0.075, 14.0);
+    // Refused until sliding has confirmed the sensor's mounting.
+    rig.command(CommandKind::HandGuide);
+    rig.wait_for("refused before the check", Duration::from_secs(2), |s| {
+        s.rejected[RejectReason::SensorAxes as usize] == 1
+    });
+    let start = slide_in_contact(&rig);
     rig.command(CommandKind::HandGuide);
     rig.wait_for("hand guiding", Duration::from_secs(2), |s| {
         s.phase == ContactPhase::HandGuide as u32 && s.settled == 0 && s.target_seq == 0
@@ -483,11 +489,6 @@ fn a_sensor_turned_as_the_config_says_passes_the_friction_check_and_guides_along
         SensorAxes::Unchecked as u32,
         "no sliding yet"
     );
-    assert!(
-        (start.force_n[2] - 14.0).abs() < 0.5,
-        "the probe-axis force reads through the mounting: {:?}",
-        start.force_n
-    );
     let slid = slide_in_contact(&rig);
     assert_eq!(
         slid.sensor_axes,
@@ -578,7 +579,8 @@ fn a_sensor_turned_otherwise_than_configured_is_found_by_friction_and_refuses_ha
     let now = rig.state().unwrap();
     assert_eq!(now.phase, ContactPhase::Hold as u32, "{}", summary(&now));
     assert!(
-        rig.logs().contains("mounted otherwise than"),
+        rig.logs()
+            .contains("is turned from what [kinematics] ft_sensor_rpy_deg says"),
         "the controller's log says why:\n{}",
         rig.logs()
     );
