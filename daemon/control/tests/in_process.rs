@@ -386,6 +386,8 @@ fn a_quarter_turned_sensor_is_found_and_the_suggested_mounting_makes_it_guide_al
         "pushed along +x, moved ({dx:.4}, {dy:.4}) m; check at {} deg",
         slid.sensor_axes_angle_deg
     );
+    // A hand's push is no reference for the check: guided ticks leave its evidence alone.
+    assert_eq!(pushed.sensor_axes_angle_deg, slid.sensor_axes_angle_deg);
 }
 
 fn slid_and_checked(b: &mut Bench) -> RobotState {
