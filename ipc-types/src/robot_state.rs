@@ -93,7 +93,7 @@ wire_enum! {
 
 /// The meaning of each bit of `RobotState::fault_bits` (bits 0..16 from the safety shaper of
 /// `sono-motion`, 16.. from the controller itself); `sono-control` tests that both agree.
-pub const FAULT_BITS: [(u32, &str); 13] = [
+pub const FAULT_BITS: [(u32, &str); 14] = [
     (1 << 0, "ForceTrip"),
     (1 << 1, "FeedbackStale"),
     (1 << 2, "HeartbeatLost"),
@@ -107,6 +107,7 @@ pub const FAULT_BITS: [(u32, &str); 13] = [
     (1 << 17, "DriveFault"),
     (1 << 18, "DriveRebooted"),
     (1 << 19, "SensorFault"),
+    (1 << 20, "SensorImplausible"),
 ];
 
 /// Median, 99th percentile and worst case of a duration, nanoseconds.
@@ -196,6 +197,10 @@ pub struct RobotState {
     pub rejected: [u32; REJECT_REASONS],
     /// [`SensorAxes`] code: the check of the F/T sensor's mounting.
     pub sensor_axes: u32,
+    /// Tares of the F/T sensor it confirmed since the controller started.
+    pub sensor_tares: u32,
+    /// Tares of the F/T sensor that failed (SDO abort or timeout) since the controller started.
+    pub sensor_tare_failures: u32,
     /// Loop timing.
     pub loop_stats: LoopStats,
 }
@@ -232,6 +237,8 @@ impl RobotState {
             joint_vel_rad_s: [0.0; MAX_JOINTS],
             rejected: [0; REJECT_REASONS],
             sensor_axes: SensorAxes::Unchecked as u32,
+            sensor_tares: 0,
+            sensor_tare_failures: 0,
             loop_stats: LoopStats::default(),
         }
     }

@@ -376,7 +376,7 @@ fn plain_data_messages_have_no_padding() {
             + 3 * 8
             + 2 * 8 * MAX_JOINTS
             + 4 * REJECT_REASONS
-            + 4
+            + 3 * 4
             + size_of::<LoopStats>()
     );
     assert_eq!(size_of::<ProbeTarget>(), 24 + 4 * 8 + 4 * 8 + 8);

@@ -119,29 +119,43 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
         Command::CheckSensor { side_m } => check_sensor(link, &states, *side_m),
         Command::Tare => {
             let state = link.latest_state(&states, STATE_TIMEOUT)?;
-            let contact_n = link.config.control.phases.contact_force_n;
-            if state.phase != ContactPhase::Idle as u32 || state.contact_force_n.abs() >= contact_n
-            {
+            // The controller's rule: Idle, and reading no contact or well above the surface.
+            let phases = &link.config.control.phases;
+            let idle = state.phase == ContactPhase::Idle as u32;
+            let clear = state.contact_force_n.abs() < phases.contact_force_n
+                || state.region_pos_m[2] >= 0.5 * phases.retract_height_m;
+            if !(idle && clear) {
                 return Err(Exit::Refused(format!(
-                    "cannot tare in contact ({:.1} N): `sonoctl retract` first",
-                    state.contact_force_n
+                    "cannot tare in contact ({:.1} N, {:.1} mm above the surface): `sonoctl \
+                     retract` first",
+                    state.contact_force_n,
+                    state.region_pos_m[2] * 1e3
                 )));
             }
-            let refused_before = state.rejected[RejectReason::OtherInvalid as usize];
+            let (tares, failures) = (state.sensor_tares, state.sensor_tare_failures);
+            let refused = state.rejected[RejectReason::OtherInvalid as usize];
             send(link, CommandKind::TareForceSensor)?;
-            let s = wait_for(link, &states, Duration::from_secs(2), "the tare", |s| {
-                s.rejected[RejectReason::OtherInvalid as usize] != refused_before
-                    || norm(s.force_n) < 0.2
+            let s = wait_for(link, &states, Duration::from_secs(5), "the tare", |s| {
+                s.sensor_tares != tares
+                    || s.sensor_tare_failures != failures
+                    || s.rejected[RejectReason::OtherInvalid as usize] != refused
             })?;
-            if s.rejected[RejectReason::OtherInvalid as usize] != refused_before {
-                return Err(Exit::Refused(
-                    "the controller refused the tare (in contact, or the sensor did not take \
-                     it: see its log)"
+            if s.sensor_tares != tares {
+                println!("tared: the sensor reads {:.2} N", norm(s.force_n));
+                Ok(())
+            } else if s.sensor_tare_failures != failures {
+                Err(Exit::Failed(
+                    "the F/T sensor did not take the tare (SDO abort or timeout: see the \
+                     controller's log)"
                         .to_owned(),
-                ));
+                ))
+            } else {
+                Err(Exit::Refused(
+                    "the controller refused the tare (not idle out of contact, or a transfer \
+                     already running)"
+                        .to_owned(),
+                ))
             }
-            println!("tared: the sensor reads {:.2} N", norm(s.force_n));
-            Ok(())
         }
         Command::Goto {
             x_m,
@@ -262,6 +276,19 @@ fn check_sensor(
         )));
     }
     let state = held_contact(link, states, "check the sensor")?;
+    // Its four moves would replace the scan's targets one after the other.
+    if let Some(id) = crate::scan::running_scan(link) {
+        return Err(Exit::Refused(format!(
+            "cannot check the sensor: scan {id} is running (`sonoctl scan stop` first)"
+        )));
+    }
+    if state.settled != 1 || state.target_seq == 0 {
+        return Err(Exit::Refused(
+            "cannot check the sensor: the probe is not settled on a target (`sonoctl goto X Y \
+             FORCE --wait` first)"
+                .to_owned(),
+        ));
+    }
     let (x0, y0, f) = (state.target_x_m, state.target_y_m, state.target_force_n);
     // Away from the workspace's nearer edge on each axis, so that the square stays inside.
     let s = &link.config.safety;
@@ -362,6 +389,7 @@ fn hand_guide(link: &Link, states: &sono_ipc::Subscriber<RobotState>) -> Result<
     if let Some(why) = sensor_refusal(link, &state) {
         return Err(Exit::Refused(why));
     }
+    let refused_before = state.rejected[RejectReason::SensorAxes as usize];
     send(link, CommandKind::HandGuide)?;
     let started = wait_for(
         link,
@@ -372,7 +400,7 @@ fn hand_guide(link: &Link, states: &sono_ipc::Subscriber<RobotState>) -> Result<
     );
     if started.is_err() {
         let now = link.latest_state(states, STATE_TIMEOUT)?;
-        if now.last_reject_reason == RejectReason::SensorAxes as u32 {
+        if now.rejected[RejectReason::SensorAxes as usize] != refused_before {
             let why = sensor_refusal(link, &now).unwrap_or_else(|| {
                 format!(
                     "hand guiding refused: while sliding, the F/T sensor read a standing lateral \

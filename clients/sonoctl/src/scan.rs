@@ -298,6 +298,13 @@ pub fn status(link: &Link, json: bool, watch: bool) -> Result<(), Exit> {
     Ok(())
 }
 
+/// The running scan's id, if the planner answers within a second and says one runs.
+pub fn running_scan(link: &Link) -> Option<u64> {
+    let statuses = link.ipc.subscriber(topics::SCAN_STATUS).ok()?;
+    let s = latest_status(link, &statuses, Duration::from_secs(1)).ok()?;
+    (s.state == ScanState::Running as u32).then_some(s.scan_id)
+}
+
 /// `scan stop`.
 pub fn stop(link: &Link) -> Result<(), Exit> {
     let statuses = link.ipc.subscriber(topics::SCAN_STATUS)?;

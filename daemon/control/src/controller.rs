@@ -40,6 +40,9 @@ pub mod faults {
     pub const DRIVE_REBOOTED: u32 = 1 << 18;
     /// The force/torque sensor reports a fault or saturation.
     pub const SENSOR_FAULT: u32 = 1 << 19;
+    /// The probe-axis force read while pressing down is clearly negative: the sensor's sign or
+    /// its configured mounting (`ft_sensor_rpy_deg`, a roll or pitch) is wrong. Retracts.
+    pub const SENSOR_IMPLAUSIBLE: u32 = 1 << 20;
 }
 
 /// Ticks a drive start-up may take before it counts as failed (10 s at 1 kHz).
@@ -48,6 +51,9 @@ const STARTUP_TIMEOUT_TICKS: u64 = 10_000;
 const STARTUP_RETRIES: u8 = 3;
 /// Ticks a shutdown may take to retract and disable before giving up (5 s at 1 kHz).
 const SHUTDOWN_TIMEOUT_TICKS: u64 = 5_000;
+/// How long after hand guiding a hand may still be on the probe, s: its push is then not a
+/// force on the patient, and no reference for the sensor check.
+const GUIDE_TAIL_S: f64 = 1.0;
 /// Index and sub-index of the force/torque sensor's tare object (see `sono-canopen`).
 const TARE_OBJECT: (u16, u8) = (0x2100, 1);
 
@@ -120,6 +126,10 @@ pub struct Controller {
     wrench_seen: bool,
     /// The sensor's mounting judged by the friction of sliding in contact.
     axes: SensorAxesCheck,
+    /// Ticks since the law last guided (saturating), and how many count as "a hand may still
+    /// be on the probe" after it.
+    ticks_since_guided: u32,
+    guide_tail_ticks: u32,
     // Events of the current tick.
     emcy: bool,
     heartbeat_lost: bool,
@@ -192,6 +202,8 @@ impl Controller {
             wrench_fresh: false,
             wrench_seen: false,
             axes: SensorAxesCheck::new(),
+            ticks_since_guided: u32::MAX,
+            guide_tail_ticks: (GUIDE_TAIL_S / settings.period_s).ceil() as u32,
             emcy: false,
             heartbeat_lost: false,
             estop: false,
@@ -249,8 +261,17 @@ impl Controller {
         if let Some(event) = self.sensor_sdo.on_frame(frame, now_us) {
             match event {
                 SdoEvent::Send(f) => self.pending_out.push(f),
-                SdoEvent::Downloaded { .. } => self.events.push(Event::SensorTared),
-                SdoEvent::Failed { .. } => self.events.push(Event::SensorTareFailed),
+                SdoEvent::Downloaded { .. } => {
+                    self.events.push(Event::SensorTared);
+                    self.state.sensor_tares = self.state.sensor_tares.wrapping_add(1);
+                    // The lateral bias the check fitted is gone with the offset.
+                    self.axes.restart_evidence();
+                }
+                SdoEvent::Failed { .. } => {
+                    self.events.push(Event::SensorTareFailed);
+                    self.state.sensor_tare_failures =
+                        self.state.sensor_tare_failures.wrapping_add(1);
+                }
                 SdoEvent::Uploaded { .. } => {}
             }
         }
@@ -437,8 +458,12 @@ impl Controller {
                 self.accept_target(request, command.header.seq, now_ns);
             }
             CommandKind::TareForceSensor => {
+                // Idle, and reading no contact or well above the surface (an offset to be
+                // tared away may read as a contact force).
+                let phases = &self.s.law.phases;
                 let out_of_contact = matches!(self.law.phase(), Phase::Idle)
-                    && self.state.contact_force_n.abs() < self.s.law.phases.contact_force_n;
+                    && (self.state.contact_force_n.abs() < phases.contact_force_n
+                        || self.state.region_pos_m[2] >= 0.5 * phases.retract_height_m);
                 if !out_of_contact {
                     // Checked before the SDO transfer starts: a started one would time out
                     // later and report a tare failure for a command already refused.
@@ -542,6 +567,7 @@ impl Controller {
         self.pending_out = Outbox::new();
         if let Some(SdoEvent::Failed { abort, .. }) = self.sensor_sdo.poll(now_us) {
             self.events.push(Event::SensorTareFailed);
+            self.state.sensor_tare_failures = self.state.sensor_tare_failures.wrapping_add(1);
             if let Some(f) = abort {
                 out.push(f);
             }
@@ -629,12 +655,16 @@ impl Controller {
         let shaped = self.shaper.shape(
             &ShaperInput {
                 feedback_valid: feedback_valid || self.lifecycle == Lifecycle::Starting,
-                // The trip judges the whole force on the patient (the norm, which no mounting
-                // error can turn away from the probe axis), not only its probe-axis part.
-                measured_force_n: if contact_force.is_finite() {
-                    contact_force.max(Vector3::from(self.force_n).norm())
-                } else {
+                // The trip judges the whole force (the norm, which no mounting error can turn
+                // away from the probe axis), not only its probe-axis part; but not while a hand
+                // may be on the probe (guided, and a while after), whose push is the arm's to
+                // bear, not the patient's.
+                measured_force_n: if !contact_force.is_finite() {
                     f64::NAN
+                } else if law_out.guided || self.ticks_since_guided < self.guide_tail_ticks {
+                    contact_force
+                } else {
+                    Vector3::from(self.force_n).norm()
                 },
                 setpoint_m: law_out.setpoint_m,
                 force_setpoint_n: law_out.force_setpoint_n,
@@ -653,13 +683,31 @@ impl Controller {
             SafetyAction::QuickStop => self.law.stop(),
             SafetyAction::Pass | SafetyAction::Hold => {}
         }
+        // Pressing down reads a clearly negative probe-axis force: the sign or the configured
+        // mounting is wrong, and the approach would never see the contact it makes.
+        if self.wrench_fresh
+            && matches!(law_out.phase, Phase::Approach | Phase::ForceRamp)
+            && contact_force < -2.0 * self.s.law.phases.contact_force_n
+            && self.controller_faults & faults::SENSOR_IMPLAUSIBLE == 0
+        {
+            self.controller_faults |= faults::SENSOR_IMPLAUSIBLE;
+            self.pending_law = Some(LawCommand::Retract);
+        }
+        self.ticks_since_guided = if law_out.guided {
+            0
+        } else {
+            self.ticks_since_guided.saturating_add(1)
+        };
+        // Sliding under position control only: not while a hand may be on the probe (guided,
+        // and for a while after, when it brakes with the hand still pushing) nor while held.
         self.check_sensor_axes(
             drag,
             (shaped.setpoint_m - setpoint_before).xy() / self.s.period_s,
             mode_before == ControlMode::Enabled
                 && self.wrench_fresh
                 && !quick_stop
-                && !law_out.guided
+                && !law_out.held
+                && self.ticks_since_guided >= self.guide_tail_ticks
                 && matches!(law_out.phase, Phase::Hold | Phase::ForceRamp)
                 && contact_force >= self.s.law.phases.contact_force_n,
         );
@@ -1017,6 +1065,7 @@ mod tests {
             (faults::DRIVE_FAULT, "DriveFault"),
             (faults::DRIVE_REBOOTED, "DriveRebooted"),
             (faults::SENSOR_FAULT, "SensorFault"),
+            (faults::SENSOR_IMPLAUSIBLE, "SensorImplausible"),
         ]);
         assert_eq!(expected, sono_ipc_types::FAULT_BITS.to_vec());
     }

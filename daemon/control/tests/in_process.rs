@@ -445,11 +445,9 @@ fn a_lateral_bias_is_fitted_apart_from_friction_and_a_large_one_refuses_hand_gui
     );
 }
 
-#[test]
-fn a_config_that_turns_the_sensor_upside_down_cannot_hide_an_overload_from_the_trip() {
-    // Roll 180 degrees in the config, none on the arm: pressing reads as pulling, so the
-    // approach never sees contact and keeps going down. The trip judges the force's norm.
-    let mut b = Bench::mounted([180.0, 0.0, 0.0], [0.0; 3]);
+/// Enables and sends a 14 N target at the centre; runs until `fault` latches (at most 20 s)
+/// and 3 s more; returns the highest true contact force and the state.
+fn press_until_fault(b: &mut Bench, fault: u32) -> (f64, RobotState) {
     b.run_until("drives configured", 10.0, |s| {
         s.mode == ControlMode::Disabled as u32
     });
@@ -457,15 +455,45 @@ fn a_config_that_turns_the_sensor_upside_down_cannot_hide_an_overload_from_the_t
     b.run_until("enabled", 5.0, |s| s.mode == ControlMode::Enabled as u32);
     b.target(0.075, 0.075, 14.0);
     let mut worst: f64 = 0.0;
-    let trip = sono_motion::FaultBits::FORCE_TRIP.bits();
     for _ in 0..20_000 {
         let s = b.tick();
         worst = worst.max(b.arm.contact_force_n());
-        if s.fault_bits & trip != 0 {
+        if s.fault_bits & fault != 0 {
             break;
         }
     }
-    let s = b.run_for(3.0);
+    (worst, b.run_for(3.0))
+}
+
+#[test]
+fn a_config_that_turns_the_sensor_upside_down_is_caught_at_a_few_newtons_and_retracts() {
+    // Roll 180 degrees in the config, none on the arm: pressing reads as pulling, so the
+    // approach would never see the contact it makes.
+    let mut b = Bench::mounted([180.0, 0.0, 0.0], [0.0; 3]);
+    let (worst, s) = press_until_fault(&mut b, faults::SENSOR_IMPLAUSIBLE);
+    assert_ne!(
+        s.fault_bits & faults::SENSOR_IMPLAUSIBLE,
+        0,
+        "pressed {worst:.1} N"
+    );
+    assert!(
+        worst < 4.0,
+        "the probe pressed {worst:.1} N before the fault"
+    );
+    assert!(
+        b.arm.contact_force_n() < 0.1,
+        "still pressing after the retract"
+    );
+    assert_eq!(s.phase, ContactPhase::Idle as u32);
+}
+
+#[test]
+fn a_config_that_turns_the_sensor_a_quarter_about_x_cannot_hide_an_overload_from_the_trip() {
+    // Pitch 90 degrees in the config: the probe-axis force reads about 0 whatever the contact,
+    // so only the trip on the whole force stops the approach.
+    let mut b = Bench::mounted([0.0, 90.0, 0.0], [0.0; 3]);
+    let trip = sono_motion::FaultBits::FORCE_TRIP.bits();
+    let (worst, s) = press_until_fault(&mut b, trip);
     assert_ne!(
         s.fault_bits & trip,
         0,
@@ -477,7 +505,24 @@ fn a_config_that_turns_the_sensor_upside_down_cannot_hide_an_overload_from_the_t
     );
     assert!(
         b.arm.contact_force_n() < 1.0,
-        "still pressing {:.1} N after the trip",
-        b.arm.contact_force_n()
+        "still pressing after the trip"
     );
+}
+
+#[test]
+fn a_hard_push_while_hand_guided_at_20_n_is_the_arms_to_bear_and_does_not_trip() {
+    let mut b = Bench::new().press();
+    b.settle_at(0.075, 0.075, 20.0);
+    slide(&mut b);
+    b.settle_at(0.075, 0.075, 20.0);
+    b.hand_guided();
+    // 20 N sideways on a probe pressing 20 N: a norm of 28 N, but the patient feels 20 N.
+    b.arm.faults_mut().hand_push_n = [0.0, 20.0];
+    let pushed = b.run_for(0.4);
+    b.arm.faults_mut().hand_push_n = [0.0, 0.0];
+    let after = b.run_for(0.5);
+    let trip = sono_motion::FaultBits::FORCE_TRIP.bits();
+    assert_eq!(pushed.fault_bits & trip, 0, "tripped on the hand's push");
+    assert_eq!(after.fault_bits, 0);
+    assert!(b.arm.contact_force_n() > 15.0, "let go of the contact");
 }

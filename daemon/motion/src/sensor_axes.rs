@@ -189,6 +189,15 @@ impl SensorAxesCheck {
         self.verdict
     }
 
+    /// Forgets the evidence (after a tare: the bias has changed) and keeps the verdict: a
+    /// tare does not turn the sensor, and a disagreement stays. RT-safe.
+    pub fn restart_evidence(&mut self) {
+        *self = Self {
+            verdict: self.verdict,
+            ..Self::new()
+        };
+    }
+
     /// Sliding time seen, s.
     pub const fn sliding_s(&self) -> f64 {
         self.sliding_s
@@ -438,6 +447,20 @@ mod tests {
         slide(&mut check, 0.0, 20.0, 1.5, 0.0, Vector2::zeros());
         assert!(check.fit().is_none());
         assert!(check.verdict().agrees());
+    }
+
+    #[test]
+    fn restarting_the_evidence_keeps_the_verdict_and_forgets_the_bias() {
+        let mut check = SensorAxesCheck::new();
+        square(&mut check, 0.0, 1.5, 0.0, Vector2::new(2.0, 0.0));
+        assert!(check.verdict().agrees());
+        check.restart_evidence();
+        assert!(check.verdict().agrees());
+        assert_eq!((check.sliding_s(), check.last_fit()), (0.0, None));
+        let mut turned = SensorAxesCheck::new();
+        square(&mut turned, 0.0, 1.5, 180.0, Vector2::zeros());
+        turned.restart_evidence();
+        assert!(turned.verdict().disagrees());
     }
 
     #[test]

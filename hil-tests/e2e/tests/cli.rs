@@ -49,10 +49,11 @@ fn sonoctl_drives_the_controller_and_refuses_moves_when_not_enabled() {
     let status: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert_eq!(status["mode"], "Disabled");
     assert_eq!(status["sensor_axes"]["check"], "Unchecked", "{out}");
-    // In the air: the sensor can be tared (the fake sensor's tare zeroes its offset).
+    // In the air: the sensor can be tared (the fake sensor confirms it over SDO).
     let (code, out, err) = ctl(&["tare"]);
     assert_eq!(code, 0, "{out}{err}");
     assert!(out.starts_with("tared"), "{out}");
+    assert_eq!(rig.state().unwrap().sensor_tares, 1);
     let (code, _, err) = ctl(&["goto", "0.08", "0.07", "14"]);
     assert_eq!(code, 4, "goto must be refused while disabled: {err}");
     assert!(err.contains("Disabled"), "{err}");
@@ -80,6 +81,22 @@ fn sonoctl_drives_the_controller_and_refuses_moves_when_not_enabled() {
     let (code, out, err) = ctl(&["hand-guide"]);
     assert_eq!(code, 4, "{out}{err}");
     assert!(err.contains("sonoctl check-sensor"), "{err}");
+    // check-sensor slides round a square and back, and the check agrees.
+    let (code, out, err) = ctl(&["check-sensor", "--side-m", "0.3"]);
+    assert_eq!(
+        code, 2,
+        "a square larger than allowed is bad input: {out}{err}"
+    );
+    let (code, out, err) = ctl(&["check-sensor"]);
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(out.contains("mounted as configured"), "{out}");
+    let back = rig.state().unwrap();
+    assert_eq!(back.sensor_axes, SensorAxes::Agrees as u32);
+    assert!(
+        (back.region_pos_m[0] - 0.08).abs() < 0.002 && (back.region_pos_m[1] - 0.07).abs() < 0.002,
+        "back where it started: {}",
+        summary(&back)
+    );
     // A Goto's own speed limit: 0 and more than the safety limit (0.10 m/s) are bad input;
     // 20 mm at 10 mm/s take at least 1.8 s to come within the 1 mm settle tolerance (a lower
     // bound on the wall clock: stalls can only lengthen it; at the configured 50 mm/s: 0.4 s).
@@ -163,17 +180,8 @@ fn sonoctl_drives_the_controller_and_refuses_moves_when_not_enabled() {
         3
     );
 
-    // Hand guiding (refused above until the sensor's mounting was checked): check-sensor
-    // slides round a square and reports; then hand guiding starts from the held contact, shows
-    // in the status and ends by hold (the controller side: hil-tests/e2e/tests/control.rs).
-    let (code, out, err) = ctl(&["check-sensor", "--side-m", "0.3"]);
-    assert_eq!(
-        code, 2,
-        "a square larger than allowed is bad input: {out}{err}"
-    );
-    let (code, out, err) = ctl(&["check-sensor"]);
-    assert_eq!(code, 0, "{out}{err}");
-    assert!(out.contains("mounted as configured"), "{out}");
+    // Hand guiding (checked above): started from the held contact, shown in the status, ended
+    // by hold (the controller side: hil-tests/e2e/tests/control.rs).
     let (code, out, err) = ctl(&["hand-guide"]);
     assert_eq!(code, 0, "{out}{err}");
     assert!(out.contains("sonoctl hold"), "{out}");
