@@ -270,9 +270,10 @@ fn check_sensor(
     states: &sono_ipc::Subscriber<RobotState>,
     side_m: f64,
 ) -> Result<(), Exit> {
-    if !(side_m.is_finite() && (0.005..=0.05).contains(&side_m)) {
+    if !(side_m.is_finite() && (0.01..=0.05).contains(&side_m)) {
         return Err(Exit::BadInput(format!(
-            "--side-m {side_m}: must be within 0.005..=0.05 m"
+            "--side-m {side_m}: must be within 0.01..=0.05 m (a shorter slide is mostly the \
+             start the check leaves out)"
         )));
     }
     let state = held_contact(link, states, "check the sensor")?;

@@ -700,11 +700,16 @@ impl Controller {
         };
         // Sliding under position control only: not while a hand may be on the probe (guided,
         // and for a while after, when it brakes with the hand still pushing) nor while held.
+        // A reading that is not fresh (a frame late) leaves the tick out, not the slide.
+        let fresh_drag = if self.wrench_fresh {
+            drag
+        } else {
+            Vector2::repeat(f64::NAN)
+        };
         self.check_sensor_axes(
-            drag,
+            fresh_drag,
             (shaped.setpoint_m - setpoint_before).xy() / self.s.period_s,
             mode_before == ControlMode::Enabled
-                && self.wrench_fresh
                 && !quick_stop
                 && !law_out.held
                 && self.ticks_since_guided >= self.guide_tail_ticks

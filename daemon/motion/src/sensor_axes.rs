@@ -48,6 +48,10 @@ pub fn corrected_mounting(configured_rpy_deg: [f64; 3], angle_rad: f64) -> [f64;
 
 /// Lowest set-point speed counted as sliding, m/s: slower, Coulomb friction has not built up.
 pub const MIN_SLIDING_SPEED_M_S: f64 = 0.003;
+/// Length of each slide (from rest, or after a turn of more than 45 degrees) left out, m: on
+/// compliant tissue the probe first drags the surface along with it, and the force then follows
+/// the displacement since it stuck, not the velocity.
+pub const SKIPPED_START_M: f64 = 0.003;
 /// Sliding time the check needs before it judges, s.
 pub const MIN_EVIDENCE_S: f64 = 1.0;
 /// How varied the directions of the sliding must be before the check judges: 1 - |mean
@@ -121,6 +125,9 @@ pub struct SensorAxesCheck {
     verdict: AxesVerdict,
     /// The latest fit there was.
     last_fit: Option<AxesFit>,
+    /// The current slide: its starting direction (zero between slides) and its length so far.
+    run_dir: Vector2<f64>,
+    run_m: f64,
 }
 
 impl Default for SensorAxesCheck {
@@ -140,15 +147,17 @@ impl SensorAxesCheck {
             across_n_s: 0.0,
             verdict: AxesVerdict::Unknown,
             last_fit: None,
+            run_dir: Vector2::new(0.0, 0.0),
+            run_m: 0.0,
         }
     }
 
     /// One tick of `dt_s`; returns the verdict after it. `drag_n`: the lateral force the probe
     /// exerts on the surface, region axes, as the configured mounting reads it. `velocity_m_s`:
     /// the probe's lateral set-point velocity. `sliding`: in contact and under position control
-    /// (not hand-guided: a hand's push is no reference), with a fresh reading. Ticks that are
-    /// not sliding, or slower than [`MIN_SLIDING_SPEED_M_S`], or not finite, add nothing.
-    /// RT-safe.
+    /// (not hand-guided: a hand's push is no reference). Ticks that are not sliding, or slower
+    /// than [`MIN_SLIDING_SPEED_M_S`], end the slide; a tick whose reading is missing (pass
+    /// NaN) or not finite adds nothing but does not end it. RT-safe.
     pub fn observe(
         &mut self,
         drag_n: Vector2<f64>,
@@ -157,14 +166,21 @@ impl SensorAxesCheck {
         dt_s: f64,
     ) -> AxesVerdict {
         let speed = velocity_m_s.norm();
-        let usable = drag_n.iter().all(|v| v.is_finite())
-            && speed.is_finite()
-            && dt_s.is_finite()
-            && dt_s > 0.0;
-        if !sliding || !usable || speed < MIN_SLIDING_SPEED_M_S {
+        let moving = speed.is_finite() && dt_s.is_finite() && dt_s > 0.0;
+        if !sliding || !moving || speed < MIN_SLIDING_SPEED_M_S {
+            self.run_dir = Vector2::zeros();
             return self.verdict;
         }
         let dir = velocity_m_s / speed;
+        if dir.dot(&self.run_dir) < core::f64::consts::FRAC_1_SQRT_2 {
+            self.run_dir = dir;
+            self.run_m = 0.0;
+        }
+        self.run_m += speed * dt_s;
+        // A tick without a usable reading (a frame late) is left out, not the slide.
+        if self.run_m < SKIPPED_START_M || !drag_n.iter().all(|v| v.is_finite()) {
+            return self.verdict;
+        }
         self.sliding_s += dt_s;
         self.dir_s += dir * dt_s;
         self.drag_n_s += drag_n * dt_s;
@@ -271,7 +287,8 @@ mod tests {
         verdict
     }
 
-    /// Round a square: four slides, a quarter turn apart, starting along `first_deg`.
+    /// Round a square: four slides of 0.7 s (0.4 s after the skipped start), a quarter turn
+    /// apart, starting along `first_deg`.
     fn square(
         check: &mut SensorAxesCheck,
         first_deg: f64,
@@ -284,7 +301,7 @@ mod tests {
             v = slide(
                 check,
                 first_deg + 90.0 * f64::from(k),
-                0.4,
+                0.7,
                 mu_n,
                 error_deg,
                 bias_n,
@@ -413,17 +430,18 @@ mod tests {
 
     #[test]
     fn no_verdict_without_enough_sliding_or_friction() {
+        // 10 mm/s: the first 0.3 s of each slide are skipped.
         let mut check = SensorAxesCheck::new();
         assert_eq!(
-            slide(&mut check, 0.0, 0.45, 1.5, 0.0, Vector2::zeros()),
+            slide(&mut check, 0.0, 0.75, 1.5, 0.0, Vector2::zeros()),
             AxesVerdict::Unknown
         );
         assert_eq!(
-            slide(&mut check, 180.0, 0.45, 1.5, 0.0, Vector2::zeros()),
+            slide(&mut check, 180.0, 0.75, 1.5, 0.0, Vector2::zeros()),
             AxesVerdict::Unknown,
             "0.9 s is too little"
         );
-        assert!(slide(&mut check, 90.0, 0.2, 1.5, 0.0, Vector2::zeros()).agrees());
+        assert!(slide(&mut check, 90.0, 0.5, 1.5, 0.0, Vector2::zeros()).agrees());
 
         // A lubricated surface: 0.1 N of friction is not told from noise.
         let mut slick = SensorAxesCheck::new();
@@ -447,6 +465,47 @@ mod tests {
         slide(&mut check, 0.0, 20.0, 1.5, 0.0, Vector2::zeros());
         assert!(check.fit().is_none());
         assert!(check.verdict().agrees());
+    }
+
+    #[test]
+    fn the_start_of_each_slide_is_left_out_so_a_stuck_surface_is_not_taken_for_a_turn() {
+        // Each slide starts with 2.9 mm where the stuck surface pulls back across the motion
+        // (here: at 120 degrees), then slides with friction along it.
+        let mut check = SensorAxesCheck::new();
+        let stuck = |check: &mut SensorAxesCheck, dir_deg: f64| {
+            let v = Rotation2::new(f64::to_radians(dir_deg)) * Vector2::new(0.01, 0.0);
+            let pull = Rotation2::new(f64::to_radians(120.0)) * v.normalize() * 3.0;
+            for _ in 0..290 {
+                check.observe(pull, v, true, DT);
+            }
+            slide(check, dir_deg, 0.5, 1.5, 0.0, Vector2::zeros());
+        };
+        for k in 0..4 {
+            stuck(&mut check, 90.0 * f64::from(k));
+            // Between slides the probe rests: the next one starts afresh.
+            check.observe(Vector2::zeros(), Vector2::zeros(), true, DT);
+        }
+        let v = check.verdict();
+        assert!(v.agrees() && angle_deg(v).abs() < 1e-6, "{v:?}");
+    }
+
+    #[test]
+    fn a_reading_a_frame_late_leaves_its_tick_out_not_the_slide() {
+        // Every third tick has no fresh reading, as a busy bus gives them.
+        let mut check = SensorAxesCheck::new();
+        for k in 0..4 {
+            let v = Rotation2::new(f64::to_radians(90.0 * f64::from(k))) * Vector2::new(0.01, 0.0);
+            for t in 0..700 {
+                let drag = if t % 3 == 2 {
+                    Vector2::repeat(f64::NAN)
+                } else {
+                    v.normalize() * 1.5
+                };
+                check.observe(drag, v, true, DT);
+            }
+        }
+        let v = check.verdict();
+        assert!(v.agrees() && angle_deg(v).abs() < 1e-6, "{v:?}");
     }
 
     #[test]
