@@ -201,6 +201,11 @@ pub struct RobotState {
     pub sensor_tares: u32,
     /// Tares of the F/T sensor that failed (SDO abort or timeout) since the controller started.
     pub sensor_tare_failures: u32,
+    /// 1 while a Hold command keeps the probe where it braked: it follows no target until the
+    /// next one (`target_seq` still shows the old one); 0 otherwise.
+    pub held: u32,
+    /// Reserved, zero (keeps `loop_stats` 8-byte aligned without implicit padding).
+    pub reserved: u32,
     /// Loop timing.
     pub loop_stats: LoopStats,
 }
@@ -239,6 +244,8 @@ impl RobotState {
             sensor_axes: SensorAxes::Unchecked as u32,
             sensor_tares: 0,
             sensor_tare_failures: 0,
+            held: 0,
+            reserved: 0,
             loop_stats: LoopStats::default(),
         }
     }
@@ -249,6 +256,7 @@ impl RobotState {
         self.mode()?;
         self.phase()?;
         self.is_settled()?;
+        self.is_held()?;
         if self.joint_count as usize > MAX_JOINTS {
             return Err(ValidationError::OutOfRange {
                 field: "joint_count",
@@ -291,5 +299,10 @@ impl RobotState {
     /// The settled flag, or an error when it is neither 0 nor 1.
     pub fn is_settled(&self) -> Result<bool, ValidationError> {
         flag("settled", self.settled)
+    }
+
+    /// The held flag, or an error when it is neither 0 nor 1.
+    pub fn is_held(&self) -> Result<bool, ValidationError> {
+        flag("held", self.held)
     }
 }

@@ -212,6 +212,9 @@ fn rejects_robot_states_with_unknown_codes_or_too_many_joints() {
     s.settled = 2;
     assert!(s.validate().is_err());
     let mut s = good;
+    s.held = 2;
+    assert!(s.validate().is_err());
+    let mut s = good;
     s.joint_count = 9;
     assert!(s.validate().is_err());
     let mut s = good;
@@ -376,7 +379,7 @@ fn plain_data_messages_have_no_padding() {
             + 3 * 8
             + 2 * 8 * MAX_JOINTS
             + 4 * REJECT_REASONS
-            + 3 * 4
+            + 5 * 4
             + size_of::<LoopStats>()
     );
     assert_eq!(size_of::<ProbeTarget>(), 24 + 4 * 8 + 4 * 8 + 8);

@@ -106,13 +106,21 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
         Command::Hold => {
             require_enabled(link, &states, "hold")?;
             send(link, CommandKind::Hold)?;
-            // Keep the sample readable until the controller's next ticks have taken it.
-            link.ipc.sleep(Duration::from_millis(200));
-            let s = link.latest_state(&states, STATE_TIMEOUT)?;
-            println!(
-                "holding at x {:.4} m, y {:.4} m, {:.1} N",
-                s.region_pos_m[0], s.region_pos_m[1], s.contact_force_n
-            );
+            // The law holds from an approach, a ramp or a contact; in the air or lifting off
+            // there is nothing to hold (a retract is never paused).
+            match wait_for(link, &states, Duration::from_secs(1), "the hold", |s| {
+                s.held == 1 || matches!(s.phase(), Ok(ContactPhase::Idle | ContactPhase::Retract))
+            }) {
+                Ok(s) if s.held == 1 => println!(
+                    "holding at x {:.4} m, y {:.4} m, {:.1} N",
+                    s.region_pos_m[0], s.region_pos_m[1], s.contact_force_n
+                ),
+                Ok(s) => println!(
+                    "nothing to hold: the probe is {} (a retract is never paused)",
+                    s.phase().map_or("?".to_owned(), |p| format!("{p:?}"))
+                ),
+                Err(e) => return Err(e),
+            }
             Ok(())
         }
         Command::HandGuide => hand_guide(link, &states),
@@ -188,6 +196,14 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
                     ))
                 })?;
             require_enabled(link, &states, "goto")?;
+            // The planner would yield its scan to this target: a goto typed into the wrong
+            // terminal must not end a scan half-way.
+            if let Some(id) = crate::scan::running_scan(link) {
+                return Err(Exit::Refused(format!(
+                    "cannot goto: scan {id} is running and would be aborted (`sonoctl scan stop` \
+                     first)"
+                )));
+            }
             let wait_for_settling = wait.then_some(timeout);
             match move_to(
                 link,
@@ -659,6 +675,7 @@ fn status_json(link: &Link, s: &RobotState) -> serde_json::Value {
         "mode": format!("{:?}", mode(s)),
         "phase": s.phase().map_or("?".to_owned(), |p| format!("{p:?}")),
         "settled": s.settled == 1,
+        "held": s.held == 1,
         "region_pos_m": s.region_pos_m,
         "contact_force_n": s.contact_force_n,
         "target": { "seq": s.target_seq, "x_m": s.target_x_m, "y_m": s.target_y_m, "force_n": s.target_force_n },
@@ -684,13 +701,14 @@ fn status_text(link: &Link, s: &RobotState) -> String {
     let l = &s.loop_stats;
     let faults = fault_names(s.fault_bits);
     format!(
-        "mode {:?}, phase {}, {}\n  probe  x {:.4} m  y {:.4} m  z {:+.4} m   force {:.2} N\n  target x {:.4} m  y {:.4} m  force {:.2} N (seq {})\n  faults {}\n  F/T    {}\n  loop   {} ticks, {} late (longest run {}), wake p50/p99/max {:.0}/{:.0}/{:.0} us, compute p50/p99/max {:.0}/{:.0}/{:.0} us",
+        "mode {:?}, phase {}, {}\n  probe  x {:.4} m  y {:.4} m  z {:+.4} m   force {:.2} N\n  target x {:.4} m  y {:.4} m  force {:.2} N (seq {}{})\n  faults {}\n  F/T    {}\n  loop   {} ticks, {} late (longest run {}), wake p50/p99/max {:.0}/{:.0}/{:.0} us, compute p50/p99/max {:.0}/{:.0}/{:.0} us",
         mode(s),
         s.phase().map_or("?".to_owned(), |p| format!("{p:?}")),
-        if s.settled == 1 {
-            "settled"
-        } else {
-            "not settled"
+        match (s.settled == 1, s.held == 1) {
+            (true, false) => "settled",
+            (false, false) => "not settled",
+            (true, true) => "settled, held (a new target resumes)",
+            (false, true) => "held (a new target resumes)",
         },
         s.region_pos_m[0],
         s.region_pos_m[1],
@@ -700,6 +718,14 @@ fn status_text(link: &Link, s: &RobotState) -> String {
         s.target_y_m,
         s.target_force_n,
         s.target_seq,
+        // Out of contact the last target is kept but nothing moves toward it: the next target
+        // starts an approach.
+        match s.phase() {
+            Ok(ContactPhase::Idle | ContactPhase::Retract) if s.target_seq != 0 => {
+                "; not followed out of contact"
+            }
+            _ => "",
+        },
         if faults.is_empty() {
             "none".to_owned()
         } else {

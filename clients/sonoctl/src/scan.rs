@@ -301,6 +301,8 @@ pub fn status(link: &Link, json: bool, watch: bool) -> Result<(), Exit> {
 /// The running scan's id, if the planner answers within a second and says one runs.
 pub fn running_scan(link: &Link) -> Option<u64> {
     let statuses = link.ipc.subscriber(topics::SCAN_STATUS).ok()?;
+    // A new subscriber gets the topic's history (the last status) when the planner next
+    // publishes (2 Hz): a second covers it.
     let s = latest_status(link, &statuses, Duration::from_secs(1)).ok()?;
     (s.state == ScanState::Running as u32).then_some(s.scan_id)
 }
@@ -352,6 +354,15 @@ fn demos_field(absolute: &std::path::Path) -> Result<FixedStr<256>, Exit> {
 /// How long `demo capture` keeps asking while the planner has too few settled scores yet.
 const CAPTURE_PATIENCE: Duration = Duration::from_secs(10);
 
+/// Below this quality (the middle of the 5-level scale) a captured view is most likely a
+/// mistake (no bladder in view, no coupling): the capture says so.
+const LOW_DEMO_QUALITY: f64 = 0.5;
+
+/// The quality of a capture from the planner's answer `x,y,force,quality,subject in PATH`.
+fn captured_quality(line: &str) -> Option<f64> {
+    line.split(',').nth(3)?.trim().parse().ok()
+}
+
 /// `demo capture`: the planner records the current pose, force and quality, into `demos` (a
 /// file that need not exist yet; default: the planner's `planner.demos_path`). Asked right
 /// after the probe settled, the planner may not have its K settled scores yet: the request
@@ -401,8 +412,15 @@ pub fn capture(link: &Link, subject: &str, demos: Option<&str>) -> Result<(), Ex
                     }
                     continue 'ask;
                 }
-                return if answer.starts_with("ok: ") {
+                return if let Some(line) = answer.strip_prefix("ok: ") {
                     println!("{reason}");
+                    if let Some(q) = captured_quality(line).filter(|q| *q < LOW_DEMO_QUALITY) {
+                        eprintln!(
+                            "warning: this view scored q {q:.3}: a demonstration is meant to \
+                             show a good view (the expert prior is fitted to these); if it was \
+                             a mistake, delete its line from the file"
+                        );
+                    }
                     Ok(())
                 } else {
                     Err(Exit::Refused(reason.to_owned()))
@@ -459,4 +477,17 @@ pub fn list(path: &str, json: bool) -> Result<(), Exit> {
         println!("{} demonstrations in {path}", demos.len());
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::captured_quality;
+
+    #[test]
+    fn the_quality_is_read_from_the_planners_capture_answer() {
+        let line = "0.07012,0.08100,14.020,0.0020,s1 in /var/lib/sono/demos.csv";
+        assert_eq!(captured_quality(line), Some(0.002));
+        assert_eq!(captured_quality("0.07,0.08,14.0"), None);
+        assert_eq!(captured_quality("0.07,0.08,14.0,high,s1 in x"), None);
+    }
 }

@@ -444,6 +444,9 @@ impl Controller {
                 self.disable_after_retract = true;
                 self.pending_law = Some(LawCommand::Retract);
             }
+            // A Hold never pauses a retract on its way (a client's, a Disable's or the safety
+            // layer's): the planner's abort sends one exactly when a fault appears.
+            CommandKind::Hold if self.leaving() => {}
             CommandKind::Hold => self.pending_law = Some(LawCommand::Hold),
             CommandKind::Retract => self.pending_law = Some(LawCommand::Retract),
             CommandKind::ClearFault => self.clear_faults(),
@@ -644,8 +647,13 @@ impl Controller {
         self.target_this_tick = false;
         if law_out.input_rejected {
             // The law drops the command of a tick it cannot use (a non-finite reading): a
-            // Retract or Hold (never lost: they only ever stop things) waits for the next one.
-            if matches!(command, Some(LawCommand::Retract | LawCommand::Hold)) {
+            // Retract or Hold (never lost: they only ever stop things) waits for the next one,
+            // and so does the Enable of a new target (else a held law would stay held, and
+            // show `held` with the new target's number).
+            if matches!(
+                command,
+                Some(LawCommand::Retract | LawCommand::Hold | LawCommand::Enable)
+            ) {
                 self.pending_law = self.pending_law.or(command);
             }
         } else if command == Some(LawCommand::HandGuide) && !law_out.guided {
@@ -983,6 +991,7 @@ impl Controller {
         } as u32;
         st.fault_bits = fault_bits;
         st.settled = u32::from(settled);
+        st.held = u32::from(self.held);
         st.joint_count = JOINTS as u32;
         st.tool_pos_m = tool.translation.vector.into();
         let q = tool.rotation.quaternion();

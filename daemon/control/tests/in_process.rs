@@ -269,6 +269,47 @@ fn the_controller_allocates_nothing_from_start_up_through_contact_sliding_guidin
 }
 
 #[test]
+fn the_state_says_when_a_hold_keeps_the_probe_off_its_target_and_a_new_target_resumes() {
+    let mut b = Bench::pressing();
+    let seq = b.target(0.095, 0.075, 14.0);
+    b.run_until("on its way", 1.0, |s| s.region_pos_m[0] > 0.08);
+    b.command(CommandKind::Hold);
+    let held = b.run_until("held", 0.1, |s| s.held == 1);
+    // Braked short of the target, with the target's number still on it: only `held` tells a
+    // client (the planner) why nothing is going to settle there.
+    let later = b.run_for(2.0);
+    assert_eq!((later.held, later.settled, later.target_seq), (1, 0, seq));
+    assert!(
+        (later.region_pos_m[0] - held.region_pos_m[0]).abs() < 0.005,
+        "{} -> {}",
+        held.region_pos_m[0],
+        later.region_pos_m[0]
+    );
+    assert!(later.region_pos_m[0] < 0.094, "{}", later.region_pos_m[0]);
+    let s = b.settle_at(0.095, 0.075, 14.0);
+    assert_eq!(s.held, 0);
+    b.command(CommandKind::Hold);
+    b.run_until("held", 0.1, |s| s.held == 1);
+    b.command(CommandKind::Retract);
+    let s = b.run_until("retracting", 0.1, |s| {
+        s.phase == ContactPhase::Retract as u32
+    });
+    assert_eq!(s.held, 0, "a retract is never held");
+}
+
+#[test]
+fn a_hold_in_the_same_tick_as_a_retract_does_not_cancel_the_retract() {
+    let mut b = Bench::pressing();
+    b.command(CommandKind::Retract);
+    b.command(CommandKind::Hold);
+    let s = b.run_until("retracting", 0.1, |s| {
+        s.phase == ContactPhase::Retract as u32
+    });
+    assert_eq!(s.held, 0);
+    b.run_until("retracted", 10.0, |s| s.phase == ContactPhase::Idle as u32);
+}
+
+#[test]
 fn a_sensor_reporting_a_fault_while_hand_guided_stops_the_probe_where_it_is() {
     let mut b = Bench::pressing();
     slide(&mut b);

@@ -25,6 +25,8 @@ use sono_ipc_types::{ControlMode, FAULT_BITS, ScanState};
 
 /// Why a scan yielded to an operator hand-guiding the probe.
 const HAND_GUIDED: &str = "aborted: the operator is hand-guiding the probe";
+/// How a state shows the probe taken by hand (see [`ScanMachine::taken_off_by`]).
+const BY_HAND: &str = "the operator took the probe by hand";
 
 /// Timing and sampling of one evaluation.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -52,6 +54,10 @@ pub struct StateSample {
     pub target_seq: u64,
     /// The controller follows a hand on the probe (phase `HandGuide`), not the target.
     pub hand_guided: bool,
+    /// A Hold command keeps the probe where it braked (`RobotState::held`), not on the target.
+    pub held: bool,
+    /// The probe is lifting off or in the air (phase `Retract` or `Idle`), not approaching.
+    pub lifted_off: bool,
 }
 
 /// The parts of a quality score the machine looks at.
@@ -215,6 +221,14 @@ pub struct ScanMachine {
     target_taken: bool,
     /// The latest controller state showed hand guiding.
     hand_guided: bool,
+    /// Sequence number of the scan's first target: the scan's own are `first_seq..next_seq`.
+    first_seq: u64,
+    /// The controller has taken one of this scan's targets.
+    controlled: bool,
+    /// Since then, how a state showed the probe taken off the scan's targets (by a hand, a
+    /// Hold, a Retract or another client's target), latched: the scan yields to it, and no
+    /// later target or retry of the scan may move the probe again.
+    taken_off: Option<String>,
 }
 
 /// The median (mean of the two middle values for an even count); `None` when empty.
@@ -274,11 +288,14 @@ impl ScanMachine {
                 ..timing
             },
             next_seq: first_seq.max(1),
+            first_seq: first_seq.max(1),
             phase: Phase::Ready,
             reason: String::new(),
             unhealthy: None,
             target_taken: false,
             hand_guided: false,
+            controlled: false,
+            taken_off: None,
         }
     }
 
@@ -317,6 +334,11 @@ impl ScanMachine {
     fn next_step(&mut self, now_ns: u64) -> Action {
         if let Some(why) = self.unhealthy.clone() {
             return self.abort(format!("aborted, holding: {why}"));
+        }
+        if let Some(how) = self.taken_off.clone() {
+            // Taken off while the last evaluation was recorded: its observation is logged, and
+            // the next target would undo what the operator did.
+            return self.yield_with(&how);
         }
         match self.optimizer.step() {
             Step::Probe(s) => {
@@ -375,6 +397,44 @@ impl ScanMachine {
         }
     }
 
+    /// How `s` shows the probe taken off the scan's targets, if it does.
+    fn taken_off_by(&self, s: &StateSample) -> Option<String> {
+        let ours = (self.first_seq..self.next_seq).contains(&s.target_seq);
+        Some(if s.hand_guided || s.target_seq == 0 {
+            BY_HAND.to_string()
+        } else if !ours {
+            format!("target {} of another client took over", s.target_seq)
+        } else if s.lifted_off {
+            "the probe was lifted off (a Retract or Disable command)".to_string()
+        } else if s.held {
+            "the probe was held (a Hold command)".to_string()
+        } else {
+            return None;
+        })
+    }
+
+    /// Aborts without a Hold: the probe is someone else's now.
+    fn yield_with(&mut self, how: &str) -> Action {
+        let reason = if how == BY_HAND {
+            HAND_GUIDED.to_string()
+        } else {
+            format!("aborted: {how}")
+        };
+        self.abort(reason.clone());
+        Action::Yield { reason }
+    }
+
+    /// Taken off on the way to the returned pose: the scan is over and logged, so Done.
+    fn done_taken_off(&mut self, t: Termination, how: &str) -> Option<Action> {
+        self.reason = format!(
+            "{} after {} evaluations; {how} on its way to the returned pose",
+            termination_text(&t),
+            self.optimizer.observations().len()
+        );
+        self.phase = Phase::Done(t);
+        None
+    }
+
     fn abort(&mut self, reason: String) -> Action {
         self.phase = Phase::Aborted;
         self.reason = reason.clone();
@@ -382,19 +442,31 @@ impl ScanMachine {
     }
 
     /// A timeout: retry once with a new sequence number, then abort.
-    fn fail(&mut self, target: Target, what: String, now_ns: u64) -> Action {
+    fn fail(&mut self, target: Target, what: String, now_ns: u64) -> Option<Action> {
         let what_for = match target.goal {
             Goal::Probe => format!("evaluation {}", self.optimizer.observations().len() + 1),
             Goal::Best(_) => "final move to the returned pose".to_string(),
         };
-        if self.hand_guided {
-            // Whether or not the controller ever showed our target: a retry's new one would
-            // pull the probe out of the operator's hand.
-            let reason = format!("aborted: {what_for}: the operator is hand-guiding the probe");
+        // Whether or not the controller ever showed our target: a retry's new one would pull
+        // the probe out of the operator's hand, or bring it down again after a retract (asked
+        // in the tick that refused our target).
+        let how = match &self.taken_off {
+            Some(how) => Some(how.clone()),
+            None => self.hand_guided.then(|| BY_HAND.to_string()),
+        };
+        if let Some(how) = how {
+            if let Goal::Best(t) = target.goal {
+                return self.done_taken_off(t, &how);
+            }
+            let reason = if how == BY_HAND {
+                format!("aborted: {what_for}: the operator is hand-guiding the probe")
+            } else {
+                format!("aborted: {what_for}: {how}")
+            };
             self.abort(reason.clone());
-            return Action::Yield { reason };
+            return Some(Action::Yield { reason });
         }
-        if target.attempt == 0 {
+        Some(if target.attempt == 0 {
             let retry = Target {
                 seq: self.seq(),
                 attempt: 1,
@@ -404,7 +476,7 @@ impl ScanMachine {
             self.move_to(retry, now_ns)
         } else {
             self.abort(format!("aborted, holding: {what_for}: {what} twice"))
-        }
+        })
     }
 
     fn target(&self) -> Option<Target> {
@@ -437,14 +509,21 @@ impl ScanMachine {
         };
         self.hand_guided = s.hand_guided;
         let target = self.target()?;
+        self.target_taken |= s.target_seq == target.seq;
+        self.controlled |= self.target_taken;
+        if self.controlled && self.taken_off.is_none() {
+            // Latched in every active phase, Recording included: the next target must not
+            // resume a Hold or end a hand's guiding that came while an evaluation was logged.
+            self.taken_off = self.taken_off_by(s);
+        }
         if matches!(self.phase, Phase::Recording { .. }) {
-            // The evaluation is complete; a fault now stops the scan at its next move.
+            // The evaluation is complete; a fault or an operator's action now stops the scan
+            // at its next move.
             return None;
         }
         if let Some(why) = &self.unhealthy {
             return Some(self.abort(format!("aborted, holding: {why}")));
         }
-        self.target_taken |= s.target_seq == target.seq;
         match &mut self.phase {
             Phase::Moving { .. } if s.target_seq == target.seq && s.settled => {
                 match target.goal {
@@ -472,36 +551,16 @@ impl ScanMachine {
                 }
                 None
             }
-            // Only once the controller took the scan's target: a state from before may still
-            // show the guiding that the target ended.
-            Phase::Moving { .. } | Phase::Scoring { .. } if s.hand_guided && self.target_taken => {
+            // Anything that took the probe off the scan's targets is an operator's (or another
+            // client's) doing: the scan yields to it. A scan that waited out its timeout
+            // instead would retry, and its new target would move the probe again (onto the
+            // patient, after a retract).
+            Phase::Moving { .. } | Phase::Scoring { .. } if self.taken_off.is_some() => {
+                let how = self.taken_off.clone().unwrap_or_default();
                 if let Goal::Best(t) = target.goal {
-                    // The scan is over and logged: the operator took the probe on its way to
-                    // the returned pose.
-                    self.reason = format!(
-                        "{} after {} evaluations; the operator took the probe by hand on its \
-                         way to the returned pose",
-                        termination_text(&t),
-                        self.optimizer.observations().len()
-                    );
-                    self.phase = Phase::Done(t);
-                    return None;
+                    return self.done_taken_off(t, &how);
                 }
-                let reason = HAND_GUIDED.to_string();
-                self.abort(reason.clone());
-                Some(Action::Yield { reason })
-            }
-            Phase::Scoring { .. } if s.target_seq != target.seq => {
-                let reason = if s.target_seq == 0 {
-                    HAND_GUIDED.to_string()
-                } else {
-                    format!(
-                        "aborted: the controller follows target {} of another client now",
-                        s.target_seq
-                    )
-                };
-                self.abort(reason.clone());
-                Some(Action::Yield { reason })
+                Some(self.yield_with(&how))
             }
             _ => None,
         }
@@ -567,7 +626,7 @@ impl ScanMachine {
                     self.timing.settle_timeout_ns as f64 * 1e-9,
                     target.seq
                 );
-                Some(self.fail(*target, what, now_ns))
+                self.fail(*target, what, now_ns)
             }
             Phase::Scoring {
                 target,
@@ -581,7 +640,7 @@ impl ScanMachine {
                     self.timing.samples_per_eval,
                     self.timing.score_timeout_ns as f64 * 1e-9
                 );
-                Some(self.fail(*target, what, now_ns))
+                self.fail(*target, what, now_ns)
             }
             _ => None,
         }

@@ -127,6 +127,8 @@ fn state_sample(s: &RobotState) -> Option<StateSample> {
         settled: s.is_settled().ok()?,
         target_seq: s.target_seq,
         hand_guided: s.phase == ContactPhase::HandGuide as u32,
+        held: s.is_held().ok()?,
+        lifted_off: s.phase == ContactPhase::Retract as u32 || s.phase == ContactPhase::Idle as u32,
     })
 }
 
@@ -236,6 +238,29 @@ impl Planner<'_> {
         for c in commands {
             self.on_command(&c);
         }
+        self.take_states();
+        let mut scores = Vec::new();
+        self.scores.receive_all(|s| scores.push(*s));
+        for s in scores {
+            let Some(sample) = score_sample(&s) else {
+                continue;
+            };
+            self.recent_scores.push_back(sample);
+            while self.recent_scores.len() > self.cfg.samples_per_eval as usize {
+                self.recent_scores.pop_front();
+            }
+            let action = self
+                .scan
+                .as_mut()
+                .and_then(|a| a.machine.on_score(now_ns(), &sample));
+            self.act(action);
+        }
+        let action = self.scan.as_mut().and_then(|a| a.machine.on_tick(now_ns()));
+        self.act(action);
+    }
+
+    /// Feeds the controller states that arrived to the scan.
+    fn take_states(&mut self) {
         let mut states = Vec::new();
         self.states.receive_all(|s| states.push(*s));
         for s in states {
@@ -256,24 +281,6 @@ impl Planner<'_> {
                 .and_then(|a| a.machine.on_state(now_ns(), &sample));
             self.act(action);
         }
-        let mut scores = Vec::new();
-        self.scores.receive_all(|s| scores.push(*s));
-        for s in scores {
-            let Some(sample) = score_sample(&s) else {
-                continue;
-            };
-            self.recent_scores.push_back(sample);
-            while self.recent_scores.len() > self.cfg.samples_per_eval as usize {
-                self.recent_scores.pop_front();
-            }
-            let action = self
-                .scan
-                .as_mut()
-                .and_then(|a| a.machine.on_score(now_ns(), &sample));
-            self.act(action);
-        }
-        let action = self.scan.as_mut().and_then(|a| a.machine.on_tick(now_ns()));
-        self.act(action);
     }
 
     /// Carries out an action and the ones it leads to.
@@ -327,6 +334,10 @@ impl Planner<'_> {
                 if let Err(e) = a.log.append(&Line::Observation(evaluation.clone())) {
                     return Some(a.machine.stop(&format!("aborted, holding: {e}")));
                 }
+                // What the controller did while the log was synced (an operator's Hold, say)
+                // decides the next step: its target must not undo it.
+                self.take_states();
+                let a = self.scan.as_mut()?;
                 match a.machine.commit(now_ns(), &evaluation) {
                     Ok(next) => Some(next),
                     Err(e) => Some(a.machine.stop(&format!("aborted, holding: {e}"))),

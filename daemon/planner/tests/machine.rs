@@ -34,6 +34,8 @@ fn state(stamp_ns: u64, target_seq: u64, settled: bool) -> StateSample {
         settled,
         target_seq,
         hand_guided: false,
+        held: false,
+        lifted_off: false,
     }
 }
 
@@ -241,6 +243,146 @@ fn another_target_taking_over_while_scoring_aborts_without_holding_it() {
 }
 
 #[test]
+fn another_target_taking_over_while_moving_yields_instead_of_pulling_the_probe_back() {
+    let mut m = machine(5);
+    let (seq, _) = move_to(m.start(0));
+    // A state from before the controller took the scan's target shows the previous one: wait.
+    assert_eq!(m.on_state(5, &state(5, 7, false)), None);
+    assert_eq!(m.status().state, ScanState::Running);
+    m.on_state(8, &state(8, seq, false));
+    // An operator's goto on the way: no Hold (it would stop that move halfway), and no retry
+    // at the settle timeout (its new target would pull the probe back).
+    match m.on_state(11, &state(11, 9, false)) {
+        Some(Action::Yield { reason }) => assert!(reason.contains("target 9"), "{reason}"),
+        other => panic!("expected Yield, got {other:?}"),
+    }
+    assert_eq!(m.status().state, ScanState::Aborted);
+    assert_eq!(m.on_tick(TIMING.settle_timeout_ns * 3), None);
+}
+
+#[test]
+fn a_hold_or_a_retract_from_an_operator_ends_the_scan_instead_of_a_retry_moving_the_probe_again() {
+    for (lifted_off, held, said) in [(true, false, "lifted off"), (false, true, "held")] {
+        for scoring in [false, true] {
+            let mut m = machine(5);
+            let (seq, _) = move_to(m.start(0));
+            m.on_state(8, &state(8, seq, scoring));
+            let off = StateSample {
+                lifted_off,
+                held,
+                ..state(11, seq, false)
+            };
+            match m.on_state(11, &off) {
+                Some(Action::Yield { reason }) => assert!(reason.contains(said), "{reason}"),
+                other => panic!("expected Yield ({said}, scoring {scoring}), got {other:?}"),
+            }
+            assert_eq!(m.status().state, ScanState::Aborted);
+            // No retry: after a retract its target would bring the probe down again.
+            assert_eq!(m.on_tick(TIMING.settle_timeout_ns * 3), None);
+        }
+    }
+}
+
+#[test]
+fn a_retract_or_hold_that_came_as_the_next_target_was_refused_ends_the_scan_with_no_retry() {
+    for (lifted_off, held) in [(true, false), (false, true)] {
+        let mut m = machine(5);
+        let (seq, _) = move_to(m.start(0));
+        let e = evaluate(&mut m, 100, seq, 0.4);
+        let (next, _) = move_to(Some(m.commit(110, &e).unwrap()));
+        // The controller refused `next` (a Retract or Hold asked in the same tick, or `next`
+        // too old): it still shows `seq`, lifted off or held.
+        let off = StateSample {
+            lifted_off,
+            held,
+            ..state(120, seq, false)
+        };
+        match m.on_state(120, &off) {
+            Some(Action::Yield { .. }) => {}
+            other => panic!("expected Yield, not a wait for a retry of {next}: {other:?}"),
+        }
+        assert_eq!(m.status().state, ScanState::Aborted);
+        assert_eq!(m.on_tick(110 + TIMING.settle_timeout_ns * 3), None);
+    }
+}
+
+#[test]
+fn a_hold_while_an_evaluation_is_logged_stops_the_scan_before_its_next_target() {
+    let mut m = machine(5);
+    let (seq, _) = move_to(m.start(0));
+    let e = evaluate(&mut m, 100, seq, 0.4);
+    // Recording: the driver fsyncs the log, and a Hold arrives meanwhile.
+    let held = StateSample {
+        held: true,
+        ..state(105, seq, true)
+    };
+    assert_eq!(m.on_state(105, &held), None);
+    // The observation counts; the next target, which would resume the held probe, is not sent.
+    match m.commit(110, &e) {
+        Ok(Action::Yield { reason }) => assert!(reason.contains("held"), "{reason}"),
+        other => panic!("expected Yield, got {other:?}"),
+    }
+    assert_eq!(m.optimizer().observations().len(), 1);
+    assert_eq!(m.status().state, ScanState::Aborted);
+}
+
+#[test]
+fn a_hold_before_the_final_target_was_taken_ends_the_scan_done() {
+    let mut m = machine(1);
+    let (seq, _) = move_to(m.start(0));
+    let e = evaluate(&mut m, 100, seq, 0.6);
+    let Action::Finish { .. } = m.commit(110, &e).unwrap() else {
+        panic!("expected Finish");
+    };
+    // Held before the controller showed the final target (e.g. it was refused).
+    let held = StateSample {
+        held: true,
+        ..state(120, seq, false)
+    };
+    assert_eq!(m.on_state(120, &held), None);
+    assert_eq!(m.on_tick(110 + TIMING.settle_timeout_ns * 3), None);
+    let status = m.status();
+    assert_eq!(status.state, ScanState::Done);
+    assert!(status.reason.contains("held"), "{}", status.reason);
+}
+
+#[test]
+fn a_held_state_from_before_the_scans_target_was_taken_is_no_reason_to_stop() {
+    let mut m = machine(5);
+    let (seq, _) = move_to(m.start(0));
+    // The previous scan's abort held the probe; the new target ends that hold.
+    let before = StateSample {
+        held: true,
+        ..state(5, seq - 1, false)
+    };
+    assert_eq!(m.on_state(5, &before), None);
+    assert_eq!(m.on_state(8, &state(8, seq, false)), None);
+    assert_eq!(m.status().state, ScanState::Running);
+}
+
+#[test]
+fn another_target_on_the_way_to_the_returned_pose_ends_the_scan_done() {
+    let mut m = machine(1);
+    let (seq, _) = move_to(m.start(0));
+    let e = evaluate(&mut m, 100, seq, 0.6);
+    let Action::Finish { seq, .. } = m.commit(110, &e).unwrap() else {
+        panic!("expected Finish");
+    };
+    m.on_state(120, &state(120, seq, false));
+    assert_eq!(m.on_state(130, &state(130, seq + 50, false)), None);
+    let status = m.status();
+    assert_eq!(status.state, ScanState::Done);
+    assert!(
+        status
+            .reason
+            .contains(&format!("target {} of another client", seq + 50)),
+        "{}",
+        status.reason
+    );
+    assert_eq!(m.on_tick(TIMING.settle_timeout_ns * 3), None);
+}
+
+#[test]
 fn an_operator_hand_guiding_from_the_scans_target_aborts_it_without_a_hold() {
     for settled_first in [false, true] {
         let mut m = machine(5);
@@ -290,38 +432,35 @@ fn a_timeout_while_hand_guided_yields_instead_of_retrying() {
 
 #[test]
 fn hand_guiding_on_the_way_to_the_returned_pose_ends_the_scan_done() {
-    let mut m = machine(2);
-    let mut a = m.start(0);
-    let mut t = 0;
-    for q in [0.3, 0.7] {
-        let (seq, _) = move_to(a);
-        t += 100;
-        // Guiding states from the last evaluation's target must not count for the final move.
-        let e = evaluate(&mut m, t, seq, q);
-        a = Some(m.commit(t + 10, &e).unwrap());
+    for taken_first in [false, true] {
+        let mut m = machine(2);
+        let mut a = m.start(0);
+        let mut t = 0;
+        for q in [0.3, 0.7] {
+            let (seq, _) = move_to(a);
+            t += 100;
+            let e = evaluate(&mut m, t, seq, q);
+            a = Some(m.commit(t + 10, &e).unwrap());
+        }
+        let Some(Action::Finish { seq, .. }) = a else {
+            panic!("expected Finish, got {a:?}");
+        };
+        if taken_first {
+            assert_eq!(m.on_state(t + 20, &state(t + 20, seq, false)), None);
+            assert_eq!(m.status().state, ScanState::Running);
+        }
+        // Guiding shown before the final target was taken is guiding all the same (it began
+        // while the last evaluation was logged): the scan is over either way.
+        let guided = StateSample {
+            hand_guided: true,
+            ..state(t + 40, 0, false)
+        };
+        assert_eq!(m.on_state(t + 40, &guided), None, "no Hold, no Yield");
+        let status = m.status();
+        assert_eq!(status.state, ScanState::Done);
+        assert!(status.reason.contains("by hand"), "{}", status.reason);
+        assert_eq!(m.on_tick(t + TIMING.settle_timeout_ns * 3), None);
     }
-    let Some(Action::Finish { seq, .. }) = a else {
-        panic!("expected Finish, got {a:?}");
-    };
-    let early = StateSample {
-        hand_guided: true,
-        ..state(t + 20, 0, false)
-    };
-    assert_eq!(m.on_state(t + 20, &early), None);
-    assert_eq!(
-        m.status().state,
-        ScanState::Running,
-        "the target not taken yet"
-    );
-    m.on_state(t + 30, &state(t + 30, seq, false));
-    let guided = StateSample {
-        hand_guided: true,
-        ..state(t + 40, 0, false)
-    };
-    assert_eq!(m.on_state(t + 40, &guided), None, "no Hold, no Yield");
-    let status = m.status();
-    assert_eq!(status.state, ScanState::Done);
-    assert!(status.reason.contains("by hand"), "{}", status.reason);
 }
 
 #[test]

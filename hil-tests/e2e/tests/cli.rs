@@ -193,7 +193,7 @@ fn sonoctl_drives_the_controller_and_refuses_moves_when_not_enabled() {
     assert_eq!(code, 0, "{out}{err}");
     assert!(out.starts_with("holding at x"), "{out}");
     rig.wait_for("held and settled", Duration::from_secs(5), |s| {
-        s.phase == ContactPhase::Hold as u32 && s.settled == 1
+        s.phase == ContactPhase::Hold as u32 && s.settled == 1 && s.held == 1
     });
 
     let (code, out, err) = ctl(&["estop"]);
@@ -356,4 +356,38 @@ fn sonoctl_runs_a_scan_with_progress_and_exports_its_map() {
     );
     let (code, _, err) = ctl(&["map", "export", "999999", "--png", "/tmp/x.png"]);
     assert_eq!(code, 2, "an unknown scan is bad input: {err}");
+
+    // While a scan runs, a goto would end it (the planner yields to another client's target):
+    // refused, and the scan goes on.
+    let (code, out, err) = ctl(&["scan", "start", "--max-evals", "10", "--detach"]);
+    assert_eq!(code, 0, "{out}{err}");
+    let (code, out, err) = ctl(&["goto", "0.07", "0.07", "12"]);
+    assert_eq!(code, 4, "a goto during a scan must be refused: {out}{err}");
+    assert!(err.contains("scan stop"), "{err}");
+    let (code, status, err) = ctl(&["scan", "status", "--json"]);
+    assert_eq!(code, 0, "{err}");
+    let status: serde_json::Value = serde_json::from_str(&status).expect("scan status JSON");
+    assert_eq!(status["state"], "Running", "{status}");
+    // An operator's retract ends the scan: a retry's target would bring the probe down again.
+    let (code, out, err) = ctl(&["retract"]);
+    assert_eq!(code, 0, "{out}{err}");
+    let start = std::time::Instant::now();
+    let status = loop {
+        let (code, status, err) = ctl(&["scan", "status", "--json"]);
+        assert_eq!(code, 0, "{err}");
+        let status: serde_json::Value = serde_json::from_str(&status).expect("scan status JSON");
+        if status["state"] != "Running" || start.elapsed() > Duration::from_secs(5) {
+            break status;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    assert_eq!(status["state"], "Aborted", "{status}");
+    assert!(
+        status["reason"].as_str().unwrap().contains("lifted off"),
+        "{status}"
+    );
+    // Past the score timeout (3 s) at which a retry would have come: still in the air.
+    std::thread::sleep(Duration::from_secs(4));
+    let s = rig.state().unwrap();
+    assert_eq!(s.phase, ContactPhase::Idle as u32, "{}", summary(&s));
 }
