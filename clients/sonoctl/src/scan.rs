@@ -298,12 +298,16 @@ pub fn status(link: &Link, json: bool, watch: bool) -> Result<(), Exit> {
     Ok(())
 }
 
-/// The running scan's id, if the planner answers within a second and says one runs.
+/// The running scan's id, if a planner runs and says one does.
 pub fn running_scan(link: &Link) -> Option<u64> {
     let statuses = link.ipc.subscriber(topics::SCAN_STATUS).ok()?;
+    if statuses.publisher_count() == 0 {
+        return None;
+    }
     // A new subscriber gets the topic's history (the last status) when the planner next
-    // publishes (2 Hz): a second covers it.
-    let s = latest_status(link, &statuses, Duration::from_secs(1)).ok()?;
+    // publishes (2 Hz, from the thread that also runs the optimiser): 3 s covers a loaded
+    // machine. A planner silent for that long sends no targets either.
+    let s = latest_status(link, &statuses, Duration::from_secs(3)).ok()?;
     (s.state == ScanState::Running as u32).then_some(s.scan_id)
 }
 

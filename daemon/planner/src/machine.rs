@@ -27,6 +27,10 @@ use sono_ipc_types::{ControlMode, FAULT_BITS, ScanState};
 const HAND_GUIDED: &str = "aborted: the operator is hand-guiding the probe";
 /// How a state shows the probe taken by hand (see [`ScanMachine::taken_off_by`]).
 const BY_HAND: &str = "the operator took the probe by hand";
+/// How a state shows the probe lifted off.
+const LIFTED_OFF: &str = "the probe was lifted off (a Retract or Disable command)";
+/// How a state shows the probe held.
+const HELD: &str = "the probe was held (a Hold command)";
 
 /// Timing and sampling of one evaluation.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -225,10 +229,17 @@ pub struct ScanMachine {
     first_seq: u64,
     /// The controller has taken one of this scan's targets.
     controlled: bool,
-    /// Since then, how a state showed the probe taken off the scan's targets (by a hand, a
-    /// Hold, a Retract or another client's target), latched: the scan yields to it, and no
-    /// later target or retry of the scan may move the probe again.
+    /// How a state showed the probe taken off the scan's targets (by a hand, a Hold, a
+    /// Retract or another client's target), latched: the scan yields to it, and no later
+    /// target or retry of the scan may move the probe again.
     taken_off: Option<String>,
+    /// Before the controller took any of the scan's targets: whether the first state the scan
+    /// saw was lifted off and held. Only a change from it is someone else's doing then (a scan
+    /// may start in the air, or from the hold of an earlier scan's abort).
+    baseline: Option<(bool, bool)>,
+    /// The target that was on its way when the scan yielded: if the controller takes it after
+    /// all (it was already sent), it undid the operator's Hold or guiding, and the scan holds.
+    in_flight: Option<u64>,
 }
 
 /// The median (mean of the two middle values for an even count); `None` when empty.
@@ -296,6 +307,8 @@ impl ScanMachine {
             hand_guided: false,
             controlled: false,
             taken_off: None,
+            baseline: None,
+            in_flight: None,
         }
     }
 
@@ -397,24 +410,49 @@ impl ScanMachine {
         }
     }
 
-    /// How `s` shows the probe taken off the scan's targets, if it does.
-    fn taken_off_by(&self, s: &StateSample) -> Option<String> {
+    /// How `s` shows the probe taken off the scan's targets, if it does. `first_sight`: `s` is
+    /// the first state that shows the current target; the tick that took it may still show the
+    /// phase and hold from before (when the law could not use that tick's reading).
+    fn taken_off_by(&self, s: &StateSample, first_sight: bool) -> Option<String> {
         let ours = (self.first_seq..self.next_seq).contains(&s.target_seq);
         Some(if s.hand_guided || s.target_seq == 0 {
             BY_HAND.to_string()
         } else if !ours {
             format!("target {} of another client took over", s.target_seq)
-        } else if s.lifted_off {
-            "the probe was lifted off (a Retract or Disable command)".to_string()
-        } else if s.held {
-            "the probe was held (a Hold command)".to_string()
+        } else if s.lifted_off && !first_sight {
+            LIFTED_OFF.to_string()
+        } else if s.held && !first_sight {
+            HELD.to_string()
         } else {
             return None;
         })
     }
 
+    /// Before the controller took any of the scan's targets: how `s` differs from the first
+    /// state the scan saw in a way only someone else can have caused (a Retract, a Hold).
+    fn changed_from_baseline(&mut self, s: &StateSample) -> Option<String> {
+        let (lifted_off, held) = *self.baseline.get_or_insert((s.lifted_off, s.held));
+        if s.lifted_off && !lifted_off {
+            Some(LIFTED_OFF.to_string())
+        } else if s.held && !held {
+            Some(HELD.to_string())
+        } else {
+            None
+        }
+    }
+
+    /// Remembers the current target if it was sent but not yet taken (see `in_flight`).
+    fn note_in_flight(&mut self) {
+        if let Some(t) = self.target()
+            && !self.target_taken
+        {
+            self.in_flight = Some(t.seq);
+        }
+    }
+
     /// Aborts without a Hold: the probe is someone else's now.
     fn yield_with(&mut self, how: &str) -> Action {
+        self.note_in_flight();
         let reason = if how == BY_HAND {
             HAND_GUIDED.to_string()
         } else {
@@ -426,6 +464,7 @@ impl ScanMachine {
 
     /// Taken off on the way to the returned pose: the scan is over and logged, so Done.
     fn done_taken_off(&mut self, t: Termination, how: &str) -> Option<Action> {
+        self.note_in_flight();
         self.reason = format!(
             "{} after {} evaluations; {how} on its way to the returned pose",
             termination_text(&t),
@@ -463,6 +502,7 @@ impl ScanMachine {
             } else {
                 format!("aborted: {what_for}: {how}")
             };
+            self.note_in_flight();
             self.abort(reason.clone());
             return Some(Action::Yield { reason });
         }
@@ -508,13 +548,36 @@ impl ScanMachine {
             None
         };
         self.hand_guided = s.hand_guided;
+        if let Some(seq) = self.in_flight
+            && self.is_finished()
+        {
+            if s.target_seq == seq {
+                // A target sent before the scan saw the operator's action reached the
+                // controller after it, and resumed a held probe or ended the guiding.
+                self.in_flight = None;
+                return Some(Action::Hold {
+                    reason: format!(
+                        "{}; target {seq}, already sent, arrived after it: holding",
+                        self.reason
+                    ),
+                });
+            } else if !(self.first_seq..self.next_seq).contains(&s.target_seq) {
+                // Another target came after: nothing of the scan's is left to undo.
+                self.in_flight = None;
+            }
+        }
         let target = self.target()?;
-        self.target_taken |= s.target_seq == target.seq;
+        let first_sight = !self.target_taken && s.target_seq == target.seq;
+        self.target_taken |= first_sight;
         self.controlled |= self.target_taken;
-        if self.controlled && self.taken_off.is_none() {
+        if self.taken_off.is_none() {
             // Latched in every active phase, Recording included: the next target must not
             // resume a Hold or end a hand's guiding that came while an evaluation was logged.
-            self.taken_off = self.taken_off_by(s);
+            self.taken_off = if self.controlled {
+                self.taken_off_by(s, first_sight)
+            } else {
+                self.changed_from_baseline(s)
+            };
         }
         if matches!(self.phase, Phase::Recording { .. }) {
             // The evaluation is complete; a fault or an operator's action now stops the scan
@@ -525,6 +588,17 @@ impl ScanMachine {
             return Some(self.abort(format!("aborted, holding: {why}")));
         }
         match &mut self.phase {
+            // Anything that took the probe off the scan's targets is an operator's (or another
+            // client's) doing: the scan yields to it. A scan that waited out its timeout
+            // instead would retry, and its new target would move the probe again (onto the
+            // patient, after a retract).
+            Phase::Moving { .. } | Phase::Scoring { .. } if self.taken_off.is_some() => {
+                let how = self.taken_off.clone().unwrap_or_default();
+                if let Goal::Best(t) = target.goal {
+                    return self.done_taken_off(t, &how);
+                }
+                Some(self.yield_with(&how))
+            }
             Phase::Moving { .. } if s.target_seq == target.seq && s.settled => {
                 match target.goal {
                     Goal::Probe => {
@@ -550,17 +624,6 @@ impl ScanMachine {
                     }
                 }
                 None
-            }
-            // Anything that took the probe off the scan's targets is an operator's (or another
-            // client's) doing: the scan yields to it. A scan that waited out its timeout
-            // instead would retry, and its new target would move the probe again (onto the
-            // patient, after a retract).
-            Phase::Moving { .. } | Phase::Scoring { .. } if self.taken_off.is_some() => {
-                let how = self.taken_off.clone().unwrap_or_default();
-                if let Goal::Best(t) = target.goal {
-                    return self.done_taken_off(t, &how);
-                }
-                Some(self.yield_with(&how))
             }
             _ => None,
         }

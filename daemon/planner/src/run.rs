@@ -233,6 +233,8 @@ impl Planner<'_> {
     }
 
     fn poll(&mut self) {
+        // States first: a Start checks the newest (hand guiding, health).
+        self.take_states();
         let mut commands = Vec::new();
         self.scan_commands.receive_all(|c| commands.push(*c));
         for c in commands {

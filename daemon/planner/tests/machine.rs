@@ -347,6 +347,61 @@ fn a_hold_before_the_final_target_was_taken_ends_the_scan_done() {
 }
 
 #[test]
+fn a_retract_before_the_controller_took_the_first_target_ends_the_scan_with_no_retry() {
+    let mut m = machine(5);
+    let (seq, _) = move_to(m.start(0));
+    // In contact on an earlier client's target 7; the scan's first target was refused.
+    assert_eq!(m.on_state(5, &state(5, 7, true)), None);
+    let lifting = StateSample {
+        lifted_off: true,
+        ..state(8, 7, false)
+    };
+    match m.on_state(8, &lifting) {
+        Some(Action::Yield { reason }) => assert!(reason.contains("lifted off"), "{reason}"),
+        other => panic!("expected Yield, not a wait for a retry of {seq}: {other:?}"),
+    }
+    assert_eq!(m.on_tick(TIMING.settle_timeout_ns * 3), None);
+}
+
+#[test]
+fn a_scan_started_in_the_air_is_not_taken_for_a_retracted_one() {
+    let mut m = machine(5);
+    let (seq, _) = move_to(m.start(0));
+    let idle = |t, target_seq| StateSample {
+        lifted_off: true,
+        ..state(t, target_seq, false)
+    };
+    assert_eq!(m.on_state(5, &idle(5, 0)), None);
+    // The tick that took the target may still show Idle (an input-rejected tick).
+    assert_eq!(m.on_state(6, &idle(6, seq)), None);
+    assert_eq!(m.on_state(7, &state(7, seq, false)), None);
+    let e = evaluate(&mut m, 100, seq, 0.4);
+    assert!(matches!(m.commit(110, &e), Ok(Action::MoveTo { .. })));
+    assert_eq!(m.status().state, ScanState::Running);
+}
+
+#[test]
+fn a_target_already_sent_when_the_operator_held_the_probe_is_answered_with_a_hold() {
+    let mut m = machine(5);
+    let (seq, _) = move_to(m.start(0));
+    let e = evaluate(&mut m, 100, seq, 0.4);
+    let (next, _) = move_to(Some(m.commit(110, &e).unwrap()));
+    // The operator's Hold shows before `next` reached the controller.
+    let held = StateSample {
+        held: true,
+        ..state(115, seq, true)
+    };
+    assert!(matches!(m.on_state(115, &held), Some(Action::Yield { .. })));
+    // `next` was already on its way: taken, it resumed the probe. The scan stops it again.
+    match m.on_state(120, &state(120, next, false)) {
+        Some(Action::Hold { reason }) => assert!(reason.contains("already sent"), "{reason}"),
+        other => panic!("expected Hold, got {other:?}"),
+    }
+    assert_eq!(m.on_state(125, &state(125, next, false)), None, "once");
+    assert_eq!(m.status().state, ScanState::Aborted);
+}
+
+#[test]
 fn a_held_state_from_before_the_scans_target_was_taken_is_no_reason_to_stop() {
     let mut m = machine(5);
     let (seq, _) = move_to(m.start(0));

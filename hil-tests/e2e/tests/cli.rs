@@ -386,7 +386,8 @@ fn sonoctl_runs_a_scan_with_progress_and_exports_its_map() {
         status["reason"].as_str().unwrap().contains("lifted off"),
         "{status}"
     );
-    // Past the score timeout (3 s) at which a retry would have come: still in the air.
+    // Aborted at once (above) is what the old planner failed: it retried at its settle or
+    // score timeout. And nothing brings the probe down after the abort either.
     std::thread::sleep(Duration::from_secs(4));
     let s = rig.state().unwrap();
     assert_eq!(s.phase, ContactPhase::Idle as u32, "{}", summary(&s));

@@ -192,7 +192,7 @@ pub enum WaitOutcome {
 pub struct Subscriber<T: Message> {
     port: iceoryx2::port::subscriber::Subscriber<ipc::Service, T, ()>,
     listener: Option<Listener<ipc::Service>>,
-    _service: PubSub<T>,
+    service: PubSub<T>,
 }
 
 impl<T: Message> core::fmt::Debug for Subscriber<T> {
@@ -225,8 +225,14 @@ impl<T: Message> Subscriber<T> {
         Ok(Self {
             port,
             listener,
-            _service: service,
+            service,
         })
+    }
+
+    /// How many publishers the topic has now (a killed process's port counts until iceoryx2
+    /// cleans it up): 0 says at once that nobody will answer.
+    pub fn publisher_count(&self) -> usize {
+        self.service.dynamic_config().number_of_publishers()
     }
 
     /// The next unread sample, oldest first. RT-safe.
