@@ -550,21 +550,18 @@ impl ScanMachine {
         self.hand_guided = s.hand_guided;
         if let Some(seq) = self.in_flight
             && self.is_finished()
+            && s.target_seq == seq
         {
-            if s.target_seq == seq {
-                // A target sent before the scan saw the operator's action reached the
-                // controller after it, and resumed a held probe or ended the guiding.
-                self.in_flight = None;
-                return Some(Action::Hold {
-                    reason: format!(
-                        "{}; target {seq}, already sent, arrived after it: holding",
-                        self.reason
-                    ),
-                });
-            } else if !(self.first_seq..self.next_seq).contains(&s.target_seq) {
-                // Another target came after: nothing of the scan's is left to undo.
-                self.in_flight = None;
-            }
+            // A target sent before the scan saw the operator's action reached the controller
+            // after it (even after another client's target), and resumed a held probe, ended
+            // the guiding or replaced that target.
+            self.in_flight = None;
+            return Some(Action::Hold {
+                reason: format!(
+                    "{}; target {seq}, already sent, arrived after it: holding",
+                    self.reason
+                ),
+            });
         }
         let target = self.target()?;
         let first_sight = !self.target_taken && s.target_seq == target.seq;

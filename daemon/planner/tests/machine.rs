@@ -402,6 +402,25 @@ fn a_target_already_sent_when_the_operator_held_the_probe_is_answered_with_a_hol
 }
 
 #[test]
+fn a_scan_target_that_arrives_after_an_operators_goto_is_stopped_with_a_hold() {
+    let mut m = machine(5);
+    let (seq, _) = move_to(m.start(0));
+    let e = evaluate(&mut m, 100, seq, 0.4);
+    let (next, _) = move_to(Some(m.commit(110, &e).unwrap()));
+    // The operator's goto (target 9) reached the controller before `next`, already sent.
+    assert!(matches!(
+        m.on_state(115, &state(115, 9, false)),
+        Some(Action::Yield { .. })
+    ));
+    assert_eq!(m.on_state(118, &state(118, 9, false)), None);
+    // `next` replaced the operator's target: the scan stops the probe there.
+    assert!(matches!(
+        m.on_state(120, &state(120, next, false)),
+        Some(Action::Hold { .. })
+    ));
+}
+
+#[test]
 fn a_held_state_from_before_the_scans_target_was_taken_is_no_reason_to_stop() {
     let mut m = machine(5);
     let (seq, _) = move_to(m.start(0));
