@@ -233,10 +233,14 @@ pub struct ScanMachine {
     /// Retract or another client's target), latched: the scan yields to it, and no later
     /// target or retry of the scan may move the probe again.
     taken_off: Option<String>,
-    /// Before the controller took any of the scan's targets: whether the first state the scan
-    /// saw was lifted off and held. Only a change from it is someone else's doing then (a scan
-    /// may start in the air, or from the hold of an earlier scan's abort).
-    baseline: Option<(bool, bool)>,
+    /// Before the controller took any of the scan's targets: the first state the scan saw.
+    /// Only a change from it is someone else's doing then (a scan may start in the air, during
+    /// a retract, or from the hold of an earlier scan's abort).
+    baseline: Option<StateSample>,
+    /// Since the controller took one of the scan's targets, a state showed the probe not lifted
+    /// off: only from then on is a lift-off someone's Retract (a scan started during a retract
+    /// sees the retract end in the air, and its retry starts the approach).
+    seen_down: bool,
     /// The target that was on its way when the scan yielded: if the controller takes it after
     /// all (it was already sent), it undid the operator's Hold or guiding, and the scan holds.
     in_flight: Option<u64>,
@@ -308,6 +312,7 @@ impl ScanMachine {
             controlled: false,
             taken_off: None,
             baseline: None,
+            seen_down: false,
             in_flight: None,
         }
     }
@@ -412,14 +417,14 @@ impl ScanMachine {
 
     /// How `s` shows the probe taken off the scan's targets, if it does. `first_sight`: `s` is
     /// the first state that shows the current target; the tick that took it may still show the
-    /// phase and hold from before (when the law could not use that tick's reading).
+    /// hold from before (when the law could not use that tick's reading).
     fn taken_off_by(&self, s: &StateSample, first_sight: bool) -> Option<String> {
         let ours = (self.first_seq..self.next_seq).contains(&s.target_seq);
         Some(if s.hand_guided || s.target_seq == 0 {
             BY_HAND.to_string()
         } else if !ours {
             format!("target {} of another client took over", s.target_seq)
-        } else if s.lifted_off && !first_sight {
+        } else if s.lifted_off && self.seen_down {
             LIFTED_OFF.to_string()
         } else if s.held && !first_sight {
             HELD.to_string()
@@ -429,12 +434,21 @@ impl ScanMachine {
     }
 
     /// Before the controller took any of the scan's targets: how `s` differs from the first
-    /// state the scan saw in a way only someone else can have caused (a Retract, a Hold).
+    /// state the scan saw in a way only someone else can have caused (a Retract, a Hold, a
+    /// hand, another client's target).
     fn changed_from_baseline(&mut self, s: &StateSample) -> Option<String> {
-        let (lifted_off, held) = *self.baseline.get_or_insert((s.lifted_off, s.held));
-        if s.lifted_off && !lifted_off {
+        let b = *self.baseline.get_or_insert(*s);
+        let ours = (self.first_seq..self.next_seq).contains(&s.target_seq);
+        if s.hand_guided && !b.hand_guided {
+            Some(BY_HAND.to_string())
+        } else if s.target_seq != b.target_seq && s.target_seq != 0 && !ours {
+            Some(format!(
+                "target {} of another client took over",
+                s.target_seq
+            ))
+        } else if s.lifted_off && !b.lifted_off {
             Some(LIFTED_OFF.to_string())
-        } else if s.held && !held {
+        } else if s.held && !b.held {
             Some(HELD.to_string())
         } else {
             None
@@ -576,6 +590,7 @@ impl ScanMachine {
                 self.changed_from_baseline(s)
             };
         }
+        self.seen_down |= self.controlled && !s.lifted_off;
         if matches!(self.phase, Phase::Recording { .. }) {
             // The evaluation is complete; a fault or an operator's action now stops the scan
             // at its next move.

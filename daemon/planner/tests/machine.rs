@@ -421,6 +421,42 @@ fn a_scan_target_that_arrives_after_an_operators_goto_is_stopped_with_a_hold() {
 }
 
 #[test]
+fn a_scan_started_while_a_retract_ends_retries_in_the_air_instead_of_blaming_the_operator() {
+    let mut m = machine(5);
+    let (seq, _) = move_to(m.start(0));
+    let lifted = |t, target_seq| StateSample {
+        lifted_off: true,
+        ..state(t, target_seq, false)
+    };
+    // Still retracting when the scan started; the controller took the target during it, and
+    // the retract ended in the air (phase Idle) without an approach.
+    assert_eq!(m.on_state(5, &lifted(5, 7)), None);
+    assert_eq!(m.on_state(6, &lifted(6, seq)), None);
+    assert_eq!(m.on_state(900, &lifted(900, seq)), None);
+    assert_eq!(m.status().state, ScanState::Running);
+    // The retry from the air starts the approach.
+    let (retry, _) = move_to(m.on_tick(TIMING.settle_timeout_ns + 1));
+    assert_ne!(retry, seq);
+}
+
+#[test]
+fn another_clients_target_or_a_hand_before_the_first_target_was_taken_ends_the_scan() {
+    for (target_seq, hand_guided, said) in [(9, false, "target 9"), (7, true, "hand-guiding")] {
+        let mut m = machine(5);
+        let (seq, _) = move_to(m.start(0));
+        assert_eq!(m.on_state(5, &state(5, 7, true)), None);
+        let other = StateSample {
+            hand_guided,
+            ..state(8, if hand_guided { 0 } else { target_seq }, false)
+        };
+        match m.on_state(8, &other) {
+            Some(Action::Yield { reason }) => assert!(reason.contains(said), "{reason}"),
+            other => panic!("expected Yield, not a retry of {seq}: {other:?}"),
+        }
+    }
+}
+
+#[test]
 fn a_held_state_from_before_the_scans_target_was_taken_is_no_reason_to_stop() {
     let mut m = machine(5);
     let (seq, _) = move_to(m.start(0));
