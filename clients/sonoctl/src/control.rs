@@ -108,18 +108,19 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
             send(link, CommandKind::Hold)?;
             // The law holds from an approach, a ramp or a contact; in the air or lifting off
             // there is nothing to hold (a retract is never paused).
-            match wait_for(link, &states, Duration::from_secs(1), "the hold", |s| {
+            let s = wait_for(link, &states, Duration::from_secs(1), "the hold", |s| {
                 s.held == 1 || matches!(s.phase(), Ok(ContactPhase::Idle | ContactPhase::Retract))
-            }) {
-                Ok(s) if s.held == 1 => println!(
+            })?;
+            if s.held == 1 {
+                println!(
                     "holding at x {:.4} m, y {:.4} m, {:.1} N",
                     s.region_pos_m[0], s.region_pos_m[1], s.contact_force_n
-                ),
-                Ok(s) => println!(
+                );
+            } else {
+                println!(
                     "nothing to hold: the probe is {} (a retract is never paused)",
                     s.phase().map_or("?".to_owned(), |p| format!("{p:?}"))
-                ),
-                Err(e) => return Err(e),
+                );
             }
             Ok(())
         }

@@ -362,9 +362,13 @@ const CAPTURE_PATIENCE: Duration = Duration::from_secs(10);
 /// mistake (no bladder in view, no coupling): the capture says so.
 const LOW_DEMO_QUALITY: f64 = 0.5;
 
-/// The quality of a capture from the planner's answer `x,y,force,quality,subject in PATH`.
-fn captured_quality(line: &str) -> Option<f64> {
-    line.split(',').nth(3)?.trim().parse().ok()
+/// The quality of a capture from the planner's answer `ROW in PATH` (ROW: a line of the
+/// demonstrations file, read as the planner's prior reads it).
+fn captured_quality(answer: &str) -> Option<f64> {
+    let (row, _) = answer.split_once(" in ")?;
+    let text = format!("{}\n{row}", sono_bo::prior::DEMONSTRATIONS_HEADER);
+    let demos = sono_bo::prior::parse_demonstrations(&text).ok()?;
+    demos.first().map(|d| d.quality)
 }
 
 /// `demo capture`: the planner records the current pose, force and quality, into `demos` (a
@@ -491,7 +495,8 @@ mod tests {
     fn the_quality_is_read_from_the_planners_capture_answer() {
         let line = "0.07012,0.08100,14.020,0.0020,s1 in /var/lib/sono/demos.csv";
         assert_eq!(captured_quality(line), Some(0.002));
-        assert_eq!(captured_quality("0.07,0.08,14.0"), None);
+        assert_eq!(captured_quality("0.07,0.08,14.0 in x"), None);
         assert_eq!(captured_quality("0.07,0.08,14.0,high,s1 in x"), None);
+        assert_eq!(captured_quality("0.07,0.08,14.0,0.9,s1"), None, "no path");
     }
 }

@@ -23,8 +23,6 @@ use serde::{Deserialize, Serialize};
 use sono_bo::{BoError, Observation, Optimizer, Pose, Step, Termination};
 use sono_ipc_types::{ControlMode, FAULT_BITS, ScanState};
 
-/// Why a scan yielded to an operator hand-guiding the probe.
-const HAND_GUIDED: &str = "aborted: the operator is hand-guiding the probe";
 /// How a state shows the probe taken by hand (see [`ScanMachine::taken_off_by`]).
 const BY_HAND: &str = "the operator took the probe by hand";
 /// How a state shows the probe lifted off.
@@ -356,7 +354,7 @@ impl ScanMachine {
         if let Some(how) = self.taken_off.clone() {
             // Taken off while the last evaluation was recorded: its observation is logged, and
             // the next target would undo what the operator did.
-            return self.yield_with(&how);
+            return self.yield_with(&how, None);
         }
         match self.optimizer.step() {
             Step::Probe(s) => {
@@ -464,20 +462,29 @@ impl ScanMachine {
         }
     }
 
-    /// Aborts without a Hold: the probe is someone else's now.
-    fn yield_with(&mut self, how: &str) -> Action {
+    /// Aborts without a Hold: the probe is someone else's now (`how`, during the step
+    /// `during` for a timeout's reason).
+    fn yield_with(&mut self, how: &str, during: Option<&str>) -> Action {
         self.note_in_flight();
-        let reason = if how == BY_HAND {
-            HAND_GUIDED.to_string()
+        let how = if how == BY_HAND {
+            "the operator is hand-guiding the probe"
         } else {
-            format!("aborted: {how}")
+            how
+        };
+        let reason = match during {
+            Some(step) => format!("aborted: {step}: {how}"),
+            None => format!("aborted: {how}"),
         };
         self.abort(reason.clone());
         Action::Yield { reason }
     }
 
-    /// Taken off on the way to the returned pose: the scan is over and logged, so Done.
-    fn done_taken_off(&mut self, t: Termination, how: &str) -> Option<Action> {
+    /// The probe was taken off the scan's targets (`how`): on the way to the returned pose the
+    /// scan is over and logged, so Done; before, it yields.
+    fn give_way(&mut self, goal: Goal, how: &str, during: Option<&str>) -> Option<Action> {
+        let Goal::Best(t) = goal else {
+            return Some(self.yield_with(how, during));
+        };
         self.note_in_flight();
         self.reason = format!(
             "{} after {} evaluations; {how} on its way to the returned pose",
@@ -508,17 +515,7 @@ impl ScanMachine {
             None => self.hand_guided.then(|| BY_HAND.to_string()),
         };
         if let Some(how) = how {
-            if let Goal::Best(t) = target.goal {
-                return self.done_taken_off(t, &how);
-            }
-            let reason = if how == BY_HAND {
-                format!("aborted: {what_for}: the operator is hand-guiding the probe")
-            } else {
-                format!("aborted: {what_for}: {how}")
-            };
-            self.note_in_flight();
-            self.abort(reason.clone());
-            return Some(Action::Yield { reason });
+            return self.give_way(target.goal, &how, Some(&what_for));
         }
         Some(if target.attempt == 0 {
             let retry = Target {
@@ -606,10 +603,7 @@ impl ScanMachine {
             // patient, after a retract).
             Phase::Moving { .. } | Phase::Scoring { .. } if self.taken_off.is_some() => {
                 let how = self.taken_off.clone().unwrap_or_default();
-                if let Goal::Best(t) = target.goal {
-                    return self.done_taken_off(t, &how);
-                }
-                Some(self.yield_with(&how))
+                self.give_way(target.goal, &how, None)
             }
             Phase::Moving { .. } if s.target_seq == target.seq && s.settled => {
                 match target.goal {
