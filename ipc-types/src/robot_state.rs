@@ -55,7 +55,8 @@ wire_enum! {
         OutsideWorkspace = 2,
         /// Force outside the configured set-point range.
         ForceOutOfRange = 3,
-        /// Older than the configured maximum age.
+        /// Older than the configured maximum age; or a target or Goto stamped before the
+        /// controller took the last Hold, Retract, Disable or EStop (sent before the stop).
         Stale = 4,
         /// Unknown command kind or field code.
         UnknownCode = 5,

@@ -138,6 +138,9 @@ pub struct Controller {
     enable_requested: bool,
     disable_after_retract: bool,
     pending_law: Option<LawCommand>,
+    /// When the last Hold, Retract, Disable or EStop was taken (the tick's time): a target or
+    /// Goto stamped at or before it was decided before the stop and is refused as stale.
+    stopped_at_ns: u64,
     target: Option<(LawTarget, u64)>,
     q_cmd: JointVector,
     q_cmd_valid: bool,
@@ -210,6 +213,7 @@ impl Controller {
             enable_requested: false,
             disable_after_retract: false,
             pending_law: None,
+            stopped_at_ns: 0,
             target: None,
             q_cmd: settings.home_q_rad,
             q_cmd_valid: false,
@@ -391,6 +395,11 @@ impl Controller {
         if self.mode() != ControlMode::Enabled || self.leaving() {
             return self.reject(RejectReason::NotEnabled);
         }
+        // A move sent before a stop reached us (the planner's next target, published in the
+        // millisecond an operator held or retracted) must not undo the stop.
+        if request.stamp_ns <= self.stopped_at_ns {
+            return self.reject(RejectReason::Stale);
+        }
         match self.shaper.validate_target(&request, now_ns) {
             Ok(law_target) => {
                 self.target = Some((law_target, seq));
@@ -418,18 +427,25 @@ impl Controller {
 
     /// Takes in a command from IPC. RT-safe.
     pub fn on_command(&mut self, command: &ControlCommand, now_ns: u64) {
-        let kind = match command.validate(&self.s.target_limits).and_then(|kind| {
+        let (kind, taken_at_ns) = match command.validate(&self.s.target_limits).and_then(|kind| {
             command
                 .header
                 .check_age(now_ns, self.s.command_max_age_ns)
                 .map(|()| kind)
         }) {
-            Ok(kind) => kind,
+            // Taken now, or when it was sent if that is later (in this tick's drain).
+            Ok(kind) => (kind, now_ns.max(command.header.stamp_ns)),
             // An EStop is obeyed even when it is malformed or stale: stopping is always safe.
-            Err(_) if command.kind == CommandKind::EStop as u32 => CommandKind::EStop,
+            Err(_) if command.kind == CommandKind::EStop as u32 => (CommandKind::EStop, now_ns),
             Err(e) => return self.reject_validation(&e),
         };
         self.events.push(Event::Command { kind: kind as u8 });
+        if matches!(
+            kind,
+            CommandKind::EStop | CommandKind::Disable | CommandKind::Hold | CommandKind::Retract
+        ) {
+            self.stopped_at_ns = self.stopped_at_ns.max(taken_at_ns);
+        }
         match kind {
             CommandKind::EStop => self.estop = true,
             CommandKind::Enable => {

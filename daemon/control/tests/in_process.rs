@@ -14,8 +14,8 @@ use sono_control::events::{Event, EventSink};
 use sono_control::{Controller, Settings};
 use sono_fake_arm::{ArmParams, FakeArm, FlatSpring, NodeMask};
 use sono_ipc_types::{
-    CommandKind, ContactPhase, ControlCommand, ControlMode, Header, ProbeTarget, RobotState,
-    SensorAxes,
+    CommandKind, ContactPhase, ControlCommand, ControlMode, Header, ProbeTarget, RejectReason,
+    RobotState, SensorAxes,
 };
 use sono_rt_config::Config;
 
@@ -186,8 +186,13 @@ impl Bench {
     }
 
     fn target(&mut self, x_m: f64, y_m: f64, force_n: f64) -> u64 {
-        let seq = self.now_ns;
-        let target = ProbeTarget::new(Header::new(seq, self.now_ns), x_m, y_m, force_n);
+        self.target_stamped(x_m, y_m, force_n, self.now_ns)
+    }
+
+    /// A target stamped at `stamp_ns` (its sender's clock), taken in at this tick.
+    fn target_stamped(&mut self, x_m: f64, y_m: f64, force_n: f64, stamp_ns: u64) -> u64 {
+        let seq = stamp_ns;
+        let target = ProbeTarget::new(Header::new(seq, stamp_ns), x_m, y_m, force_n);
         let (ctl, now) = (&mut self.ctl, self.now_ns);
         let before = allocations();
         counted(|| ctl.on_target(&target, now));
@@ -295,6 +300,54 @@ fn the_state_says_when_a_hold_keeps_the_probe_off_its_target_and_a_new_target_re
         s.phase == ContactPhase::Retract as u32
     });
     assert_eq!(s.held, 0, "a retract is never held");
+}
+
+#[test]
+fn a_target_sent_before_a_hold_reached_the_controller_does_not_resume_the_probe() {
+    let mut b = Bench::pressing();
+    b.target(0.095, 0.075, 14.0);
+    b.run_until("on its way", 1.0, |s| s.region_pos_m[0] > 0.08);
+    // The planner's next target, published half a millisecond before the operator's Hold was
+    // taken, arrives in the Hold's tick and in the next one.
+    let sent = b.now_ns - 500_000;
+    b.command(CommandKind::Hold);
+    b.target_stamped(0.060, 0.075, 14.0, sent);
+    let held = b.run_until("held", 0.1, |s| s.held == 1);
+    b.target_stamped(0.060, 0.075, 14.0, sent);
+    let later = b.run_for(1.0);
+    let stale = RejectReason::Stale as usize;
+    assert_eq!(later.rejected[stale] - held.rejected[stale], 1);
+    assert_eq!(held.rejected[stale], 1);
+    assert_eq!(
+        later.held, 1,
+        "a target from before the Hold resumed the probe"
+    );
+    assert!(
+        (later.region_pos_m[0] - held.region_pos_m[0]).abs() < 0.005,
+        "{} -> {}",
+        held.region_pos_m[0],
+        later.region_pos_m[0]
+    );
+    // One sent after the Hold is the sender's new decision: it resumes.
+    let s = b.settle_at(0.060, 0.075, 14.0);
+    assert_eq!((s.held, s.rejected[stale]), (0, 2));
+}
+
+#[test]
+fn a_target_sent_before_a_retract_does_not_bring_the_probe_back_down() {
+    let mut b = Bench::pressing();
+    b.command(CommandKind::Retract);
+    b.run_until("retracted", 10.0, |s| s.phase == ContactPhase::Idle as u32);
+    // A retract asked of a probe that is already up, and a target sent just before it: the
+    // target would start an approach from Idle.
+    let sent = b.now_ns - 200_000;
+    b.command(CommandKind::Retract);
+    b.run_for(0.002);
+    b.target_stamped(0.075, 0.075, 14.0, sent);
+    let s = b.run_for(0.5);
+    assert_eq!(s.phase, ContactPhase::Idle as u32);
+    assert_eq!(s.rejected[RejectReason::Stale as usize], 1);
+    b.settle_at(0.075, 0.075, 14.0);
 }
 
 #[test]
