@@ -13,9 +13,11 @@
 //!   `{"abandoned": ...}` (a Start with another request replaced it). A log without a final line is
 //!   unfinished and can be resumed.
 //!
-//! The file and, on creation, its directory are fsync'ed. A last line without its newline or
-//! that does not parse (the planner was killed mid-write) is ignored with a warning and cut off
-//! before the next append; a bad line anywhere else is an error, never a panic.
+//! The file and, on creation, its directory are fsync'ed. A last line without its newline (the
+//! planner was killed mid-write: a line is written with its newline last) is ignored with a
+//! warning and cut off before the next append. A complete line that does not parse, anywhere,
+//! is an error, never a panic and never cut off: it may be a finished scan's result. A file
+//! without a complete header recorded nothing ([`LogError::NoHeader`]).
 
 use std::fs::{File, OpenOptions};
 use std::io::Write;
@@ -111,7 +113,7 @@ pub enum LogError {
         /// What the OS said.
         source: std::io::Error,
     },
-    /// A line other than the last does not parse, or the lines are out of order.
+    /// A complete line does not parse, or the lines are out of order.
     #[error("scan log {path} line {line}: {reason}")]
     Corrupt {
         /// The file.
@@ -120,6 +122,13 @@ pub enum LogError {
         line: usize,
         /// What is wrong.
         reason: String,
+    },
+    /// The file has no complete header line: the planner stopped while creating it, before
+    /// anything was recorded.
+    #[error("scan log {path}: no header (nothing was recorded in it)")]
+    NoHeader {
+        /// The file.
+        path: String,
     },
 }
 
@@ -174,7 +183,8 @@ pub fn scan_ids(dir: &Path) -> Result<Vec<u64>, LogError> {
             .to_str()
             .and_then(|n| n.strip_prefix("scan-"))
             .and_then(|n| n.strip_suffix(".jsonl"))
-            .and_then(|n| n.parse::<u64>().ok())
+            // Only the names `path_of` gives (not `scan-007.jsonl`, which would be read as 7).
+            .and_then(|n| n.parse::<u64>().ok().filter(|id| id.to_string() == n))
         {
             ids.push(id);
         }
@@ -183,8 +193,9 @@ pub fn scan_ids(dir: &Path) -> Result<Vec<u64>, LogError> {
     Ok(ids)
 }
 
-/// Parses a log's text (`path` names it in errors).
-pub fn parse(path: &str, text: &str) -> Result<Contents, LogError> {
+/// Parses a log's bytes (`path` names it in errors).
+pub fn parse(path: &str, text: impl AsRef<[u8]>) -> Result<Contents, LogError> {
+    let text = text.as_ref();
     let corrupt = |line: usize, reason: String| LogError::Corrupt {
         path: path.to_string(),
         line,
@@ -200,32 +211,37 @@ pub fn parse(path: &str, text: &str) -> Result<Contents, LogError> {
     while offset < text.len() {
         number += 1;
         let rest = &text[offset..];
-        let (line, complete) = match rest.find('\n') {
+        let (line, complete) = match rest.iter().position(|&b| b == b'\n') {
             Some(i) => (&rest[..i], true),
             None => (rest, false),
         };
         let next = offset + line.len() + usize::from(complete);
-        let is_last = next >= text.len();
-        let parsed = serde_json::from_str::<Line>(line);
-        let parsed = match (parsed, complete) {
-            (Ok(l), true) => l,
-            (result, _) if is_last => {
-                let why = match result {
-                    Ok(_) => "no newline".to_string(),
-                    Err(e) => e.to_string(),
-                };
-                warning = Some(format!(
-                    "scan log {path} line {number}: truncated last line ignored ({why})"
-                ));
-                break;
-            }
-            (Err(e), _) => return Err(corrupt(number, e.to_string())),
-            (Ok(_), false) => unreachable!("only the last line lacks a newline"),
-        };
+        if !complete {
+            // Only the last line can lack its newline: torn by a kill, whatever it holds.
+            let why = match serde_json::from_slice::<Line>(line) {
+                Ok(_) => "no newline".to_string(),
+                Err(e) => e.to_string(),
+            };
+            warning = Some(format!(
+                "scan log {path} line {number}: truncated last line ignored ({why})"
+            ));
+            break;
+        }
+        let parsed =
+            serde_json::from_slice::<Line>(line).map_err(|e| corrupt(number, e.to_string()))?;
         if end.is_some() {
             return Err(corrupt(number, "line after the final line".to_string()));
         }
         match parsed {
+            Line::Header(h) if h.version != LOG_VERSION && header.is_none() => {
+                return Err(corrupt(
+                    number,
+                    format!(
+                        "log version {}, this planner reads version {LOG_VERSION}",
+                        h.version
+                    ),
+                ));
+            }
             Line::Header(h) if header.is_none() => header = Some(*h),
             Line::Header(_) => return Err(corrupt(number, "second header".to_string())),
             _ if header.is_none() => {
@@ -252,7 +268,9 @@ pub fn parse(path: &str, text: &str) -> Result<Contents, LogError> {
         offset = next;
         valid_len = next as u64;
     }
-    let header = header.ok_or_else(|| corrupt(1, "no header".to_string()))?;
+    let header = header.ok_or_else(|| LogError::NoHeader {
+        path: path.to_string(),
+    })?;
     Ok(Contents {
         header,
         evaluations,
@@ -264,8 +282,8 @@ pub fn parse(path: &str, text: &str) -> Result<Contents, LogError> {
 
 /// Reads and parses a log file.
 pub fn read(path: &Path) -> Result<Contents, LogError> {
-    let text = std::fs::read_to_string(path).map_err(io(path))?;
-    parse(&path.display().to_string(), &text)
+    let bytes = std::fs::read(path).map_err(io(path))?;
+    parse(&path.display().to_string(), bytes)
 }
 
 /// The newest log in `dir` when it is unfinished (older unfinished logs were superseded).

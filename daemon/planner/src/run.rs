@@ -452,11 +452,28 @@ impl Planner<'_> {
         }
     }
 
-    /// Resumes the newest unfinished scan when it has the same request, else starts a new one.
+    /// Resumes the newest unfinished scan when it has the same request and the same
+    /// configuration, else starts a new one. A newest log that cannot be read is never passed
+    /// over (its observations would be lost to resuming): the Start is refused, naming it.
     fn start(&mut self, request: ScanRequest) -> Result<Option<Action>, String> {
         let timing = timing(self.cfg);
-        match log::newest_unfinished(&self.log_dir) {
-            Ok(Some((path, contents))) if contents.header.request == request => {
+        let newest = match log::newest_unfinished(&self.log_dir) {
+            Err(e @ log::LogError::NoHeader { .. }) => {
+                warn!("{e}: passed over");
+                None
+            }
+            // (The status reason holds 128 bytes: the remedy first, the file and line next.)
+            Err(e) => return Err(format!("mend or move aside {e}")),
+            Ok(found) => found,
+        };
+        let changed = match &newest {
+            Some((_, c)) if c.header.request == request => {
+                self.config_change(&c.header, &request, &timing)?
+            }
+            _ => None,
+        };
+        match newest {
+            Some((path, contents)) if contents.header.request == request && changed.is_none() => {
                 if let Some(w) = &contents.warning {
                     warn!("{w}");
                 }
@@ -482,21 +499,47 @@ impl Planner<'_> {
                 });
                 Ok(action)
             }
-            Ok(Some((path, contents))) => {
+            Some((path, contents)) => {
+                let reason = match changed {
+                    Some(what) => format!(
+                        "a Start after the planner's configuration changed ({what}) replaced it"
+                    ),
+                    None => "a Start with another request replaced it".to_string(),
+                };
+                info!("scan {}: {reason}", contents.header.scan_id);
                 let ended = Line::Abandoned(Ended {
-                    reason: "a Start with another request replaced it".to_string(),
+                    reason,
                     evaluations: contents.evaluations.len(),
                 });
                 let mut old = ScanLog::reopen(&path, &contents).map_err(|e| e.to_string())?;
                 old.append(&ended).map_err(|e| e.to_string())?;
                 self.start_new(request, timing)
             }
-            Ok(None) => self.start_new(request, timing),
-            Err(e) => {
-                warn!("not resuming: {e}");
-                self.start_new(request, timing)
-            }
+            None => self.start_new(request, timing),
         }
+    }
+
+    /// What of the configuration that decides a scan's observations differs from what scan
+    /// `header` was started with (None: it can be resumed as it was).
+    fn config_change(
+        &self,
+        header: &LogHeader,
+        request: &ScanRequest,
+        timing: &Timing,
+    ) -> Result<Option<String>, String> {
+        let bo_config =
+            setup::bo_config(self.cfg, self.scorer, request).map_err(|e| e.to_string())?;
+        let mut what = Vec::new();
+        if header.bo_config != bo_config {
+            what.push("the optimiser's settings");
+        }
+        if header.theta_prior != setup::theta_prior(self.cfg) {
+            what.push("E(theta)");
+        }
+        if header.samples_per_eval != timing.samples_per_eval {
+            what.push("scores per evaluation");
+        }
+        Ok((!what.is_empty()).then(|| what.join(", ")))
     }
 
     /// Shows the machine the latest controller state (so a faulted or disabled controller gets
@@ -539,7 +582,13 @@ impl Planner<'_> {
         let id = log::scan_ids(&self.log_dir)
             .map_err(|e| e.to_string())?
             .last()
-            .map_or(1, |l| l + 1);
+            .map_or(Some(1), |l| l.checked_add(1))
+            .ok_or_else(|| {
+                format!(
+                    "no scan id left after the logs in {}",
+                    self.log_dir.display()
+                )
+            })?;
         let header = LogHeader {
             version: log::LOG_VERSION,
             scan_id: id,

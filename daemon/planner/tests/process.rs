@@ -78,8 +78,8 @@ impl Rig {
         self.dir.join("demos.csv")
     }
 
-    /// The shipped config with this rig's log directory, demonstrations file and K = 3.
-    fn config(&self) -> PathBuf {
+    /// The shipped config with this rig's log directory, demonstrations file and K = `k`.
+    fn config_with_k(&self, k: usize) -> PathBuf {
         let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/sono.toml");
         let text = std::fs::read_to_string(shipped).unwrap();
         let mut out = String::new();
@@ -88,7 +88,7 @@ impl Rig {
             let replaced = match key {
                 "scan_log_dir" => format!("scan_log_dir = {:?}", self.logs().display().to_string()),
                 "demos_path" => format!("demos_path = {:?}", self.demos().display().to_string()),
-                "samples_per_eval" => "samples_per_eval = 3".to_string(),
+                "samples_per_eval" => format!("samples_per_eval = {k}"),
                 _ => line.to_string(),
             };
             out.push_str(&replaced);
@@ -100,12 +100,17 @@ impl Rig {
     }
 
     fn planner(&self, run: usize) -> Planner {
+        self.planner_with_k(run, 3)
+    }
+
+    /// A planner with K = `k`.
+    fn planner_with_k(&self, run: usize, k: usize) -> Planner {
         let stderr = self.dir.join(format!("planner-{run}.stderr"));
         let child = Command::new(env!("CARGO_BIN_EXE_sono-planner"))
             // The test reads INFO lines: the shell's own log filter must not hide them.
             .env_remove("SONO_LOG")
             .arg("--config")
-            .arg(self.config())
+            .arg(self.config_with_k(k))
             .args(["--namespace", self.settings.namespace.as_str()])
             .arg("--ipc-root-dir")
             .arg(self.dir.join("ipc"))
@@ -513,6 +518,82 @@ fn a_planner_killed_mid_scan_resumes_on_start_without_losing_or_repeating_an_obs
         };
         assert_eq!(poses(&c), poses(&uninterrupted));
         drop(second);
+    }
+    stop.store(true, Ordering::Relaxed);
+    world.join().unwrap();
+}
+
+#[test]
+fn a_start_is_refused_while_the_newest_log_is_unreadable_and_a_changed_config_starts_anew() {
+    let rig = Rig::new("unreadable");
+    let dim = Bump { peak: 0.8, ..BUMP };
+    let stop = Arc::new(AtomicBool::new(false));
+    let seen = Arc::new(WorldLog::default());
+    let world = fake_world(rig.settings.clone(), dim, false, stop.clone(), seen.clone());
+    {
+        let mut client = Client::new(&rig);
+        let mut first = rig.planner(0);
+        client.wait_for(&first, "from a live planner", |_| true);
+        client.send(start(PriorKind::Zero, SearchVars::Xy, 12));
+        let id = client
+            .wait_for(&first, "3 observations", |s| s.iteration >= 3)
+            .scan_id;
+        first.signal(libc::SIGKILL);
+        let path = log::path_of(&rig.logs(), id);
+        let whole = std::fs::read(&path).unwrap();
+        let text = String::from_utf8(whole.clone()).unwrap();
+        let mut lines: Vec<&str> = text.lines().collect();
+        lines[2] = "{\"observation\": garbled}";
+        std::fs::write(&path, lines.join("\n") + "\n").unwrap();
+
+        let second = rig.planner(1);
+        let idle = client.wait_for(&second, "announcing the unreadable log", |s| {
+            reason(s).contains("unreadable")
+        });
+        assert!(reason(&idle).contains("line 3"), "{}", reason(&idle));
+        let targets = seen.targets.load(Ordering::Relaxed);
+        client.send(start(PriorKind::Zero, SearchVars::Xy, 12));
+        let refused = client.wait_for(&second, "the Start refused", |s| {
+            reason(s).starts_with("Start rejected")
+        });
+        let why = reason(&refused);
+        assert!(
+            why.contains(&path.display().to_string())
+                && why.contains("line 3")
+                && why.contains("move aside"),
+            "{why}"
+        );
+        std::thread::sleep(Duration::from_millis(300));
+        assert_eq!(
+            seen.targets.load(Ordering::Relaxed),
+            targets,
+            "no target after a refused Start"
+        );
+        assert_eq!(
+            log::scan_ids(&rig.logs()).unwrap(),
+            vec![id],
+            "no new scan over the old one"
+        );
+        drop(second);
+
+        // Mended, but the planner now takes 4 scores per evaluation: the old scan's are 3 each,
+        // so it is not resumed; it is closed and a new scan starts.
+        std::fs::write(&path, &whole).unwrap();
+        let third = rig.planner_with_k(2, 4);
+        client.wait_for(&third, "announcing the unfinished scan", |s| {
+            reason(s).contains("unfinished")
+        });
+        client.send(start(PriorKind::Zero, SearchVars::Xy, 12));
+        client.wait_for(&third, "a new scan observing", |s| {
+            s.scan_id == id + 1 && s.iteration >= 1
+        });
+        match log::read(&path).unwrap().end {
+            Some(Line::Abandoned(e)) => {
+                assert!(e.reason.contains("scores per evaluation"), "{}", e.reason)
+            }
+            other => panic!("{other:?}"),
+        }
+        drop(third);
     }
     stop.store(true, Ordering::Relaxed);
     world.join().unwrap();

@@ -215,7 +215,67 @@ fn a_corrupt_line_before_the_last_or_a_gap_in_the_indices_is_an_error() {
         log::parse("x", &headless),
         Err(LogError::Corrupt { line: 1, .. })
     ));
-    assert!(log::parse("x", "").is_err());
+    assert!(matches!(
+        log::parse("x", ""),
+        Err(LogError::NoHeader { .. })
+    ));
+}
+
+#[test]
+fn a_complete_last_line_that_does_not_parse_is_an_error_and_a_torn_one_may_hold_any_bytes() {
+    let h = serde_json::to_string(&Line::Header(Box::new(header(1, PriorChoice::Zero)))).unwrap();
+    let p = Pose::new(0.05, 0.05, 14.0);
+    let obs = |i| serde_json::to_string(&Line::Observation(evaluation(i, p, 0.3))).unwrap();
+    // A line is written with its newline last: a whole line that does not parse was not torn
+    // by a kill (it may be a finished scan's result an older planner cannot read).
+    let bad_end = format!("{h}\n{}\n{{\"done\": 7}}\n", obs(0));
+    assert!(matches!(
+        log::parse("x", &bad_end),
+        Err(LogError::Corrupt { line: 3, .. })
+    ));
+    // A torn tail is ignored whatever its bytes; a whole line that is not UTF-8 is an error.
+    let mut torn = format!("{h}\n{}\n", obs(0)).into_bytes();
+    let valid = torn.len() as u64;
+    torn.extend_from_slice(b"{\"observation\": \xff\xfe");
+    let c = log::parse("x", &torn).unwrap();
+    assert_eq!((c.evaluations.len(), c.valid_len), (1, valid));
+    torn.push(b'\n');
+    assert!(matches!(
+        log::parse("x", &torn),
+        Err(LogError::Corrupt { line: 3, .. })
+    ));
+    // Killed while writing the header: nothing was recorded.
+    assert!(matches!(
+        log::parse("x", &h[..h.len() / 2]),
+        Err(LogError::NoHeader { .. })
+    ));
+    // A log of another version is not read as this one.
+    let mut other = header(1, PriorChoice::Zero);
+    other.version = log::LOG_VERSION + 1;
+    let other = serde_json::to_string(&Line::Header(Box::new(other))).unwrap();
+    match log::parse("x", format!("{other}\n")) {
+        Err(LogError::Corrupt {
+            line: 1, reason, ..
+        }) => {
+            assert!(reason.contains("log version"), "{reason}")
+        }
+        r => panic!("{r:?}"),
+    }
+}
+
+#[test]
+fn only_the_file_names_the_planner_writes_are_scan_logs() {
+    let dir = TempDir::new("names");
+    std::fs::create_dir_all(&dir.0).unwrap();
+    for name in [
+        "scan-3.jsonl",
+        "scan-007.jsonl",
+        "scan-+4.jsonl",
+        "scan-5.jsonl.bak",
+    ] {
+        std::fs::write(dir.0.join(name), "").unwrap();
+    }
+    assert_eq!(log::scan_ids(&dir.0).unwrap(), vec![3]);
 }
 
 /// Runs `n` evaluations live (logging each before observing it), then restores from the log.
