@@ -279,9 +279,16 @@ impl FtReceiver {
         if self.last_seq == Some(half.seq) {
             return Some(Err(FtError::StaleRepeat { seq: half.seq }));
         }
-        match half.kind {
-            FtHalfKind::Force => self.force = Some(half),
-            FtHalfKind::Torque => self.torque = Some(half),
+        // A half waiting for its other half is dropped when a half of another sample arrives:
+        // it is never paired with a later sample's (one lost frame must not pair a force with a
+        // torque read 256 samples later).
+        let (mine, other) = match half.kind {
+            FtHalfKind::Force => (&mut self.force, &mut self.torque),
+            FtHalfKind::Torque => (&mut self.torque, &mut self.force),
+        };
+        *mine = Some(half);
+        if other.is_some_and(|o| o.seq != half.seq) {
+            *other = None;
         }
         let (f, t) = match (self.force, self.torque) {
             (Some(f), Some(t)) if f.seq == t.seq => (f, t),
@@ -416,6 +423,19 @@ mod tests {
         assert_eq!(rx.on_frame(&t6), None);
         let w = rx.on_frame(&f6).unwrap().unwrap();
         assert_eq!((w.seq, w.force_n[2]), (6, 2.0));
+    }
+
+    #[test]
+    fn a_half_whose_other_half_was_lost_never_pairs_with_a_later_sample() {
+        let mut rx = FtReceiver::new(n());
+        // Sample 10's torque is lost; then only torques arrive, 256 samples on: the seq comes
+        // round to 10 again while force 10 would still be waiting.
+        let [f10, _] = sample(10, 1.0).encode(n());
+        assert_eq!(rx.on_frame(&f10), None);
+        for seq in (11..=255).chain(0..=10) {
+            let [_, t] = sample(seq, 2.0).encode(n());
+            assert_eq!(rx.on_frame(&t), None, "torque {seq} paired");
+        }
     }
 
     #[test]

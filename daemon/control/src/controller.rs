@@ -7,10 +7,11 @@
 //! lock, no clock (time is passed in), no logging (events go out through [`Controller::events`]).
 
 use nalgebra::{Isometry3, Translation3, Vector2, Vector3};
+use sono_canbus::BusError;
 use sono_canopen::cia402::{DriveMaster, DriveState, Goal};
-use sono_canopen::frame::NodeId;
-use sono_canopen::ft_sensor::FtReceiver;
-use sono_canopen::heartbeat::{HeartbeatConsumer, HeartbeatProducer};
+use sono_canopen::frame::{CobKind, NodeId};
+use sono_canopen::ft_sensor::{FtReceiver, FtStatus};
+use sono_canopen::heartbeat::{HeartbeatConsumer, HeartbeatEvent, HeartbeatProducer};
 use sono_canopen::message::{BusEvent, NodeRoles};
 use sono_canopen::nmt::{NmtState, Sync};
 use sono_canopen::sdo::{SdoClient, SdoEvent};
@@ -38,11 +39,17 @@ pub mod faults {
     pub const DRIVE_FAULT: u32 = 1 << 17;
     /// A drive rebooted (boot-up heartbeat) while in use.
     pub const DRIVE_REBOOTED: u32 = 1 << 18;
-    /// The force/torque sensor reports a fault or saturation.
+    /// The force/torque sensor reports a fault or a saturated axis, or left NMT Operational
+    /// while in use.
     pub const SENSOR_FAULT: u32 = 1 << 19;
     /// The probe-axis force read while pressing down is clearly negative: the sensor's sign or
     /// its configured mounting (`ft_sensor_rpy_deg`, a roll or pitch) is wrong. Retracts.
     pub const SENSOR_IMPLAUSIBLE: u32 = 1 << 20;
+    /// A drive stopped following set-points by itself while in use: it left Operation enabled
+    /// (e.g. its own quick stop on a lost heartbeat) or NMT Operational (stopped or
+    /// pre-operational, ignoring its RPDOs). Quick stop; ClearFault re-enables a drive that is
+    /// Operational again.
+    pub const DRIVE_STOPPED: u32 = 1 << 21;
 }
 
 /// Ticks a drive start-up may take before it counts as failed (10 s at 1 kHz).
@@ -152,6 +159,9 @@ pub struct Controller {
     target_follows_setpoint: bool,
     /// A target was taken since the last tick.
     target_this_tick: bool,
+    /// The bus reported an error this tick, and the tick before (see `on_bus_error`).
+    bus_errors_this_tick: bool,
+    bus_errors_last_tick: bool,
     /// Frames produced while taking in frames (SDO answers), sent with the next tick's.
     pending_out: Outbox,
     // Output.
@@ -224,6 +234,8 @@ impl Controller {
             held: false,
             target_follows_setpoint: false,
             target_this_tick: false,
+            bus_errors_this_tick: false,
+            bus_errors_last_tick: false,
             pending_out: Outbox::new(),
             state: RobotState::new(Header::new(0, 0)),
             sync_counter: 0,
@@ -285,10 +297,11 @@ impl Controller {
                     let mount = self.s.ft_mount;
                     self.force_n = (mount * Vector3::from(w.force_n)).into();
                     self.torque_nm = (mount * Vector3::from(w.torque_nm)).into();
-                    self.wrench_fresh =
-                        w.status.0 & 0x80 == 0 && w.force_n.iter().all(|f| f.is_finite());
+                    // A saturated axis reads "at least this much": never data.
+                    let invalid = w.status.0 & FtStatus::FAULT != 0 || w.status.any_saturated();
+                    self.wrench_fresh = !invalid && w.force_n.iter().all(|f| f.is_finite());
                     self.wrench_seen = true;
-                    if w.status.0 & 0x80 != 0 {
+                    if invalid {
                         self.controller_faults |= faults::SENSOR_FAULT;
                     }
                 }
@@ -297,12 +310,19 @@ impl Controller {
             return;
         }
         if let Some(hb) = self.heartbeats.on_frame(frame, now_us) {
-            if matches!(hb, sono_canopen::heartbeat::HeartbeatEvent::BootUp { .. })
-                && self.lifecycle == Lifecycle::Running
-            {
-                self.controller_faults |= faults::DRIVE_REBOOTED;
-                self.events
-                    .push(Event::DriveRebooted { can_id: frame.id() });
+            match hb {
+                HeartbeatEvent::BootUp { .. } if self.lifecycle == Lifecycle::Running => {
+                    self.controller_faults |= faults::DRIVE_REBOOTED;
+                    self.events
+                        .push(Event::DriveRebooted { can_id: frame.id() });
+                }
+                HeartbeatEvent::StateChanged { node, state }
+                | HeartbeatEvent::Recovered { node, state }
+                    if state != NmtState::Operational && self.lifecycle != Lifecycle::Starting =>
+                {
+                    self.not_operational(node);
+                }
+                _ => {}
             }
             return;
         }
@@ -311,12 +331,23 @@ impl Controller {
                 self.q_meas[joint] = self.s.scale.to_rad(tpdo1.position_actual);
                 self.joint_fresh[joint] = true;
                 self.joint_seen[joint] = true;
+                let was = self.masters[joint].state();
                 match self.masters[joint].on_statusword(tpdo1.statusword) {
                     Ok(DriveState::Fault | DriveState::FaultReactionActive) => {
                         if self.controller_faults & faults::DRIVE_FAULT == 0 {
                             self.events.push(Event::DriveFault { joint: joint as u8 });
                         }
                         self.controller_faults |= faults::DRIVE_FAULT;
+                    }
+                    // Out of Operation enabled while this controller still wants it there: the
+                    // drive stopped by itself (re-enabling it would resume the move unasked).
+                    Ok(now)
+                        if was == Some(DriveState::OperationEnabled)
+                            && now != DriveState::OperationEnabled
+                            && self.masters[joint].goal() == Goal::Enabled
+                            && self.lifecycle != Lifecycle::Starting =>
+                    {
+                        self.drive_stopped(self.roles.drives[joint]);
                     }
                     Ok(_) => {}
                     Err(_) => self.events.push(Event::BadFrame { can_id: frame.id() }),
@@ -333,8 +364,31 @@ impl Controller {
                 });
             }
             Ok(_) => {}
-            Err(_) => self.events.push(Event::BadFrame { can_id: frame.id() }),
+            Err(_) => {
+                // An emergency that cannot be read (a short frame) is still an emergency.
+                if let CobKind::Emcy(node) = frame.kind() {
+                    self.emcy = true;
+                    self.events.push(Event::UnreadableEmcy { node: node.get() });
+                }
+                self.events.push(Event::BadFrame { can_id: frame.id() });
+            }
         }
+    }
+
+    /// `node`'s heartbeat reports it out of NMT Operational while in use.
+    fn not_operational(&mut self, node: NodeId) {
+        if node == self.roles.ft_sensor {
+            self.controller_faults |= faults::SENSOR_FAULT;
+        } else if self.roles.joint_of(node).is_some() {
+            self.drive_stopped(node);
+        }
+    }
+
+    fn drive_stopped(&mut self, node: NodeId) {
+        if self.controller_faults & faults::DRIVE_STOPPED == 0 {
+            self.events.push(Event::DriveStopped { node: node.get() });
+        }
+        self.controller_faults |= faults::DRIVE_STOPPED;
     }
 
     fn reject(&mut self, reason: RejectReason) {
@@ -362,6 +416,24 @@ impl Controller {
             _ => RejectReason::OtherInvalid,
         };
         self.reject(reason);
+    }
+
+    /// Takes in what the bus said instead of a frame (a receive) or of sending one: a loss of
+    /// frames, a closed bus or a full transmit queue is an event, once per stretch of ticks
+    /// with errors (lost feedback itself is the staleness policy's). RT-safe.
+    pub fn on_bus_error(&mut self, error: &BusError) {
+        if !self.bus_errors_this_tick && !self.bus_errors_last_tick {
+            let (code, lost) = match error {
+                BusError::Closed => (0, 0),
+                BusError::Overrun { lost } => (1, u32::try_from(*lost).unwrap_or(u32::MAX)),
+                BusError::TxFull => (2, 0),
+                BusError::Undelivered => (3, 0),
+                BusError::Invalid => (4, 0),
+                BusError::Io { errno } => (5, u32::try_from(*errno).unwrap_or(0)),
+            };
+            self.events.push(Event::BusError { code, detail: lost });
+        }
+        self.bus_errors_this_tick = true;
     }
 
     /// Takes in a target from IPC: validated, then followed (only while enabled). RT-safe.
@@ -541,6 +613,19 @@ impl Controller {
     fn clear_faults(&mut self) {
         self.shaper.clear_faults();
         self.controller_faults &= faults::STARTUP_FAILED;
+        // A node still out of Operational stays a fault (its heartbeat will not change again).
+        if self.lifecycle != Lifecycle::Starting {
+            let nodes = self.roles.drives;
+            for node in nodes.into_iter().chain([self.roles.ft_sensor]) {
+                if self
+                    .heartbeats
+                    .state(node)
+                    .is_some_and(|s| s != NmtState::Operational)
+                {
+                    self.not_operational(node);
+                }
+            }
+        }
         self.enable_requested = false;
         self.target = None;
         for master in &mut self.masters {
@@ -580,6 +665,7 @@ impl Controller {
         let now_us = now_ns / 1000;
         let mut out = Outbox::new();
         self.lifecycle_ticks += 1;
+        self.bus_errors_last_tick = core::mem::take(&mut self.bus_errors_this_tick);
         for frame in self.pending_out.iter() {
             out.push(*frame);
         }
@@ -701,7 +787,9 @@ impl Controller {
             self.s.period_s,
         );
         let quick_stop = shaped.action == SafetyAction::QuickStop
-            || self.controller_faults & (faults::DRIVE_FAULT | faults::DRIVE_REBOOTED) != 0;
+            || self.controller_faults
+                & (faults::DRIVE_FAULT | faults::DRIVE_REBOOTED | faults::DRIVE_STOPPED)
+                != 0;
         match shaped.action {
             SafetyAction::Retract => self.pending_law = Some(LawCommand::Retract),
             SafetyAction::QuickStop => self.law.stop(),
@@ -1096,6 +1184,7 @@ mod tests {
             (faults::DRIVE_REBOOTED, "DriveRebooted"),
             (faults::SENSOR_FAULT, "SensorFault"),
             (faults::SENSOR_IMPLAUSIBLE, "SensorImplausible"),
+            (faults::DRIVE_STOPPED, "DriveStopped"),
         ]);
         assert_eq!(expected, sono_ipc_types::FAULT_BITS.to_vec());
     }

@@ -40,6 +40,26 @@ pub enum Event {
         /// Joint index.
         joint: u8,
     },
+    /// A drive stopped following set-points by itself while in use (left Operation enabled or
+    /// NMT Operational).
+    DriveStopped {
+        /// Node id.
+        node: u8,
+    },
+    /// The CAN bus reported an error (the first of a stretch of ticks with errors): `code` 0
+    /// closed, 1 receive overrun (`detail`: frames lost), 2 transmit queue full, 3 not delivered
+    /// to every endpoint, 4 malformed frame dropped, 5 OS error (`detail`: errno).
+    BusError {
+        /// What kind.
+        code: u8,
+        /// Frames lost, or errno.
+        detail: u32,
+    },
+    /// A frame on an EMCY COB-ID that does not decode (e.g. too short): taken as an EMCY.
+    UnreadableEmcy {
+        /// Node id.
+        node: u8,
+    },
     /// A drive sent a boot-up message while in use.
     DriveRebooted {
         /// COB-ID of its heartbeat.
@@ -110,11 +130,14 @@ impl Event {
             | Self::StartupTimedOut
             | Self::HeartbeatLost { .. }
             | Self::DriveFault { .. }
+            | Self::DriveStopped { .. }
+            | Self::UnreadableEmcy { .. }
             | Self::FaultLatched { .. }
             | Self::SensorTareFailed => Level::ERROR,
             Self::SensorAxes { verdict: 2, .. } => Level::ERROR,
             Self::LateTick { late_us } if *late_us < 1000 => Level::DEBUG,
             Self::Emcy { .. }
+            | Self::BusError { .. }
             | Self::DriveRebooted { .. }
             | Self::BadFrame { .. }
             | Self::Rejected { .. }
@@ -180,6 +203,22 @@ impl std::fmt::Display for Event {
             ),
             Self::LateTick { late_us } => write!(f, "tick late by {late_us} us"),
             Self::Emcy { node, code } => write!(f, "EMCY from node {node}: error code {code:#06x}"),
+            Self::DriveStopped { node } => write!(
+                f,
+                "drive node {node} stopped following set-points by itself (left Operation \
+                 enabled or NMT Operational): quick stop"
+            ),
+            Self::BusError { code, detail } => match code {
+                0 => write!(f, "CAN bus closed"),
+                1 => write!(f, "CAN receive overrun: {detail} frame(s) lost"),
+                2 => write!(f, "CAN transmit queue full: frames not sent"),
+                3 => write!(f, "CAN frame not delivered to every endpoint"),
+                4 => write!(f, "malformed CAN frame dropped"),
+                _ => write!(f, "CAN I/O error (os error {detail})"),
+            },
+            Self::UnreadableEmcy { node } => {
+                write!(f, "unreadable EMCY from node {node}: taken as an emergency")
+            }
             Self::BadFrame { can_id } => write!(f, "undecodable frame, COB-ID {can_id:#05x}"),
             other => write!(f, "{other:?}"),
         }

@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
 use anyhow::Context;
-use sono_canbus::CanBus;
+use sono_canbus::{BusError, CanBus};
 use sono_ipc::{Ipc, IpcSettings, now_ns};
 use sono_ipc_types::topics;
 use sono_rt_config::rt::{RtPolicy, setup_current_thread};
@@ -174,7 +174,13 @@ fn rt_loop(
             match bus.recv_timeout(Duration::ZERO) {
                 Ok(Some(frame)) => controller.on_frame(&frame, woke),
                 Ok(None) => break,
-                Err(_) => continue,
+                Err(e) => {
+                    controller.on_bus_error(&e);
+                    // A closed bus or an OS error will say the same again: next tick.
+                    if matches!(e, BusError::Closed | BusError::Io { .. }) {
+                        break;
+                    }
+                }
             }
         }
         while let Some(command) = commands.receive() {
@@ -188,7 +194,9 @@ fn rt_loop(
         }
         let (out, _) = controller.step(woke, seq);
         for frame in out.iter() {
-            let _ = bus.send(frame);
+            if let Err(e) = bus.send(frame) {
+                controller.on_bus_error(&e);
+            }
         }
         let state = controller.state_mut();
         state.loop_stats = timer.stats();

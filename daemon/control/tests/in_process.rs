@@ -7,7 +7,9 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
+use sono_canopen::cia402::DriveState;
 use sono_canopen::ft_sensor::{FtHalf, FtHalfKind, FtStatus};
+use sono_canopen::pdo::Tpdo1;
 use sono_canopen::{CanFrame, CobKind, NodeId, PdoNum};
 use sono_control::controller::faults;
 use sono_control::events::{Event, EventSink};
@@ -71,8 +73,13 @@ struct Bench {
     seq: u64,
     allocations: usize,
     events: Vec<Event>,
-    /// Sets the fault bit in every force frame of the sensor (a sensor reporting a fault).
-    sensor_faulted: bool,
+    /// OR-ed into the status byte of every force frame of the sensor (a sensor reporting a
+    /// fault or a saturated axis).
+    sensor_status: u8,
+    /// Frames taken in after the arm's at the next tick only.
+    inject: Vec<CanFrame>,
+    /// At the next tick only, drive 1's TPDO1 reports Quick stop active.
+    drive_quick_stops_once: bool,
     frames: Vec<CanFrame>,
 }
 
@@ -102,7 +109,9 @@ impl Bench {
             seq: 0,
             allocations: 0,
             events: Vec::new(),
-            sensor_faulted: false,
+            sensor_status: 0,
+            inject: Vec::new(),
+            drive_quick_stops_once: false,
             frames: Vec::with_capacity(4096),
         }
     }
@@ -115,16 +124,25 @@ impl Bench {
         self.arm.poll(now_us);
         self.frames.clear();
         self.frames.extend(self.arm.drain_outbox());
-        if self.sensor_faulted {
-            for f in &mut self.frames {
-                if f.kind() == CobKind::Tpdo(PdoNum::Pdo1, NodeId::new(SENSOR_NODE).unwrap()) {
-                    let mut half = FtHalf::decode(f).unwrap();
-                    assert_eq!(half.kind, FtHalfKind::Force);
-                    half.status = FtStatus(half.status.0 | FtStatus::FAULT);
-                    *f = half.encode(NodeId::new(SENSOR_NODE).unwrap());
-                }
+        for f in &mut self.frames {
+            if self.sensor_status != 0
+                && f.kind() == CobKind::Tpdo(PdoNum::Pdo1, NodeId::new(SENSOR_NODE).unwrap())
+            {
+                let mut half = FtHalf::decode(f).unwrap();
+                assert_eq!(half.kind, FtHalfKind::Force);
+                half.status = FtStatus(half.status.0 | self.sensor_status);
+                *f = half.encode(NodeId::new(SENSOR_NODE).unwrap());
+            }
+            if self.drive_quick_stops_once
+                && f.kind() == CobKind::Tpdo(PdoNum::Pdo1, NodeId::new(1).unwrap())
+            {
+                let mut tpdo = Tpdo1::decode(f).unwrap();
+                tpdo.statusword = DriveState::QuickStopActive.statusword_bits();
+                *f = tpdo.encode(NodeId::new(1).unwrap());
+                self.drive_quick_stops_once = false;
             }
         }
+        self.frames.append(&mut self.inject);
         let before = allocations();
         let (ctl, frames, now_ns, seq) = (&mut self.ctl, &self.frames, self.now_ns, self.seq);
         let (out, state) = counted(|| {
@@ -350,6 +368,99 @@ fn a_target_sent_before_a_retract_does_not_bring_the_probe_back_down() {
     b.settle_at(0.075, 0.075, 14.0);
 }
 
+/// Presses, lets `upset` act on the bench, and returns the state once `bit` is latched.
+fn pressing_until_fault(upset: impl FnOnce(&mut Bench), bit: u32) -> (Bench, RobotState) {
+    let mut b = Bench::pressing();
+    upset(&mut b);
+    let s = b.run_until("the fault latched", 0.05, |s| s.fault_bits & bit != 0);
+    assert_eq!(s.mode, ControlMode::Faulted as u32);
+    (b, s)
+}
+
+#[test]
+fn a_drive_that_leaves_nmt_operational_while_pressing_is_a_fault_and_stops_the_arm() {
+    // Drive 1's heartbeat says pre-operational: it no longer takes set-points.
+    let preop = CanFrame::new(0x701, &[0x7F]).unwrap();
+    let (mut b, _) = pressing_until_fault(|b| b.inject.push(preop), faults::DRIVE_STOPPED);
+    assert!(
+        b.events
+            .iter()
+            .any(|e| matches!(e, Event::DriveStopped { node: 1 }))
+    );
+    let later = b.run_for(0.5);
+    assert_ne!(later.fault_bits & faults::DRIVE_STOPPED, 0, "latched");
+    // Its next heartbeats say Operational again (the fake drive never left): cleared, the arm
+    // waits for a new Enable.
+    b.command(CommandKind::ClearFault);
+    let s = b.run_for(0.1);
+    assert_eq!((s.fault_bits, s.mode), (0, ControlMode::Disabled as u32));
+}
+
+#[test]
+fn a_drive_that_quick_stops_by_itself_is_a_fault_and_is_not_re_enabled_unasked() {
+    let (mut b, s) =
+        pressing_until_fault(|b| b.drive_quick_stops_once = true, faults::DRIVE_STOPPED);
+    // Without the fault the controller would walk the drive back to Operation enabled and go
+    // on pressing.
+    let later = b.run_for(1.0);
+    assert_eq!(later.mode, ControlMode::Faulted as u32);
+    assert_ne!(later.fault_bits & faults::DRIVE_STOPPED, 0);
+    assert!(
+        lateral(&later, &s) < 0.002 && (later.region_pos_m[2] - s.region_pos_m[2]).abs() < 0.002,
+        "moved after the stop"
+    );
+}
+
+#[test]
+fn an_emcy_too_short_to_read_is_still_an_emergency() {
+    let short = CanFrame::new(0x081, &[0x10, 0x23]).unwrap();
+    let (b, _) = pressing_until_fault(
+        |b| b.inject.push(short),
+        sono_motion::FaultBits::EMCY.bits(),
+    );
+    assert!(
+        b.events
+            .iter()
+            .any(|e| matches!(e, Event::UnreadableEmcy { node: 1 }))
+    );
+}
+
+#[test]
+fn a_saturated_force_axis_is_a_sensor_fault_not_a_reading() {
+    // Fy saturated: the reading is "at least 256 N" on that axis, no force to control on; the
+    // staleness policy lifts the probe off as it does for a silent sensor.
+    let (mut b, _) = pressing_until_fault(|b| b.sensor_status = 1 << 1, faults::SENSOR_FAULT);
+    b.run_until("retracting", 0.2, |s| {
+        s.phase == ContactPhase::Retract as u32
+    });
+}
+
+#[test]
+fn bus_errors_are_one_event_per_stretch_of_ticks_with_errors() {
+    let mut b = Bench::new();
+    b.run_for(0.01);
+    let bus_events = |b: &Bench| -> Vec<Event> {
+        b.events
+            .iter()
+            .filter(|e| matches!(e, Event::BusError { .. }))
+            .cloned()
+            .collect()
+    };
+    for _ in 0..10 {
+        b.ctl.on_bus_error(&sono_canbus::BusError::TxFull);
+        b.tick();
+    }
+    assert_eq!(bus_events(&b).len(), 1, "{:?}", bus_events(&b));
+    b.run_for(0.002);
+    b.ctl
+        .on_bus_error(&sono_canbus::BusError::Overrun { lost: 3 });
+    b.tick();
+    assert_eq!(
+        bus_events(&b)[1..],
+        [Event::BusError { code: 1, detail: 3 }]
+    );
+}
+
 #[test]
 fn a_hold_in_the_same_tick_as_a_retract_does_not_cancel_the_retract() {
     let mut b = Bench::pressing();
@@ -369,7 +480,7 @@ fn a_sensor_reporting_a_fault_while_hand_guided_stops_the_probe_where_it_is() {
     let guided = b.hand_guided();
     b.arm.faults_mut().hand_push_n = [8.0, 0.0];
     let moving = b.run_for(0.5);
-    b.sensor_faulted = true;
+    b.sensor_status = FtStatus::FAULT;
     let faulted = b.run_until("sensor fault latched", 0.05, |s| {
         s.fault_bits & faults::SENSOR_FAULT != 0
     });
