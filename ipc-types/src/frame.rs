@@ -62,10 +62,16 @@ impl UsFrame {
         self.header.validate()?;
         self.pixel_count()?;
         code::<FrameSource>("source", self.source)?;
-        in_range("pixel_spacing_m[0]", self.pixel_spacing_m[0], 1e-6, 1e-2)?;
-        in_range("pixel_spacing_m[1]", self.pixel_spacing_m[1], 1e-6, 1e-2)?;
-        finite("gain_db", self.gain_db)?;
+        Self::validate_optics(self.pixel_spacing_m, self.gain_db)?;
         self.state.validate()
+    }
+
+    /// Checks a pixel spacing (each 1 um..1 cm) and a gain (finite) as [`UsFrame::validate`]
+    /// does: for sources that carry their own (a recording's lines).
+    pub fn validate_optics(pixel_spacing_m: [f64; 2], gain_db: f64) -> Result<(), ValidationError> {
+        in_range("pixel_spacing_m[0]", pixel_spacing_m[0], 1e-6, 1e-2)?;
+        in_range("pixel_spacing_m[1]", pixel_spacing_m[1], 1e-6, 1e-2)?;
+        finite("gain_db", gain_db).map(|_| ())
     }
 
     /// `width * height` when the size is possible.

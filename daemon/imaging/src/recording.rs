@@ -16,6 +16,8 @@ use std::fs::File;
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 
+use image::ImageEncoder;
+use image::codecs::png::PngEncoder;
 use serde::{Deserialize, Serialize};
 use sono_ipc_types::{
     ContactPhase, ControlMode, FrameSource as SourceKind, Header, RobotState, UsFrame, WireEnum,
@@ -226,14 +228,19 @@ impl Recording {
             .validate()
             .map_err(|e| bad(format!("frame {} not recorded: {e}", frame.header.seq)))?;
         let pixels = frame.image().expect("validated size");
-        image::save_buffer(
-            &path,
-            pixels,
-            frame.width,
-            frame.height,
-            image::ExtendedColorType::L8,
-        )
-        .map_err(|e| bad(format!("cannot write PNG: {e}")))?;
+        // Encoded whole in memory, then written: `image::save_buffer` writes the end of the PNG
+        // when its writer is dropped and loses the error there (a full disk left a truncated
+        // file behind an index line that says it was recorded).
+        let mut png = Vec::with_capacity(pixels.len() / 2 + 1024);
+        PngEncoder::new(&mut png)
+            .write_image(
+                pixels,
+                frame.width,
+                frame.height,
+                image::ExtendedColorType::L8,
+            )
+            .map_err(|e| bad(format!("cannot encode PNG: {e}")))?;
+        std::fs::write(&path, &png).map_err(io_error(&path))?;
         let line = RecordedFrame {
             file: name,
             seq: frame.header.seq,
@@ -306,6 +313,9 @@ pub fn read_recording(dir: &Path) -> Result<Vec<RecordedFrame>, SourceError> {
         }
         let frame: RecordedFrame =
             serde_json::from_str(&line).map_err(|e| bad(&index_path, number, e.to_string()))?;
+        if let Err(e) = UsFrame::validate_optics(frame.pixel_spacing_m, frame.gain_db) {
+            return Err(bad(&index_path, number, e.to_string()));
+        }
         if frame.file.contains("..") || Path::new(&frame.file).is_absolute() {
             return Err(bad(
                 &index_path,

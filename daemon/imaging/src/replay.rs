@@ -28,7 +28,9 @@ struct Entry {
 
 /// Replays PNG frames. Paced by the `now_ns` passed in: the first frame is due at the first
 /// poll, then one every `1 / rate_hz`; after a long pause it resumes at the rate instead of
-/// bursting. Each frame's capture stamp is the `now_ns` it was handed out at.
+/// bursting. Each frame's capture stamp is the `now_ns` it was handed out at. A file that
+/// passed the header check at open but does not decode (truncated, say) is skipped with a
+/// warning naming it, in its time slot; only when a whole pass decodes nothing is that an error.
 #[derive(Debug)]
 pub struct ReplaySource {
     dir: PathBuf,
@@ -39,6 +41,9 @@ pub struct ReplaySource {
     next_index: usize,
     next_due_ns: Option<u64>,
     pixels: Vec<u8>,
+    /// Frames skipped in a row (undecodable), and in all.
+    failed_in_a_row: usize,
+    skipped: u64,
 }
 
 fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> SourceError + '_ {
@@ -156,6 +161,8 @@ impl ReplaySource {
             next_index: 0,
             next_due_ns: None,
             pixels: Vec::new(),
+            failed_in_a_row: 0,
+            skipped: 0,
         })
     }
 
@@ -167,6 +174,11 @@ impl ReplaySource {
     /// Always false: an empty replay is refused at open.
     pub fn is_empty(&self) -> bool {
         self.entries.is_empty()
+    }
+
+    /// Frames skipped so far because they did not decode.
+    pub fn skipped(&self) -> u64 {
+        self.skipped
     }
 
     /// Whether this is a recording (with per-frame metadata) rather than a PNG directory.
@@ -197,7 +209,9 @@ impl ReplaySource {
             None => Crop::from_px([0, 0, width, height]),
         };
         check_size(&path.display().to_string(), crop.width, crop.height)?;
-        copy_region(image.as_raw(), width as usize, 1, 0, crop, &mut self.pixels);
+        // The crop fits the decoded picture (checked above): the copy cannot come up short.
+        let copied = copy_region(image.as_raw(), width as usize, 1, 0, crop, &mut self.pixels);
+        debug_assert!(copied);
         Ok((crop.width, crop.height))
     }
 }
@@ -243,7 +257,20 @@ impl FrameSource for ReplaySource {
         });
         let index = self.next_index;
         self.next_index += 1;
-        let (width, height) = self.load(index)?;
+        let (width, height) = match self.load(index) {
+            Ok(size) => size,
+            Err(e) if self.failed_in_a_row + 1 < self.entries.len() => {
+                self.failed_in_a_row += 1;
+                self.skipped += 1;
+                // A looping replay says it once per file, on the first pass.
+                if self.skipped <= self.entries.len() as u64 {
+                    tracing::warn!("frame skipped: {e}");
+                }
+                return Ok(Next::Pending);
+            }
+            Err(e) => return Err(e),
+        };
+        self.failed_in_a_row = 0;
         let entry = &self.entries[index];
         let recorded = entry.recorded.as_ref();
         Ok(Next::Frame(Grabbed {

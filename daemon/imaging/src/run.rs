@@ -22,6 +22,9 @@ pub struct RunOptions {
     pub stall_after: Duration,
     /// Recent states kept to find the one nearest to each capture stamp.
     pub state_ring: usize,
+    /// A frame whose nearest state is further than this from its capture gets none (a zeroed
+    /// state: not settled), rather than an old state's pose and `settled` flag.
+    pub max_state_gap: Duration,
 }
 
 impl RunOptions {
@@ -33,6 +36,7 @@ impl RunOptions {
             gain_db: 0.0,
             stall_after: Duration::from_secs_f64((10.0 * period_s).max(0.5)),
             state_ring: 256,
+            max_state_gap: Duration::from_millis(25),
         }
     }
 }
@@ -48,6 +52,9 @@ pub struct RunSummary {
     pub invalid_states: u64,
     /// Stalls reported.
     pub stalls: u64,
+    /// Frames published with no state near their capture (no controller state yet, or none
+    /// within `max_state_gap`).
+    pub unstamped: u64,
     /// The source ended (a replay that does not loop); otherwise a signal stopped the run.
     pub finished: bool,
 }
@@ -65,8 +72,9 @@ pub enum RunError {
 
 /// Publishes the source's frames on `topics::FRAMES` until SIGINT/SIGTERM or the end of the
 /// source. Each frame is stamped with the state from `topics::STATE` nearest to its capture
-/// time (a zeroed state, seq 0, before any arrived). Stalls (once per stall) and unsent frames
-/// are logged (`tracing`).
+/// time (a zeroed state, seq 0, when none is within `max_state_gap`: before any arrived, or
+/// while the controller is silent). Stalls (once per stall), unstamped stretches and unsent
+/// frames are logged (`tracing`).
 pub fn run(
     ipc: &Ipc,
     source: &mut dyn FrameSource,
@@ -79,14 +87,19 @@ pub fn run(
     let stall_ns = options.stall_after.as_nanos().min(u128::from(u64::MAX)) as u64;
     let mut stall = StallMonitor::new(stall_ns, now_ns());
     let mut summary = RunSummary::default();
+    let gap_ns = options.max_state_gap.as_nanos().min(u128::from(u64::MAX)) as u64;
     let mut seq = 0u64;
-    while !ipc.shutdown_requested() {
+    let mut unstamped_since: Option<u64> = None;
+    let drain = |ring: &mut StateRing, summary: &mut RunSummary| {
         let mut invalid = 0;
         states.receive_all(|s| match s.validate() {
             Ok(()) => ring.push(*s),
             Err(_) => invalid += 1,
         });
         summary.invalid_states += invalid;
+    };
+    while !ipc.shutdown_requested() {
+        drain(&mut ring, &mut summary);
         let now = now_ns();
         let grabbed = match source.next_frame(now)? {
             Next::Finished => {
@@ -116,10 +129,32 @@ pub fn run(
         }
         seq += 1;
         let capture_ns = grabbed.capture_ns;
-        let state = ring
+        // The states that came in while the source waited for this frame.
+        drain(&mut ring, &mut summary);
+        let state = match ring
             .nearest(capture_ns)
-            .copied()
-            .unwrap_or_else(|| RobotState::new(Header::new(0, capture_ns)));
+            .filter(|s| s.header.stamp_ns.abs_diff(capture_ns) <= gap_ns)
+        {
+            Some(s) => {
+                if let Some(first) = unstamped_since.take() {
+                    info!("frames stamped with robot states again (after frame {first})");
+                }
+                *s
+            }
+            None => {
+                summary.unstamped += 1;
+                // (Before the first state, a controller that is not up yet: nothing to say.)
+                if unstamped_since.is_none() && !ring.is_empty() {
+                    warn!(
+                        "no robot state within {} ms of frame {seq}: published without one \
+                         (not settled) until the controller's states come back",
+                        gap_ns / 1_000_000
+                    );
+                    unstamped_since = Some(seq);
+                }
+                RobotState::new(Header::new(0, capture_ns))
+            }
+        };
         let spacing = grabbed.pixel_spacing_m.unwrap_or(options.pixel_spacing_m);
         let gain = grabbed.gain_db.unwrap_or(options.gain_db);
         let n = grabbed.pixels.len();

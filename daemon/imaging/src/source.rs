@@ -49,8 +49,20 @@ impl core::fmt::Display for Crop {
     }
 }
 
+/// The bytes a buffer must hold for [`copy_region`] to read `crop` from it: up to the last
+/// byte of its last pixel (a driver's last row may lack the padding up to `stride`).
+pub fn region_bytes(stride: usize, step: usize, offset: usize, crop: Crop) -> usize {
+    if crop.width == 0 || crop.height == 0 {
+        return 0;
+    }
+    let last_row = (crop.y + crop.height - 1) as usize;
+    let last_col = (crop.x + crop.width - 1) as usize;
+    last_row * stride + offset + last_col * step + 1
+}
+
 /// Copies the crop region of a grey picture (`stride` bytes per row, pixel `i` of a row at byte
-/// `offset + i * step`) into `out`, row-major and tightly packed.
+/// `offset + i * step`) into `out`, row-major and tightly packed. A `src` shorter than
+/// [`region_bytes`] is not read: `out` is left empty and the result is false.
 ///
 /// Used for plain grey (`step` 1) and for the luma plane of packed YUV (`step` 2).
 pub fn copy_region(
@@ -60,8 +72,11 @@ pub fn copy_region(
     offset: usize,
     crop: Crop,
     out: &mut Vec<u8>,
-) {
+) -> bool {
     out.clear();
+    if src.len() < region_bytes(stride, step, offset, crop) {
+        return false;
+    }
     let (x, w) = (crop.x as usize, crop.width as usize);
     for row in crop.y as usize..(crop.y + crop.height) as usize {
         let start = row * stride + offset + x * step;
@@ -71,6 +86,7 @@ pub fn copy_region(
             out.extend((0..w).map(|i| src[start + i * step]));
         }
     }
+    true
 }
 
 /// Checks that a picture fits a [`sono_ipc_types::UsFrame`] (each side 1..=1024).
@@ -234,4 +250,25 @@ pub enum SourceError {
         /// The device asked for.
         device: String,
     },
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_region_read_ends_at_its_last_pixel_and_copies_from_exactly_that_many_bytes() {
+        // YUYV 6 x 4, luma at even bytes, rows padded to 16 bytes; the crop's last pixel is
+        // column 4 of row 3.
+        let crop = Crop::from_px([2, 1, 3, 3]);
+        let need = region_bytes(16, 2, 0, crop);
+        assert_eq!(need, 3 * 16 + 4 * 2 + 1);
+        let src: Vec<u8> = (0..need as u8).collect();
+        let mut out = Vec::new();
+        assert!(copy_region(&src, 16, 2, 0, crop, &mut out));
+        assert_eq!(out, [20, 22, 24, 36, 38, 40, 52, 54, 56]);
+        assert!(!copy_region(&src[..need - 1], 16, 2, 0, crop, &mut out));
+        assert!(out.is_empty());
+        assert_eq!(region_bytes(16, 1, 0, Crop::from_px([0, 0, 0, 4])), 0);
+    }
 }

@@ -10,8 +10,8 @@
 //!   modern capture driver, uvcvideo included), the buffer time stamp is already
 //!   `CLOCK_MONOTONIC` (the kernel stamps with `ktime_get_ns`) and is used as is, converted from
 //!   its `timeval` to ns. Other timestamp types (`UNKNOWN`, `COPY`) cannot be mapped to the
-//!   monotonic clock; then the dequeue time (`now_ns` passed in) is the stamp, later than the real
-//!   capture by the driver's latency.
+//!   monotonic clock; then the dequeue time (the clock read when the buffer is handed over) is
+//!   the stamp, later than the real capture by the driver's latency.
 //! - Rate: the device is asked for the configured frame interval (best effort); frames that come
 //!   sooner than 3/4 of the period after the last one handed out are dropped.
 //! - Crop: `[imaging] crop_px`, checked against the negotiated size at open.
@@ -187,6 +187,16 @@ impl V4l2Source {
         } else {
             format.width as usize * step
         };
+        if stride < format.width as usize * step {
+            return Err(device_error(
+                device,
+                "VIDIOC_S_FMT",
+                format!(
+                    "{} bytes per line is less than {} pixels of {step} bytes",
+                    stride, format.width
+                ),
+            ));
+        }
         let rate = options.rate_hz.clamp(0.1, 1000.0);
         Ok(Self {
             device: device.to_owned(),
@@ -235,7 +245,7 @@ impl FrameSource for V4l2Source {
         )
     }
 
-    fn next_frame(&mut self, now_ns: u64) -> Result<Next<'_>, SourceError> {
+    fn next_frame(&mut self, _now_ns: u64) -> Result<Next<'_>, SourceError> {
         match self.buffers {
             Buffers::Fresh => {}
             Buffers::Held => match self
@@ -271,28 +281,28 @@ impl FrameSource for V4l2Source {
         if meta.flags.contains(Flags::ERROR) {
             return Ok(Next::Pending);
         }
+        // Without the driver's own stamp: the time it handed the buffer over (after the wait,
+        // not `now_ns`, which was taken before it).
         let capture_ns = monotonic_stamp_ns(meta.flags, meta.timestamp.sec, meta.timestamp.usec)
-            .unwrap_or(now_ns);
+            .unwrap_or_else(sono_ipc::now_ns);
         if let Some(last) = self.last_ns
             && capture_ns < last.saturating_add(self.min_interval_ns)
         {
             return Ok(Next::Pending);
         }
         let (step, offset) = self.layout.step_offset();
-        let needed = (self.crop.y + self.crop.height) as usize * self.stride;
         let used = (meta.bytesused as usize).min(bytes.len());
-        if used < needed {
-            // A short buffer (driver hiccup): skip it rather than publish a torn picture.
-            return Ok(Next::Pending);
-        }
-        copy_region(
+        // A short buffer (driver hiccup) is skipped rather than published as a torn picture.
+        if !copy_region(
             &bytes[..used],
             self.stride,
             step,
             offset,
             self.crop,
             &mut self.pixels,
-        );
+        ) {
+            return Ok(Next::Pending);
+        }
         self.last_ns = Some(capture_ns);
         Ok(Next::Frame(Grabbed {
             pixels: &self.pixels,

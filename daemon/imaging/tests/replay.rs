@@ -143,6 +143,38 @@ fn a_corrupt_png_is_named() {
 }
 
 #[test]
+fn a_png_that_passes_the_header_check_but_does_not_decode_is_skipped_in_its_slot() {
+    let dir = TempDir::new("torn");
+    write_pngs(dir.path(), 3);
+    // Frame 1 lacks its end (a partly copied file): its header reads, its pixels do not.
+    let torn = dir.path().join("img-001.png");
+    let bytes = std::fs::read(&torn).unwrap();
+    std::fs::write(&torn, &bytes[..bytes.len() - 20]).unwrap();
+    let mut source = ReplaySource::open(dir.path(), options(10.0, false, None)).unwrap();
+    let t0 = 1_000 * MS;
+    assert_eq!(poll(&mut source, t0).unwrap().0, expected(0, [0, 0, 8, 6]));
+    assert!(
+        poll(&mut source, t0 + 100 * MS).is_none(),
+        "frame 1 is skipped"
+    );
+    let (pixels, .., stamp) = poll(&mut source, t0 + 200 * MS).unwrap();
+    assert_eq!((pixels, stamp), (expected(2, [0, 0, 8, 6]), t0 + 200 * MS));
+    assert_eq!(source.skipped(), 1);
+    assert!(matches!(
+        source.next_frame(t0 + 300 * MS).unwrap(),
+        Next::Finished
+    ));
+    // A replay of which nothing decodes is an error, naming the file.
+    let only = TempDir::new("torn-only");
+    write_pngs(only.path(), 1);
+    let path = only.path().join("img-000.png");
+    std::fs::write(&path, &bytes[..bytes.len() - 20]).unwrap();
+    let mut source = ReplaySource::open(only.path(), options(10.0, true, None)).unwrap();
+    let err = source.next_frame(t0).unwrap_err();
+    assert!(err.to_string().contains("img-000.png"), "{err}");
+}
+
+#[test]
 fn an_empty_directory_is_refused() {
     let dir = TempDir::new("empty");
     let err = ReplaySource::open(dir.path(), options(10.0, false, None)).unwrap_err();
@@ -269,6 +301,45 @@ fn a_bad_recording_line_is_named_and_nothing_is_overwritten() {
     std::fs::write(&index, text).unwrap();
     let text = open_error(dir.path(), None);
     assert!(text.contains("frames.jsonl:2"), "{text}");
+}
+
+#[test]
+fn a_recorded_line_with_an_impossible_pixel_spacing_is_named_at_open() {
+    let dir = TempDir::new("spacing");
+    write_recording(dir.path(), 2);
+    let index = dir.path().join("frames.jsonl");
+    let text = std::fs::read_to_string(&index).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    let mut line: serde_json::Value = serde_json::from_str(lines[1]).unwrap();
+    line["pixel_spacing_m"] = serde_json::json!([0.0, 0.0]);
+    let zeroed = line.to_string();
+    std::fs::write(&index, format!("{}\n{zeroed}\n", lines[0])).unwrap();
+    let text = open_error(dir.path(), None);
+    assert!(
+        text.contains("frames.jsonl:2") && text.contains("pixel_spacing_m[0]"),
+        "{text}"
+    );
+}
+
+#[test]
+fn a_frame_whose_png_cannot_be_written_is_not_indexed() {
+    let dir = TempDir::new("full");
+    let mut rec = Recording::create(dir.path()).unwrap();
+    // The disk is full where the first PNG goes.
+    std::os::unix::fs::symlink("/dev/full", dir.path().join("frames/000000.png")).unwrap();
+    let mut frame = boxed_frame();
+    frame.header = Header::new(1, 1);
+    frame.width = 6;
+    frame.height = 4;
+    frame.pixel_spacing_m = [0.0002, 0.0003];
+    frame.state = RobotState::new(Header::new(0, 1));
+    let err = rec.append(&frame).unwrap_err();
+    assert!(err.to_string().contains("000000.png"), "{err}");
+    assert_eq!(rec.frames(), 0);
+    assert_eq!(
+        std::fs::read_to_string(dir.path().join("frames.jsonl")).unwrap(),
+        ""
+    );
 }
 
 #[test]

@@ -169,7 +169,7 @@ pub enum ModelError {
         reason: String,
     },
     /// `threads` is outside 1..=16.
-    #[error("scorer.threads = {threads}, expected 1..=16")]
+    #[error("{threads} inference threads (`[scorer] threads` or `--threads`), expected 1..=16")]
     Threads {
         /// The requested count.
         threads: usize,
