@@ -21,5 +21,5 @@ pub mod machine;
 mod run;
 pub mod setup;
 
-pub use machine::{Action, Evaluation, ScanMachine, ScoreSample, StateSample, Timing};
+pub use machine::{Action, Evaluation, ScanMachine, ScoreSample, ScorerId, StateSample, Timing};
 pub use run::{Options, fit_prior, run};

@@ -65,6 +65,8 @@ pub struct StateSample {
 /// The parts of a quality score the machine looks at.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ScoreSample {
+    /// Which scorer (method and model) gave it.
+    pub scorer: ScorerId,
     /// Quality in [0, 1].
     pub q: f64,
     /// Capture stamp of the scored frame, CLOCK_MONOTONIC ns.
@@ -75,6 +77,27 @@ pub struct ScoreSample {
     pub region_pos_m: [f64; 3],
     /// Contact force at capture, N.
     pub contact_force_n: f64,
+}
+
+/// A scorer as its scores name it: the method and, for the learned one, the model file's id.
+/// One scan's observations all come from one scorer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScorerId {
+    /// `QualityMethod` code.
+    pub method: u32,
+    /// `QualityScore::model_id` (0 for the segmentation method).
+    pub model_id: u64,
+}
+
+impl core::fmt::Display for ScorerId {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self.method {
+            0 => write!(f, "model {:016x}", self.model_id),
+            1 => write!(f, "segmentation"),
+            m => write!(f, "method {m}"),
+        }
+    }
 }
 
 /// One finished evaluation, as the scan log records it.
@@ -93,6 +116,9 @@ pub struct Evaluation {
     pub measured: [f64; 3],
     /// Sequence number of the target that was settled on.
     pub target_seq: u64,
+    /// The scorer of the K scores (absent in logs written before it was recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scorer: Option<ScorerId>,
 }
 
 impl Evaluation {
@@ -242,6 +268,9 @@ pub struct ScanMachine {
     /// The target that was on its way when the scan yielded: if the controller takes it after
     /// all (it was already sent), it undid the operator's Hold or guiding, and the scan holds.
     in_flight: Option<u64>,
+    /// The scorer of the scan's observations: the first score taken fixes it (a resumed scan:
+    /// the one in its log). A score of another is the end of the scan.
+    scorer: Option<ScorerId>,
 }
 
 /// The median (mean of the two middle values for an even count); `None` when empty.
@@ -312,7 +341,19 @@ impl ScanMachine {
             baseline: None,
             seen_down: false,
             in_flight: None,
+            scorer: None,
         }
+    }
+
+    /// Fixes the scorer of the scan's observations (a resumed scan's, from its log).
+    pub fn with_scorer(mut self, scorer: Option<ScorerId>) -> Self {
+        self.scorer = scorer;
+        self
+    }
+
+    /// The scorer of the scan's observations, once one was taken.
+    pub fn scorer(&self) -> Option<ScorerId> {
+        self.scorer
     }
 
     /// The optimiser (observations so far, result).
@@ -640,20 +681,37 @@ impl ScanMachine {
         let k = self.timing.samples_per_eval;
         let n_obs = self.optimizer.observations().len();
         let Phase::Scoring {
-            target,
             settled_stamp_ns,
             scores,
             ..
-        } = &mut self.phase
+        } = &self.phase
         else {
             return None;
         };
         if !score.settled_at_capture
             || score.frame_stamp_ns <= *settled_stamp_ns
             || !score.q.is_finite()
+            // One score per frame (a second scorer on the topic would count each frame twice).
+            || scores.last().is_some_and(|l| score.frame_stamp_ns <= l.frame_stamp_ns)
         {
             return None;
         }
+        match self.scorer {
+            Some(ours) if ours != score.scorer => {
+                let why = format!(
+                    "aborted, holding: evaluation {}: a score of {} in a scan scored by {ours} \
+                     (the scorer was changed or a second one runs)",
+                    n_obs + 1,
+                    score.scorer
+                );
+                return Some(self.abort(why));
+            }
+            Some(_) => {}
+            None => self.scorer = Some(score.scorer),
+        }
+        let Phase::Scoring { target, scores, .. } = &mut self.phase else {
+            return None;
+        };
         scores.push(*score);
         if scores.len() < k {
             self.reason = format!("evaluation {}: scoring ({}/{k})", n_obs + 1, scores.len());
@@ -674,6 +732,7 @@ impl ScanMachine {
             ],
             scores: qs,
             target_seq: target.seq,
+            scorer: self.scorer,
         };
         let target = *target;
         self.reason = format!("evaluation {}: recording", n_obs + 1);

@@ -29,7 +29,7 @@ use tracing::{error, info, warn};
 
 use crate::demos;
 use crate::log::{self, DemosSnapshot, Done, Ended, Header as LogHeader, Line, ScanLog};
-use crate::machine::{Action, ScanMachine, ScoreSample, StateSample, Timing};
+use crate::machine::{Action, ScanMachine, ScoreSample, ScorerId, StateSample, Timing};
 use crate::setup::{self, PriorChoice, ScanRequest, VarsChoice};
 
 /// Command-line overrides of the deployment file.
@@ -135,6 +135,10 @@ fn state_sample(s: &RobotState) -> Option<StateSample> {
 fn score_sample(s: &QualityScore) -> Option<ScoreSample> {
     s.validate().ok()?;
     Some(ScoreSample {
+        scorer: ScorerId {
+            method: s.method,
+            model_id: s.model_id,
+        },
         q: s.q,
         frame_stamp_ns: s.frame_stamp_ns,
         settled_at_capture: s.settled_at_capture == 1,
@@ -468,7 +472,14 @@ impl Planner<'_> {
         };
         let changed = match &newest {
             Some((_, c)) if c.header.request == request => {
-                self.config_change(&c.header, &request, &timing)?
+                let logged = c.evaluations.last().and_then(|e| e.scorer);
+                let scorer = self.recent_scores.back().map(|s| s.scorer);
+                match (logged, scorer) {
+                    (Some(logged), Some(now)) if logged != now => {
+                        Some(format!("the scorer, {logged} -> {now}"))
+                    }
+                    _ => self.config_change(&c.header, &request, &timing)?,
+                }
             }
             _ => None,
         };
@@ -489,7 +500,8 @@ impl Planner<'_> {
                     h.scan_id,
                     contents.evaluations.len()
                 );
-                let machine = ScanMachine::new(optimizer, timing, now_ns());
+                let machine = ScanMachine::new(optimizer, timing, now_ns())
+                    .with_scorer(contents.evaluations.last().and_then(|e| e.scorer));
                 let (machine, action) = self.begin(machine);
                 self.scan = Some(Active {
                     id: h.scan_id,
@@ -501,9 +513,7 @@ impl Planner<'_> {
             }
             Some((path, contents)) => {
                 let reason = match changed {
-                    Some(what) => format!(
-                        "a Start after the planner's configuration changed ({what}) replaced it"
-                    ),
+                    Some(what) => format!("a Start after a change of {what} replaced it"),
                     None => "a Start with another request replaced it".to_string(),
                 };
                 info!("scan {}: {reason}", contents.header.scan_id);
@@ -633,6 +643,12 @@ impl Planner<'_> {
         let qs: Vec<f64> = self
             .recent_scores
             .iter()
+            // One scorer's (the newest score's), as in a scan.
+            .filter(|s| {
+                self.recent_scores
+                    .back()
+                    .is_some_and(|l| l.scorer == s.scorer)
+            })
             .filter(|s| s.settled_at_capture && s.frame_stamp_ns > since)
             .map(|s| s.q)
             .collect();

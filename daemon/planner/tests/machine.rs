@@ -4,7 +4,7 @@
 use sono_bo::{BoConfig, Optimizer, Pose, Prior, SearchSpace, Termination};
 use sono_ipc_types::{ControlMode, ScanState};
 use sono_planner::machine::{MachineError, median};
-use sono_planner::{Action, ScanMachine, ScoreSample, StateSample, Timing};
+use sono_planner::{Action, ScanMachine, ScoreSample, ScorerId, StateSample, Timing};
 
 const TIMING: Timing = Timing {
     settle_timeout_ns: 10_000,
@@ -12,6 +12,10 @@ const TIMING: Timing = Timing {
     samples_per_eval: 3,
 };
 const FIRST_SEQ: u64 = 100;
+const MODEL: ScorerId = ScorerId {
+    method: 0,
+    model_id: 0x1234,
+};
 
 fn optimizer(max_evaluations: usize, quality_threshold: Option<f64>) -> Optimizer {
     let space = SearchSpace::xy_at_force(SearchSpace::paper_region(), 14.0).unwrap();
@@ -41,6 +45,7 @@ fn state(stamp_ns: u64, target_seq: u64, settled: bool) -> StateSample {
 
 fn score(q: f64, frame_stamp_ns: u64, settled_at_capture: bool) -> ScoreSample {
     ScoreSample {
+        scorer: MODEL,
         q,
         frame_stamp_ns,
         settled_at_capture,
@@ -116,6 +121,56 @@ fn ignores_scores_captured_before_settling_or_while_not_settled() {
         panic!("expected a record");
     };
     assert_eq!(e.scores, vec![0.7; 3]);
+}
+
+#[test]
+fn one_frame_counts_once_and_every_score_of_a_scan_comes_from_one_scorer() {
+    let mut m = machine(5);
+    let (seq, _) = move_to(m.start(0));
+    m.on_state(10, &state(10, seq, true));
+    // A second scorer on the topic scores the same frames: each frame counts once.
+    let other = ScorerId {
+        method: 1,
+        model_id: 0,
+    };
+    m.on_score(11, &score(0.5, 11, true));
+    assert_eq!(m.on_score(11, &score(0.5, 11, true)), None);
+    assert_eq!(m.status().reason, "evaluation 1: scoring (1/3)");
+    m.on_score(12, &score(0.5, 12, true));
+    let Some(Action::Record(e)) = m.on_score(13, &score(0.5, 13, true)) else {
+        panic!("expected a record");
+    };
+    assert_eq!((e.scores.len(), e.scorer), (3, Some(MODEL)));
+    let (seq, _) = move_to(Some(m.commit(14, &e).unwrap()));
+    // The scorer restarted with another model (or the method changed): the scan ends, held,
+    // rather than mixing its scores into the same map.
+    m.on_state(20, &state(20, seq, true));
+    let foreign = ScoreSample {
+        scorer: other,
+        ..score(0.9, 21, true)
+    };
+    match m.on_score(21, &foreign) {
+        Some(Action::Hold { reason }) => assert!(
+            reason.contains("segmentation") && reason.contains("model 0000000000001234"),
+            "{reason}"
+        ),
+        a => panic!("expected Hold, got {a:?}"),
+    }
+    assert_eq!(m.status().state, ScanState::Aborted);
+    // A resumed scan knows its scorer from its log.
+    let mut resumed = machine(5).with_scorer(Some(MODEL));
+    let (seq, _) = move_to(resumed.start(0));
+    resumed.on_state(30, &state(30, seq, true));
+    assert!(matches!(
+        resumed.on_score(
+            31,
+            &ScoreSample {
+                frame_stamp_ns: 31,
+                ..foreign
+            }
+        ),
+        Some(Action::Hold { .. })
+    ));
 }
 
 #[test]

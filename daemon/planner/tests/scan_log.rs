@@ -7,9 +7,9 @@ use std::path::PathBuf;
 use sono_bo::{
     BoConfig, Optimizer, Pose, Prior, SearchSpace, Step, Termination, Theta, ThetaPrior,
 };
-use sono_planner::Evaluation;
 use sono_planner::log::{self, DemosSnapshot, Done, Header, Line, LogError, ScanLog};
 use sono_planner::setup::{self, PriorChoice, ScanRequest, VarsChoice};
+use sono_planner::{Evaluation, ScorerId};
 
 struct TempDir(PathBuf);
 
@@ -72,6 +72,10 @@ fn evaluation(index: usize, pose: Pose, quality: f64) -> Evaluation {
         scores: vec![quality - 0.01, quality, quality + 0.01],
         measured: [pose.x_m + 1e-4, pose.y_m, pose.force_n - 0.1],
         target_seq: 1000 + index as u64,
+        scorer: Some(ScorerId {
+            method: 0,
+            model_id: 0xabc,
+        }),
     }
 }
 
@@ -244,6 +248,15 @@ fn a_complete_last_line_that_does_not_parse_is_an_error_and_a_torn_one_may_hold_
         log::parse("x", &torn),
         Err(LogError::Corrupt { line: 3, .. })
     ));
+    // An observation written before the scorer was recorded reads, without one.
+    let mut old: serde_json::Value = serde_json::from_str(&obs(0)).unwrap();
+    old["observation"]
+        .as_object_mut()
+        .unwrap()
+        .remove("scorer")
+        .unwrap();
+    let c = log::parse("x", format!("{h}\n{old}\n")).unwrap();
+    assert_eq!(c.evaluations[0].scorer, None);
     // Killed while writing the header: nothing was recorded.
     assert!(matches!(
         log::parse("x", &h[..h.len() / 2]),
