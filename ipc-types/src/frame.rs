@@ -11,6 +11,10 @@ use crate::{Header, Message, RobotState, ValidationError, wire_enum};
 pub const FRAME_MAX_SIDE: u32 = 1024;
 /// Pixel capacity of a [`UsFrame`]: 1024 x 1024 u8.
 pub const FRAME_PIXEL_CAPACITY: usize = (FRAME_MAX_SIDE * FRAME_MAX_SIDE) as usize;
+/// How far from a frame's capture its embedded [`crate::RobotState`] may be stamped: a frame
+/// with no state that close (a silent controller) carries a zeroed one (not settled) instead of
+/// an old pose and `settled` flag.
+pub const FRAME_STATE_MAX_GAP_NS: u64 = 25_000_000;
 
 wire_enum! {
     /// Where a frame came from.

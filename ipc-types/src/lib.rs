@@ -22,7 +22,10 @@ mod validate;
 
 pub use command::{CommandKind, ControlCommand, MIN_MOVE_SPEED_M_S, ProbeTarget, TargetLimits};
 pub use fixed_str::FixedStr;
-pub use frame::{CanWireFrame, FRAME_MAX_SIDE, FRAME_PIXEL_CAPACITY, FrameSource, UsFrame};
+pub use frame::{
+    CanWireFrame, FRAME_MAX_SIDE, FRAME_PIXEL_CAPACITY, FRAME_STATE_MAX_GAP_NS, FrameSource,
+    UsFrame,
+};
 pub use header::{Header, WIRE_VERSION};
 pub use quality::{QUALITY_CLASSES, QualityMethod, QualityScore};
 pub use robot_state::{

@@ -36,7 +36,7 @@ impl RunOptions {
             gain_db: 0.0,
             stall_after: Duration::from_secs_f64((10.0 * period_s).max(0.5)),
             state_ring: 256,
-            max_state_gap: Duration::from_millis(25),
+            max_state_gap: Duration::from_nanos(sono_ipc_types::FRAME_STATE_MAX_GAP_NS),
         }
     }
 }

@@ -16,7 +16,7 @@ use sono_canbus::ShmBus;
 use sono_fake_arm::ipc::WORLD_TOPIC;
 use sono_fake_arm::{ArmParams, FakeArm, FlatSpring};
 use sono_ipc::{Ipc, IpcSettings, now_ns};
-use sono_ipc_types::{FrameSource, Header, Namespace, RobotState, topics};
+use sono_ipc_types::{FRAME_STATE_MAX_GAP_NS, FrameSource, Header, Namespace, RobotState, topics};
 use sono_phantom::{Phantom, Pose, RenderConfig, Renderer};
 use sono_rt_config::Config;
 
@@ -187,7 +187,10 @@ fn publish_frames(
         let corrupt = faults
             .corrupt_every
             .is_some_and(|n| n > 0 && seq.is_multiple_of(n));
-        let robot = state.unwrap_or_else(|| RobotState::new(Header::new(0, capture_ns)));
+        // As sono-imaging does: no state (not settled) rather than a silent controller's last.
+        let robot = state
+            .filter(|s| s.header.stamp_ns.abs_diff(capture_ns) <= FRAME_STATE_MAX_GAP_NS)
+            .unwrap_or_else(|| RobotState::new(Header::new(0, capture_ns)));
         let sent = publisher.publish_in_place(|msg| {
             msg.header = Header::new(seq, capture_ns);
             msg.width = if corrupt { 0 } else { frame.width as u32 };
