@@ -19,6 +19,7 @@ pub mod rt;
 pub use error::{ConfigError, Problem};
 pub use explain::{KeyExplanation, explain, section_docs};
 pub use schema::*;
+pub use validate::CONTROLLER_NODE_ID;
 
 use std::path::Path;
 

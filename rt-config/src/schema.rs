@@ -56,9 +56,9 @@ pub struct Logging {
 pub struct Control {
     /// Loop and SYNC rate, Hz (1000 for the paper's rig).
     pub rate_hz: f64,
-    /// Targets older than this on arrival are rejected, milliseconds.
+    /// Targets older than this on arrival are rejected, milliseconds (1..=1000).
     pub target_max_age_ms: f64,
-    /// Commands older than this on arrival are rejected, milliseconds.
+    /// Commands older than this on arrival are rejected, milliseconds (1..=1000).
     pub command_max_age_ms: f64,
     /// Real-time set-up of the loop thread.
     pub realtime: Realtime,
@@ -197,9 +197,9 @@ pub struct Arm {
     pub bus: BusKind,
     /// SocketCAN interface name, for `bus = "socketcan"`.
     pub interface: Option<String>,
-    /// CANopen node id of each joint's drive, base to wrist, 1..=127.
+    /// CANopen node id of each joint's drive, base to wrist, 1..=126 (127 is the controller's own).
     pub drive_node_ids: Vec<u8>,
-    /// CANopen node id of the force/torque sensor, 1..=127.
+    /// CANopen node id of the force/torque sensor, 1..=126.
     pub ft_sensor_node_id: u8,
     /// Encoder counts per joint revolution.
     pub counts_per_rev: u32,

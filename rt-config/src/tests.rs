@@ -152,6 +152,16 @@ fn cross_section_rules_are_checked() {
             "must name the SocketCAN interface",
         ),
         (
+            with("ft_sensor_node_id = 16", "ft_sensor_node_id = 127"),
+            "arm.drive_node_ids",
+            "127 is the controller's own",
+        ),
+        (
+            with("target_max_age_ms = 200.0", "target_max_age_ms = 1e300"),
+            "control.target_max_age_ms",
+            "must be within [1, 1000]",
+        ),
+        (
             with("ft_sensor_node_id = 16", "ft_sensor_node_id = 3"),
             "arm.drive_node_ids",
             "unique",

@@ -116,11 +116,25 @@ pub(crate) fn check(c: &Config) -> Result<(), Vec<Problem>> {
     }
 }
 
+/// The controller's own CANopen node id (its heartbeat); no drive or sensor may have it.
+pub const CONTROLLER_NODE_ID: u8 = 127;
+
 fn check_control(k: &mut Checker, c: &Config) {
     let ctl = &c.control;
     k.range("control.rate_hz", ctl.rate_hz, 100.0, 4000.0);
-    k.positive("control.target_max_age_ms", ctl.target_max_age_ms);
-    k.positive("control.command_max_age_ms", ctl.command_max_age_ms);
+    // Beyond a second a "fresh" move could be from before the operator last looked.
+    k.range(
+        "control.target_max_age_ms",
+        ctl.target_max_age_ms,
+        1.0,
+        1000.0,
+    );
+    k.range(
+        "control.command_max_age_ms",
+        ctl.command_max_age_ms,
+        1.0,
+        1000.0,
+    );
     let rt = &ctl.realtime;
     if !(1..=99).contains(&rt.priority) {
         k.fail(
@@ -277,14 +291,18 @@ fn check_arm(k: &mut Checker, arm: &Arm) {
             format!("must list 1..={} drives", sono_ipc_types::MAX_JOINTS),
         );
     }
-    if ids.iter().any(|id| !(1..=127).contains(id)) {
+    if ids.iter().any(|id| !(1..CONTROLLER_NODE_ID).contains(id)) {
         k.fail(
             "arm.drive_node_ids",
             format!(
                 "{:?} + ft_sensor_node_id {}",
                 arm.drive_node_ids, arm.ft_sensor_node_id
             ),
-            "node ids must be within 1..=127",
+            format!(
+                "node ids must be within 1..={} ({CONTROLLER_NODE_ID} is the controller's own: \
+                 the drives watch its heartbeat)",
+                CONTROLLER_NODE_ID - 1
+            ),
         );
     }
     ids.sort_unstable();

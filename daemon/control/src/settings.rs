@@ -15,7 +15,7 @@ use sono_rt_config::Config;
 use thiserror::Error;
 
 /// Node id the controller uses for its own heartbeat (the drives consume it, 0x1016).
-pub const CONTROLLER_NODE_ID: u8 = 127;
+pub use sono_rt_config::CONTROLLER_NODE_ID;
 
 /// A config the controller cannot run with even though it is a valid deployment file.
 #[derive(Debug, Error)]
