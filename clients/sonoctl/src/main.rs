@@ -168,7 +168,7 @@ enum ScanCommand {
         #[arg(long)]
         json: bool,
     },
-    /// The planner's scan status (--watch follows it until it ends).
+    /// The planner's scan status (--watch follows a running scan until it ends).
     Status {
         /// One JSON object.
         #[arg(long)]

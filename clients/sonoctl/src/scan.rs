@@ -284,12 +284,15 @@ fn report_end(s: &ScanStatus, json: bool) -> Result<(), Exit> {
 
 /// `scan status`.
 pub fn status(link: &Link, json: bool, watch: bool) -> Result<(), Exit> {
-    if watch {
-        let end = follow(link, None, json)?;
-        return report_end(&end, json);
-    }
     let statuses = link.ipc.subscriber(topics::SCAN_STATUS)?;
     let s = latest_status(link, &statuses, Duration::from_secs(3))?;
+    // Only a running scan can be followed: an idle planner would be watched for ever, and an
+    // old aborted scan would read as this command's failure.
+    if watch && s.state == ScanState::Running as u32 {
+        drop(statuses);
+        let end = follow(link, Some(s.scan_id), json)?;
+        return report_end(&end, json);
+    }
     if json {
         println!("{}", status_json(&s));
     } else {
