@@ -59,7 +59,8 @@ pub(crate) fn line_of_key(text: &str, key: &str) -> Option<usize> {
     for (i, line) in text.lines().enumerate() {
         let line = line.trim();
         if let Some(header) = line.strip_prefix('[') {
-            in_section = header.trim_end_matches(']').trim() == section;
+            // `[kinematics]   # a comment`: the name ends at the first `]`.
+            in_section = header.split(']').next().unwrap_or("").trim() == section;
         } else if in_section {
             let name = line.split('=').next().unwrap_or("").trim();
             if name == leaf && line.contains('=') {

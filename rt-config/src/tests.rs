@@ -64,6 +64,21 @@ fn semantic_errors_carry_the_line_of_the_key() {
         .unwrap()
         + 1;
     assert!(error_text(&text).starts_with(&format!("sono.toml:{line}: safety.force_trip_n")));
+    // Also under a section header with a comment after it (`[control.force]   # ...`).
+    let text = with(
+        "kp_m_s_per_n = 0.004                  # (m/s) per N of force error\n",
+        "kp_m_s_per_n = 0.0\n",
+    );
+    let line = text
+        .lines()
+        .position(|l| l.starts_with("kp_m_s_per_n"))
+        .unwrap()
+        + 1;
+    let err = error_text(&text);
+    assert!(
+        err.starts_with(&format!("sono.toml:{line}: control.force.kp_m_s_per_n")),
+        "{err}"
+    );
 }
 
 #[test]
@@ -150,6 +165,11 @@ fn cross_section_rules_are_checked() {
             with("bus = \"shm\"", "bus = \"socketcan\""),
             "arm.interface",
             "must name the SocketCAN interface",
+        ),
+        (
+            with("heartbeat_timeout_ms = 300", "heartbeat_timeout_ms = 15"),
+            "arm.heartbeat_timeout_ms",
+            "at least twice arm.heartbeat_producer_ms = 10",
         ),
         (
             with("ft_sensor_node_id = 16", "ft_sensor_node_id = 127"),

@@ -326,13 +326,15 @@ fn check_arm(k: &mut Checker, arm: &Arm) {
     if arm.heartbeat_producer_ms == 0 {
         k.fail("arm.heartbeat_producer_ms", 0, "must be at least 1");
     }
-    if arm.heartbeat_timeout_ms <= arm.heartbeat_producer_ms {
+    // At least two periods (one late beat is no lost node), at most a second (a dead drive
+    // or controller must not go unnoticed for longer).
+    let producer = u32::from(arm.heartbeat_producer_ms);
+    if u32::from(arm.heartbeat_timeout_ms) < 2 * producer || arm.heartbeat_timeout_ms > 1000 {
         k.fail(
             "arm.heartbeat_timeout_ms",
             arm.heartbeat_timeout_ms,
             format!(
-                "must be greater than arm.heartbeat_producer_ms = {}",
-                arm.heartbeat_producer_ms
+                "must be at least twice arm.heartbeat_producer_ms = {producer} and at most 1000"
             ),
         );
     }
