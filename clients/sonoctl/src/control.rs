@@ -48,15 +48,27 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
             Ok(())
         }
         Command::Disable => {
+            let before = link.latest_state(&states, STATE_TIMEOUT)?;
+            // Sent whatever the mode (disabling is always allowed), but only an enabled
+            // controller retracts first: say what really happened.
             send(link, CommandKind::Disable)?;
-            let s = wait_for(
-                link,
-                &states,
-                Duration::from_secs(20),
-                "retract and disable",
-                |s| mode(s) != ControlMode::Enabled,
-            )?;
-            println!("retracted and {:?}", mode(&s));
+            let s = if mode(&before) == ControlMode::Enabled {
+                let s = wait_for(
+                    link,
+                    &states,
+                    Duration::from_secs(20),
+                    "retract and disable",
+                    |s| mode(s) != ControlMode::Enabled,
+                )?;
+                println!("retracted and {:?}", mode(&s));
+                s
+            } else {
+                println!("not enabled ({:?}): nothing was retracted", mode(&before));
+                before
+            };
+            if let Some(warning) = pressing_warning(link, &s) {
+                eprintln!("sonoctl: {warning}");
+            }
             Ok(())
         }
         Command::Estop => {

@@ -64,6 +64,10 @@ fn sonoctl_drives_the_controller_and_refuses_moves_when_not_enabled() {
         code, 4,
         "hand guiding must be refused while disabled: {err}"
     );
+    // Disabling what is not enabled is allowed, and says that nothing was retracted.
+    let (code, out, err) = ctl(&["disable"]);
+    assert_eq!(code, 0, "{out}{err}");
+    assert_eq!(out.trim(), "not enabled (Disabled): nothing was retracted");
     let (code, out, err) = ctl(&["enable"]);
     assert_eq!(code, 0, "{out}{err}");
     assert_eq!(out.trim(), "enabled");
