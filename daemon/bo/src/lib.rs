@@ -50,5 +50,8 @@ pub use optimizer::{
     BoConfig, BoResult, Exploit, FirstPose, Observation, Optimizer, Recommend, Recommendation,
     Step, Suggestion, Termination,
 };
-pub use prior::{Demonstration, ExpertPrior, Prior, Theta, ThetaPrior, parse_demonstrations};
+pub use prior::{
+    Demonstration, ExpertPrior, Prior, Theta, ThetaPrior, parse_demonstration_lines,
+    parse_demonstrations,
+};
 pub use space::{Bounds, ForceMode, Pose, Region, SearchSpace};

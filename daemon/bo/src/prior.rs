@@ -72,6 +72,16 @@ pub fn check_subject(subject: &str) -> Result<(), String> {
 
 /// Parses a demonstrations file (format in the module doc).
 pub fn parse_demonstrations(text: &str) -> Result<Vec<Demonstration>, ParseError> {
+    Ok(parse_demonstration_lines(text)?
+        .into_iter()
+        .map(|(_, d)| d)
+        .collect())
+}
+
+/// As [`parse_demonstrations`], each with its 1-based line (for checks that name it). A UTF-8
+/// byte-order mark (a spreadsheet's "CSV UTF-8" export) is skipped.
+pub fn parse_demonstration_lines(text: &str) -> Result<Vec<(usize, Demonstration)>, ParseError> {
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut lines = text
         .lines()
         .enumerate()
@@ -125,11 +135,14 @@ pub fn parse_demonstrations(text: &str) -> Result<Vec<Demonstration>, ParseError
         if fields[4].is_empty() {
             return Err(err(ParseErrorKind::EmptySubject));
         }
-        out.push(Demonstration {
-            pose: Pose::new(x, y, f),
-            quality: q,
-            subject: fields[4].to_string(),
-        });
+        out.push((
+            line,
+            Demonstration {
+                pose: Pose::new(x, y, f),
+                quality: q,
+                subject: fields[4].to_string(),
+            },
+        ));
     }
     Ok(out)
 }

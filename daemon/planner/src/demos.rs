@@ -39,23 +39,42 @@ pub fn csv_line(c: &Capture) -> String {
     )
 }
 
-/// Appends a capture to the demonstrations file (creating it with its header if absent) and
-/// fsyncs it.
+/// Appends a capture to the demonstrations file (creating it with its header if absent, or
+/// writing the header first into a file that has none: empty, or comments only) and fsyncs it.
 pub fn append(path: &Path, c: &Capture) -> std::io::Result<()> {
     check_subject(&c.subject).map_err(std::io::Error::other)?;
+    // One bad number would stop the whole file from parsing.
+    if ![c.x_m, c.y_m, c.force_n, c.quality]
+        .iter()
+        .all(|v| v.is_finite())
+    {
+        return Err(std::io::Error::other(format!(
+            "capture x {} m, y {} m, {} N, quality {} is not finite",
+            c.x_m, c.y_m, c.force_n, c.quality
+        )));
+    }
     let existing = match std::fs::read(path) {
         Ok(b) => Some(b),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
         Err(e) => return Err(e),
     };
     let mut text = String::new();
-    match &existing {
-        None => {
-            text.push_str(DEMONSTRATIONS_HEADER);
-            text.push('\n');
-        }
-        Some(b) if !b.is_empty() && !b.ends_with(b"\n") => text.push('\n'),
-        Some(_) => {}
+    if let Some(b) = &existing
+        && !b.is_empty()
+        && !b.ends_with(b"\n")
+    {
+        text.push('\n');
+    }
+    // The header is the first line that is neither blank nor a comment.
+    let has_header = existing.as_ref().is_some_and(|b| {
+        String::from_utf8_lossy(b)
+            .lines()
+            .map(str::trim)
+            .any(|l| !l.is_empty() && !l.starts_with('#'))
+    });
+    if !has_header {
+        text.push_str(DEMONSTRATIONS_HEADER);
+        text.push('\n');
     }
     text.push_str(&csv_line(c));
     text.push('\n');
@@ -165,5 +184,42 @@ impl std::fmt::Display for PriorSummary {
             "E(theta) std: dx {:.4} m, dy {:.4} m, df {:.2} N, s_q {:.3}",
             s.dx_m, s.dy_m, s.df_n, s.scale
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn capture(x_m: f64) -> Capture {
+        Capture {
+            x_m,
+            y_m: 0.07,
+            force_n: 14.0,
+            quality: 0.9,
+            subject: "s1".to_string(),
+        }
+    }
+
+    #[test]
+    fn a_file_without_a_header_gets_one_and_a_non_finite_capture_is_refused() {
+        let dir = std::env::temp_dir().join(format!("sono-demos-append-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        // Empty (touched, or cut short while created) and comments only: the header first.
+        for (name, before) in [("empty.csv", ""), ("comments.csv", "# our rig\n")] {
+            let path = dir.join(name);
+            std::fs::write(&path, before).unwrap();
+            append(&path, &capture(0.05)).unwrap();
+            append(&path, &capture(0.06)).unwrap();
+            let text = std::fs::read_to_string(&path).unwrap();
+            let demos = sono_bo::parse_demonstrations(&text).unwrap();
+            assert_eq!(demos.len(), 2, "{name}: {text}");
+            assert!(text.starts_with(before), "{name}: {text}");
+        }
+        let path = dir.join("comments.csv");
+        let before = std::fs::read_to_string(&path).unwrap();
+        assert!(append(&path, &capture(f64::NAN)).is_err());
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), before);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use sono_bo::{
     BoConfig, Bounds, ExpertPrior, Exploit, HyperMode, Hyperparameters, Prior, Recommend, Region,
-    SearchSpace, Theta, ThetaPrior, optimizer::DEFAULT_HYPER_BOUNDS, parse_demonstrations,
+    SearchSpace, Theta, ThetaPrior, optimizer::DEFAULT_HYPER_BOUNDS, parse_demonstration_lines,
 };
 use sono_ipc_types::{PriorKind, SearchVars};
 use sono_rt_config::{Planner, RecommendRule, ScorerMethod};
@@ -208,11 +208,43 @@ pub fn expert_prior(
     hyper: &HyperMode,
     seed: u64,
 ) -> Result<ExpertPrior, SetupError> {
-    let demos = parse_demonstrations(text).map_err(|e| SetupError::DemosInvalid {
+    let lined = parse_demonstration_lines(text).map_err(|e| SetupError::DemosInvalid {
         path: path.to_string(),
         line: e.line,
         reason: e.kind.to_string(),
     })?;
+    // A pose outside the search region (a file in millimetres, another rig's) would leave the
+    // prior's mean about 0 over the whole box: the expert prior silently the zero prior.
+    let inside = |v: f64, b: Bounds| {
+        let tol = 0.01 * b.width();
+        v >= b.lo - tol && v <= b.hi + tol
+    };
+    for (line, d) in &lined {
+        let p = d.pose;
+        if !(inside(p.x_m, region.x_m)
+            && inside(p.y_m, region.y_m)
+            && inside(p.force_n, region.force_n))
+        {
+            return Err(SetupError::DemosInvalid {
+                path: path.to_string(),
+                line: *line,
+                reason: format!(
+                    "pose x {} m, y {} m, {} N lies outside the search region x [{}, {}] m, \
+                     y [{}, {}] m, [{}, {}] N (metres and newtons, this rig's region frame)",
+                    p.x_m,
+                    p.y_m,
+                    p.force_n,
+                    region.x_m.lo,
+                    region.x_m.hi,
+                    region.y_m.lo,
+                    region.y_m.hi,
+                    region.force_n.lo,
+                    region.force_n.hi
+                ),
+            });
+        }
+    }
+    let demos: Vec<_> = lined.into_iter().map(|(_, d)| d).collect();
     if demos.is_empty() {
         return Err(SetupError::DemosInvalid {
             path: path.to_string(),

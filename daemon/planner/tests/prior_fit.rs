@@ -61,3 +61,35 @@ fn the_scans_kernel_follows_planner_kernel_ard_and_the_priors_stays_isotropic() 
     let iso = hyper_mode(&config.planner);
     assert!(matches!(iso, HyperMode::Fit { ard: false, .. }), "{iso:?}");
 }
+
+#[test]
+fn demonstrations_outside_the_search_region_are_refused_naming_the_line() {
+    let dir = std::env::temp_dir().join(format!("sono-prior-units-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // Written in millimetres: every pose would sit hundreds of box widths away, and the prior
+    // would be zero over the whole box.
+    let mm = dir.join("demos-mm.csv");
+    std::fs::write(
+        &mm,
+        "# in mm\nx_m,y_m,force_n,quality,subject\n0.071,0.082,14,0.92,a\n71,82,14,0.92,b\n",
+    )
+    .unwrap();
+    let err = format!(
+        "{:#}",
+        fit_prior(&shipped(), mm.to_str().unwrap()).unwrap_err()
+    );
+    assert!(
+        err.contains("line 4") && err.contains("outside the search region"),
+        "{err}"
+    );
+    // A spreadsheet's byte-order mark before the header is no error.
+    let bom = dir.join("demos-bom.csv");
+    let shipped_demos = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../config/demos.csv"
+    ))
+    .unwrap();
+    std::fs::write(&bom, format!("\u{feff}{shipped_demos}")).unwrap();
+    fit_prior(&shipped(), bom.to_str().unwrap()).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+}
