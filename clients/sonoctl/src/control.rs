@@ -36,6 +36,19 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
                     )));
                 }
             }
+            // The controller refuses it too: enabled there, it would pull the probe into the
+            // box on its own.
+            let sf = &link.config.safety;
+            let p = state.region_pos_m;
+            let boxed = [sf.workspace_x_m, sf.workspace_y_m, sf.workspace_z_m];
+            if (0..3).any(|i| p[i] < boxed[i][0] - 1e-3 || p[i] > boxed[i][1] + 1e-3) {
+                return Err(Exit::Refused(format!(
+                    "cannot enable: the probe tip is at x {:.3}, y {:.3}, z {:.3} m, outside the \
+                     workspace box x {:?}, y {:?}, z {:?} m (`[safety]`): move the arm inside \
+                     with the drives' own tools first",
+                    p[0], p[1], p[2], boxed[0], boxed[1], boxed[2]
+                )));
+            }
             send(link, CommandKind::Enable)?;
             wait_for(
                 link,

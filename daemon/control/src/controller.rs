@@ -61,6 +61,8 @@ const SHUTDOWN_TIMEOUT_TICKS: u64 = 5_000;
 /// How long after hand guiding a hand may still be on the probe, s: its push is then not a
 /// force on the patient, and no reference for the sensor check.
 const GUIDE_TAIL_S: f64 = 1.0;
+/// The F/T sensor's force range, N: a saturated axis reads at least this.
+const FT_FORCE_RANGE_N: f64 = i16::MAX as f64 * sono_canopen::ft_sensor::FORCE_N_PER_LSB;
 /// Index and sub-index of the force/torque sensor's tare object (see `sono-canopen`).
 const TARE_OBJECT: (u16, u8) = (0x2100, 1);
 
@@ -295,13 +297,20 @@ impl Controller {
             match result {
                 Ok(w) => {
                     let mount = self.s.ft_mount;
-                    self.force_n = (mount * Vector3::from(w.force_n)).into();
+                    let mut force = w.force_n;
+                    for (axis, f) in force.iter_mut().enumerate() {
+                        if w.status.force_saturated(axis) {
+                            *f = FT_FORCE_RANGE_N.copysign(*f);
+                        }
+                    }
+                    self.force_n = (mount * Vector3::from(force)).into();
                     self.torque_nm = (mount * Vector3::from(w.torque_nm)).into();
-                    // A saturated axis reads "at least this much": never data.
-                    let invalid = w.status.0 & FtStatus::FAULT != 0 || w.status.any_saturated();
-                    self.wrench_fresh = !invalid && w.force_n.iter().all(|f| f.is_finite());
+                    // A saturated axis reads "at least this much": taken as the full range on
+                    // its side (for the force trip) and latched as a sensor fault.
+                    let faulted = w.status.0 & FtStatus::FAULT != 0;
+                    self.wrench_fresh = !faulted && w.force_n.iter().all(|f| f.is_finite());
                     self.wrench_seen = true;
-                    if invalid {
+                    if faulted || w.status.any_saturated() {
                         self.controller_faults |= faults::SENSOR_FAULT;
                     }
                 }
@@ -373,6 +382,15 @@ impl Controller {
                 self.events.push(Event::BadFrame { can_id: frame.id() });
             }
         }
+    }
+
+    /// Whether the measured tool position lies in the workspace box (within 1 mm).
+    fn inside_workspace(&self) -> bool {
+        let limits = &self.s.safety.setpoint;
+        let p = self.state.region_pos_m;
+        (0..3).all(|i| {
+            p[i] >= limits.workspace_min_m[i] - 1e-3 && p[i] <= limits.workspace_max_m[i] + 1e-3
+        })
     }
 
     /// `node`'s heartbeat reports it out of NMT Operational while in use.
@@ -521,7 +539,11 @@ impl Controller {
         match kind {
             CommandKind::EStop => self.estop = true,
             CommandKind::Enable => {
-                if self.mode() == ControlMode::Disabled {
+                if self.mode() == ControlMode::Disabled && !self.inside_workspace() {
+                    // Enabled there, the shaper would pull the probe into the box on its own
+                    // (from above: down towards the patient).
+                    self.reject(RejectReason::OutsideWorkspace);
+                } else if self.mode() == ControlMode::Disabled {
                     self.enable_requested = true;
                     self.disable_after_retract = false;
                 } else if self.mode() != ControlMode::Enabled {
@@ -611,9 +633,19 @@ impl Controller {
     }
 
     fn clear_faults(&mut self) {
+        // Every drive still enabled with the probe down (a latched sensor fault, say, that
+        // stopped nothing): disabling them now would take the torque off a pressing arm.
+        let in_use = self.lifecycle == Lifecycle::Running
+            && self.enable_requested
+            && !matches!(self.law.phase(), Phase::Idle)
+            && self
+                .masters
+                .iter()
+                .all(|m| m.state() == Some(DriveState::OperationEnabled));
         self.shaper.clear_faults();
         self.controller_faults &= faults::STARTUP_FAILED;
-        // A node still out of Operational stays a fault (its heartbeat will not change again).
+        // A node still out of Operational, or still silent, stays a fault (its heartbeat
+        // will not change again, and a loss is reported once).
         if self.lifecycle != Lifecycle::Starting {
             let nodes = self.roles.drives;
             for node in nodes.into_iter().chain([self.roles.ft_sensor]) {
@@ -624,12 +656,29 @@ impl Controller {
                 {
                     self.not_operational(node);
                 }
+                if self.heartbeats.is_lost(node) {
+                    self.heartbeat_lost = true;
+                }
             }
         }
-        self.enable_requested = false;
-        self.target = None;
+        if in_use {
+            // Cleared, still enabled, held where it is (a retract on its way goes on): the
+            // operator retracts or sends a target (the old one is not resumed).
+            if !self.leaving() {
+                self.pending_law = Some(LawCommand::Hold);
+            }
+        } else {
+            self.enable_requested = false;
+            self.target = None;
+        }
+        // Only a faulted drive is reset: the reset's first controlword disables the voltage.
         for master in &mut self.masters {
-            master.set_goal(Goal::FaultReset);
+            if matches!(
+                master.state(),
+                Some(DriveState::Fault | DriveState::FaultReactionActive)
+            ) {
+                master.set_goal(Goal::FaultReset);
+            }
         }
         self.events.push(Event::FaultsCleared);
     }

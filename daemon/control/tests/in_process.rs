@@ -92,9 +92,18 @@ impl Bench {
     /// As [`Bench::new`], the config saying the F/T sensor is mounted at `configured_rpy_deg`
     /// and the fake arm's really mounted at `true_rpy_deg`.
     fn mounted(configured_rpy_deg: [f64; 3], true_rpy_deg: [f64; 3]) -> Self {
+        Self::configured(
+            |cfg| cfg.kinematics.ft_sensor_rpy_deg = configured_rpy_deg,
+            true_rpy_deg,
+        )
+    }
+
+    /// The shipped simulated rig's config changed by `edit`, the fake arm's sensor really
+    /// mounted at `true_rpy_deg`.
+    fn configured(edit: impl FnOnce(&mut Config), true_rpy_deg: [f64; 3]) -> Self {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/sono.toml");
         let mut cfg = Config::load(path).unwrap();
-        cfg.kinematics.ft_sensor_rpy_deg = configured_rpy_deg;
+        edit(&mut cfg);
         let settings = Settings::from_config(&cfg).unwrap();
         let period_ns = settings.period_ns;
         let mut params = ArmParams::from_config(&cfg).unwrap();
@@ -427,12 +436,66 @@ fn an_emcy_too_short_to_read_is_still_an_emergency() {
 
 #[test]
 fn a_saturated_force_axis_is_a_sensor_fault_not_a_reading() {
-    // Fy saturated: the reading is "at least 256 N" on that axis, no force to control on; the
-    // staleness policy lifts the probe off as it does for a silent sensor.
+    // Fy saturated (the bit, whatever the value says): "at least 256 N" on that axis, far
+    // above the trip; lifted off.
     let (mut b, _) = pressing_until_fault(|b| b.sensor_status = 1 << 1, faults::SENSOR_FAULT);
-    b.run_until("retracting", 0.2, |s| {
+    let s = b.run_until("retracting", 0.2, |s| {
         s.phase == ContactPhase::Retract as u32
     });
+    assert_ne!(s.fault_bits & sono_motion::FaultBits::FORCE_TRIP.bits(), 0);
+}
+
+#[test]
+fn clearing_a_fault_while_pressing_keeps_the_drives_enabled_and_holds() {
+    let mut b = Bench::pressing();
+    // One frame of the sensor reporting a fault: latched, nothing else stopped.
+    b.sensor_status = FtStatus::FAULT;
+    b.tick();
+    b.sensor_status = 0;
+    let faulted = b.run_for(0.2);
+    assert_eq!(faulted.mode, ControlMode::Faulted as u32);
+    assert_ne!(faulted.phase, ContactPhase::Retract as u32);
+    b.command(CommandKind::ClearFault);
+    let s = b.run_for(0.5);
+    // Before, every drive was sent a fault reset, whose first controlword disables the
+    // voltage: the torque went off a pressing arm.
+    assert_eq!(
+        (s.mode, s.fault_bits, s.held),
+        (ControlMode::Enabled as u32, 0, 1)
+    );
+    assert!(
+        (s.contact_force_n - 14.0).abs() < 1.5,
+        "{}",
+        s.contact_force_n
+    );
+    b.command(CommandKind::Retract);
+    b.run_until("retracted", 10.0, |s| s.phase == ContactPhase::Idle as u32);
+}
+
+#[test]
+fn an_enable_with_the_probe_outside_the_workspace_box_is_refused() {
+    // The box ends 1 cm above the surface: the arm's home pose (retract height and more) is
+    // above it, and enabling would pull the probe down into the box unasked.
+    let mut b = Bench::configured(|cfg| cfg.safety.workspace_z_m = [-0.04, 0.01], [0.0; 3]);
+    let s = b.run_until("drives configured", 10.0, |s| {
+        s.mode == ControlMode::Disabled as u32
+    });
+    assert!(s.region_pos_m[2] > 0.011, "{:?}", s.region_pos_m);
+    b.command(CommandKind::Enable);
+    let later = b.run_for(0.5);
+    assert_eq!(later.mode, ControlMode::Disabled as u32);
+    assert_eq!(later.rejected[RejectReason::OutsideWorkspace as usize], 1);
+    assert!(
+        (later.region_pos_m[2] - s.region_pos_m[2]).abs() < 1e-4,
+        "moved"
+    );
+    // Inside the box (the shipped one), the same arm enables.
+    let mut b = Bench::new();
+    b.run_until("drives configured", 10.0, |s| {
+        s.mode == ControlMode::Disabled as u32
+    });
+    b.command(CommandKind::Enable);
+    b.run_until("enabled", 5.0, |s| s.mode == ControlMode::Enabled as u32);
 }
 
 #[test]
