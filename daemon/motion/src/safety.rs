@@ -473,6 +473,11 @@ pub struct SafetyShaper {
     pending: FaultBits,
     monitor: StalenessMonitor,
     rejects: RejectCounters,
+    /// Set-points the loop could not carry out, as a debt: +2 per rejected tick, -1 per tick
+    /// without one. A loop that fails every other tick (each failure followed by a held tick
+    /// that counts as valid control) never reaches the quick-stop time of no valid control;
+    /// the debt does, and latches `CONTROL_TIMEOUT` as a persistent failure would.
+    ik_debt_ticks: u32,
 }
 
 impl SafetyShaper {
@@ -489,6 +494,7 @@ impl SafetyShaper {
             latched: FaultBits::NONE,
             pending: FaultBits::NONE,
             monitor: StalenessMonitor::default(),
+            ik_debt_ticks: 0,
             rejects: RejectCounters::default(),
         }
     }
@@ -520,6 +526,7 @@ impl SafetyShaper {
         self.pending = FaultBits::NONE;
         self.monitor.reset();
         self.last_velocity_m_s = Vector3::zeros();
+        self.ik_debt_ticks = 0;
     }
 
     /// The loop could not carry out the last shaped set-point (`fault` is `IK_FAILURE` or
@@ -529,6 +536,7 @@ impl SafetyShaper {
         self.last_setpoint_m = self.previous_setpoint_m;
         self.last_velocity_m_s = Vector3::zeros();
         self.pending.insert(fault);
+        self.ik_debt_ticks = self.ik_debt_ticks.saturating_add(2);
         self.last_setpoint_m
     }
 
@@ -638,6 +646,19 @@ impl SafetyShaper {
             active.insert(FaultBits::NON_FINITE_COMMAND);
         }
         let control_valid = command_ok && active.is_empty();
+        let unreachable = FaultBits::IK_FAILURE | FaultBits::JOINT_LIMIT;
+        if !active.intersects(unreachable) {
+            self.ik_debt_ticks = self.ik_debt_ticks.saturating_sub(1);
+        }
+        let quick_stop_ticks = (self.config.staleness.quick_stop_after_ms * 1e-3
+            / self.config.staleness.tick_period_s)
+            .ceil()
+            .max(1.0) as u32;
+        if self.ik_debt_ticks >= quick_stop_ticks {
+            // Which of the two, for the operator.
+            self.latched
+                .insert(FaultBits::CONTROL_TIMEOUT | FaultBits(active.bits() & unreachable.bits()));
+        }
         let staleness = self
             .monitor
             .tick(&self.config.staleness, feedback_ok, control_valid, dt);
@@ -1033,6 +1054,42 @@ mod tests {
             out.faults
                 .contains(FaultBits::ESTOP | FaultBits::FORCE_TRIP)
         );
+    }
+
+    #[test]
+    fn an_ik_failure_every_other_tick_ends_in_a_control_timeout_and_a_rare_one_never() {
+        // Quick stop after 20 ms of no valid control: a failure, then a held tick that counts
+        // as valid, again and again, never added up to it.
+        let mut s = shaper();
+        let mut stopped_at = None;
+        for tick in 0..200 {
+            let out = s.shape(&ok_input(Vector3::zeros(), 16.0), DT);
+            if out.action == SafetyAction::QuickStop {
+                stopped_at = Some(tick);
+                assert!(
+                    s.latched()
+                        .contains(FaultBits::CONTROL_TIMEOUT | FaultBits::JOINT_LIMIT),
+                    "{:?}",
+                    s.latched()
+                );
+                break;
+            }
+            if tick % 2 == 0 {
+                s.reject_last(FaultBits::JOINT_LIMIT);
+            }
+        }
+        let stopped_at = stopped_at.expect("never stopped");
+        assert!(stopped_at <= 45, "stopped after {stopped_at} ticks");
+        // One failure in ten ticks (a singularity brushed now and then) is not persistent.
+        let mut s = shaper();
+        for tick in 0..2000 {
+            let out = s.shape(&ok_input(Vector3::zeros(), 16.0), DT);
+            assert_ne!(out.action, SafetyAction::QuickStop, "tick {tick}");
+            if tick % 10 == 0 {
+                s.reject_last(FaultBits::IK_FAILURE);
+            }
+        }
+        assert!(s.latched().is_empty());
     }
 
     #[test]
