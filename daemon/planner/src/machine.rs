@@ -94,7 +94,8 @@ impl core::fmt::Display for ScorerId {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self.method {
             0 => write!(f, "model {:016x}", self.model_id),
-            1 => write!(f, "segmentation"),
+            1 if self.model_id == 0 => write!(f, "segmentation"),
+            1 => write!(f, "segmentation {:016x}", self.model_id),
             m => write!(f, "method {m}"),
         }
     }

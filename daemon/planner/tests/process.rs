@@ -166,6 +166,8 @@ struct WorldLog {
     fault: AtomicBool,
     /// Stamp of the newest state published without a fault (0: none yet).
     clean_state_ns: AtomicU64,
+    /// `model_id` of the scores (set by a test: the scorer restarted with another model).
+    model_id: AtomicU64,
 }
 
 /// The fake controller and scorer, until `stop`.
@@ -231,7 +233,7 @@ fn fake_world(
                     q: bump.q(&pose),
                     probs: [0.0; QUALITY_CLASSES],
                     latency_ns: 0,
-                    model_id: 0,
+                    model_id: seen.model_id.load(Ordering::Relaxed),
                     method: QualityMethod::Segmentation as u32,
                     settled_at_capture: u32::from(settled),
                     region_pos_m: [pose.x_m, pose.y_m, 0.0],
@@ -594,6 +596,63 @@ fn a_start_is_refused_while_the_newest_log_is_unreadable_and_a_changed_config_st
             other => panic!("{other:?}"),
         }
         drop(third);
+    }
+    stop.store(true, Ordering::Relaxed);
+    world.join().unwrap();
+}
+
+#[test]
+fn a_scan_is_scored_by_one_scorer_across_a_restart_and_within_a_run() {
+    let rig = Rig::new("scorer");
+    let dim = Bump { peak: 0.8, ..BUMP };
+    let stop = Arc::new(AtomicBool::new(false));
+    let seen = Arc::new(WorldLog::default());
+    let world = fake_world(rig.settings.clone(), dim, false, stop.clone(), seen.clone());
+    {
+        let mut client = Client::new(&rig);
+        let mut first = rig.planner(0);
+        client.wait_for(&first, "from a live planner", |_| true);
+        client.send(start(PriorKind::Zero, SearchVars::Xy, 12));
+        let id = client
+            .wait_for(&first, "3 observations", |s| s.iteration >= 3)
+            .scan_id;
+        first.signal(libc::SIGKILL);
+        // While the planner was down, the scorer came back with another model.
+        seen.model_id.store(7, Ordering::Relaxed);
+        let second = rig.planner(1);
+        client.wait_for(&second, "announcing the unfinished scan", |s| {
+            reason(s).contains("unfinished")
+        });
+        std::thread::sleep(Duration::from_millis(300));
+        client.send(start(PriorKind::Zero, SearchVars::Xy, 12));
+        client.wait_for(&second, "a new scan observing", |s| {
+            s.scan_id == id + 1 && s.iteration >= 1
+        });
+        match log::read(&log::path_of(&rig.logs(), id)).unwrap().end {
+            Some(Line::Abandoned(e)) => assert!(e.reason.contains("the scorer"), "{}", e.reason),
+            other => panic!("{other:?}"),
+        }
+        // And mid-scan: its scores are model 7's; a score of another ends it, held.
+        let holds = seen.holds.load(Ordering::Relaxed);
+        seen.model_id.store(9, Ordering::Relaxed);
+        let aborted = client.wait_for(&second, "the scan aborted", |s| {
+            s.scan_id == id + 1 && s.state == ScanState::Aborted as u32
+        });
+        assert!(
+            reason(&aborted).contains("a score of"),
+            "{}",
+            reason(&aborted)
+        );
+        eventually("the Hold", || seen.holds.load(Ordering::Relaxed) > holds);
+        let c = log::read(&log::path_of(&rig.logs(), id + 1)).unwrap();
+        assert!(
+            c.evaluations
+                .iter()
+                .all(|e| e.scorer.is_some_and(|s| s.model_id == 7)),
+            "{:?}",
+            c.evaluations.iter().map(|e| e.scorer).collect::<Vec<_>>()
+        );
+        drop(second);
     }
     stop.store(true, Ordering::Relaxed);
     world.join().unwrap();
