@@ -32,6 +32,18 @@ impl Exit {
         }
     }
 
+    /// The message (none for [`Exit::Quiet`]).
+    pub fn message(&self) -> Option<&str> {
+        match self {
+            Exit::Failed(m)
+            | Exit::BadInput(m)
+            | Exit::NoDaemon(m)
+            | Exit::Refused(m)
+            | Exit::Timeout(m) => Some(m),
+            Exit::Quiet(_) => None,
+        }
+    }
+
     /// Prints the message to stderr and returns the exit code.
     pub fn report(self) -> ExitCode {
         let code = self.code();

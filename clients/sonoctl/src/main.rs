@@ -380,7 +380,33 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
-        Err(exit) => exit.report(),
+        Err(exit) => {
+            // A script that asked for JSON gets JSON on stdout for a failure too.
+            if json_output(&cli.command)
+                && let Some(message) = exit.message()
+            {
+                println!(
+                    "{}",
+                    serde_json::json!({ "ok": false, "exit": exit.code(), "error": message })
+                );
+            }
+            exit.report()
+        }
+    }
+}
+
+/// Whether the command prints JSON on stdout (`--json`) and reports failures there itself
+/// through `main` (`config check` and the commands run by sibling processes say their own).
+fn json_output(command: &Command) -> bool {
+    match command {
+        Command::Status { json, .. }
+        | Command::Scan(ScanCommand::Status { json, .. } | ScanCommand::Start { json, .. })
+        | Command::Config(ConfigCommand::Explain { json, .. })
+        | Command::Demo {
+            action: Some(DemoCommand::List { json, .. }),
+            ..
+        } => *json,
+        _ => false,
     }
 }
 

@@ -32,6 +32,20 @@ fn config_check_accepts_the_shipped_files_and_explains_a_bad_one() {
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert_eq!(v["ok"], false);
     assert_eq!(v["problems"][0]["key"], "safety.force_trip_n");
+    // A JSON reader gets JSON for a failure too: here no controller runs in the namespace.
+    let config = rig.config.display().to_string();
+    let (code, out, err) = rig.run("sonoctl", &["--config", &config, "status", "--json"]);
+    assert_eq!(code, 3, "{out}{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(
+        (v["ok"].as_bool(), v["exit"].as_u64()),
+        (Some(false), Some(3))
+    );
+    assert!(
+        v["error"].as_str().unwrap().contains("no controller state"),
+        "{out}"
+    );
+    assert!(err.contains("no controller state"), "{err}");
 }
 
 #[test]
