@@ -34,6 +34,13 @@ impl Bounds {
         self.hi - self.lo
     }
 
+    /// Whether `v` is finite and inside, or outside by at most 1 % of the width (what a settled
+    /// probe may overshoot, and what [`SearchSpace::clamp_pose`] clamps).
+    pub fn admits(&self, v: f64) -> bool {
+        let tol = 0.01 * self.width();
+        v.is_finite() && v >= self.lo - tol && v <= self.hi + tol
+    }
+
     /// Maps `v` to `[0, 1]` (linearly; values outside stay outside).
     pub fn normalise(&self, v: f64) -> f64 {
         (v - self.lo) / self.width()
@@ -211,10 +218,7 @@ impl SearchSpace {
             y_m: p.y_m,
             force_n: p.force_n,
         };
-        let fix = |v: f64, b: Bounds| -> Option<f64> {
-            let tol = 0.01 * b.width();
-            (v.is_finite() && v >= b.lo - tol && v <= b.hi + tol).then(|| v.clamp(b.lo, b.hi))
-        };
+        let fix = |v: f64, b: Bounds| b.admits(v).then(|| v.clamp(b.lo, b.hi));
         let x = fix(p.x_m, self.region.x_m).ok_or(outside.clone())?;
         let y = fix(p.y_m, self.region.y_m).ok_or(outside.clone())?;
         let f = match self.force {

@@ -10,7 +10,7 @@ use nalgebra::{Isometry3, Translation3, Vector2, Vector3};
 use sono_canbus::BusError;
 use sono_canopen::cia402::{DriveMaster, DriveState, Goal};
 use sono_canopen::frame::{CobKind, NodeId};
-use sono_canopen::ft_sensor::{FtReceiver, FtStatus};
+use sono_canopen::ft_sensor::FtReceiver;
 use sono_canopen::heartbeat::{HeartbeatConsumer, HeartbeatEvent, HeartbeatProducer};
 use sono_canopen::message::{BusEvent, NodeRoles};
 use sono_canopen::nmt::{NmtState, Sync};
@@ -307,7 +307,7 @@ impl Controller {
                     self.torque_nm = (mount * Vector3::from(w.torque_nm)).into();
                     // A saturated axis reads "at least this much": taken as the full range on
                     // its side (for the force trip) and latched as a sensor fault.
-                    let faulted = w.status.0 & FtStatus::FAULT != 0;
+                    let faulted = w.status.fault();
                     self.wrench_fresh = !faulted && w.force_n.iter().all(|f| f.is_finite());
                     self.wrench_seen = true;
                     if faulted || w.status.any_saturated() {
@@ -441,15 +441,7 @@ impl Controller {
     /// with errors (lost feedback itself is the staleness policy's). RT-safe.
     pub fn on_bus_error(&mut self, error: &BusError) {
         if !self.bus_errors_this_tick && !self.bus_errors_last_tick {
-            let (code, lost) = match error {
-                BusError::Closed => (0, 0),
-                BusError::Overrun { lost } => (1, u32::try_from(*lost).unwrap_or(u32::MAX)),
-                BusError::TxFull => (2, 0),
-                BusError::Undelivered => (3, 0),
-                BusError::Invalid => (4, 0),
-                BusError::Io { errno } => (5, u32::try_from(*errno).unwrap_or(0)),
-            };
-            self.events.push(Event::BusError { code, detail: lost });
+            self.events.push(Event::BusError(*error));
         }
         self.bus_errors_this_tick = true;
     }

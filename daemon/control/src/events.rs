@@ -46,15 +46,8 @@ pub enum Event {
         /// Node id.
         node: u8,
     },
-    /// The CAN bus reported an error (the first of a stretch of ticks with errors): `code` 0
-    /// closed, 1 receive overrun (`detail`: frames lost), 2 transmit queue full, 3 not delivered
-    /// to every endpoint, 4 malformed frame dropped, 5 OS error (`detail`: errno).
-    BusError {
-        /// What kind.
-        code: u8,
-        /// Frames lost, or errno.
-        detail: u32,
-    },
+    /// The CAN bus reported an error (the first of a stretch of ticks with errors).
+    BusError(sono_canbus::BusError),
     /// A frame on an EMCY COB-ID that does not decode (e.g. too short): taken as an EMCY.
     UnreadableEmcy {
         /// Node id.
@@ -137,7 +130,7 @@ impl Event {
             Self::SensorAxes { verdict: 2, .. } => Level::ERROR,
             Self::LateTick { late_us } if *late_us < 1000 => Level::DEBUG,
             Self::Emcy { .. }
-            | Self::BusError { .. }
+            | Self::BusError(_)
             | Self::DriveRebooted { .. }
             | Self::BadFrame { .. }
             | Self::Rejected { .. }
@@ -208,14 +201,7 @@ impl std::fmt::Display for Event {
                 "drive node {node} stopped following set-points by itself (left Operation \
                  enabled or NMT Operational): quick stop"
             ),
-            Self::BusError { code, detail } => match code {
-                0 => write!(f, "CAN bus closed"),
-                1 => write!(f, "CAN receive overrun: {detail} frame(s) lost"),
-                2 => write!(f, "CAN transmit queue full: frames not sent"),
-                3 => write!(f, "CAN frame not delivered to every endpoint"),
-                4 => write!(f, "malformed CAN frame dropped"),
-                _ => write!(f, "CAN I/O error (os error {detail})"),
-            },
+            Self::BusError(e) => write!(f, "{e}"),
             Self::UnreadableEmcy { node } => {
                 write!(f, "unreadable EMCY from node {node}: taken as an emergency")
             }

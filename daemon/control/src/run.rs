@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
 use anyhow::Context;
-use sono_canbus::{BusError, CanBus};
+use sono_canbus::CanBus;
 use sono_ipc::{Ipc, IpcSettings, now_ns};
 use sono_ipc_types::topics;
 use sono_rt_config::rt::{RtPolicy, setup_current_thread};
@@ -177,7 +177,7 @@ fn rt_loop(
                 Err(e) => {
                     controller.on_bus_error(&e);
                     // A closed bus or an OS error will say the same again: next tick.
-                    if matches!(e, BusError::Closed | BusError::Io { .. }) {
+                    if !e.is_report() {
                         break;
                     }
                 }

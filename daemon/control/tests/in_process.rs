@@ -505,7 +505,7 @@ fn bus_errors_are_one_event_per_stretch_of_ticks_with_errors() {
     let bus_events = |b: &Bench| -> Vec<Event> {
         b.events
             .iter()
-            .filter(|e| matches!(e, Event::BusError { .. }))
+            .filter(|e| matches!(e, Event::BusError(_)))
             .cloned()
             .collect()
     };
@@ -520,7 +520,7 @@ fn bus_errors_are_one_event_per_stretch_of_ticks_with_errors() {
     b.tick();
     assert_eq!(
         bus_events(&b)[1..],
-        [Event::BusError { code: 1, detail: 3 }]
+        [Event::BusError(sono_canbus::BusError::Overrun { lost: 3 })]
     );
 }
 

@@ -65,12 +65,12 @@ pub fn append(path: &Path, c: &Capture) -> std::io::Result<()> {
     {
         text.push('\n');
     }
-    // The header is the first line that is neither blank nor a comment.
+    // The header is the first line that is neither blank nor a comment: as the parser reads it.
     let has_header = existing.as_ref().is_some_and(|b| {
-        String::from_utf8_lossy(b)
-            .lines()
-            .map(str::trim)
-            .any(|l| !l.is_empty() && !l.starts_with('#'))
+        !matches!(
+            sono_bo::parse_demonstrations(&String::from_utf8_lossy(b)),
+            Err(e) if e.kind == sono_bo::ParseErrorKind::Empty
+        )
     });
     if !has_header {
         text.push_str(DEMONSTRATIONS_HEADER);

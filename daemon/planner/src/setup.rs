@@ -215,15 +215,11 @@ pub fn expert_prior(
     })?;
     // A pose outside the search region (a file in millimetres, another rig's) would leave the
     // prior's mean about 0 over the whole box: the expert prior silently the zero prior.
-    let inside = |v: f64, b: Bounds| {
-        let tol = 0.01 * b.width();
-        v >= b.lo - tol && v <= b.hi + tol
-    };
     for (line, d) in &lined {
         let p = d.pose;
-        if !(inside(p.x_m, region.x_m)
-            && inside(p.y_m, region.y_m)
-            && inside(p.force_n, region.force_n))
+        if !(region.x_m.admits(p.x_m)
+            && region.y_m.admits(p.y_m)
+            && region.force_n.admits(p.force_n))
         {
             return Err(SetupError::DemosInvalid {
                 path: path.to_string(),

@@ -525,6 +525,19 @@ fn a_planner_killed_mid_scan_resumes_on_start_without_losing_or_repeating_an_obs
     world.join().unwrap();
 }
 
+/// Starts planner 0, a zero-prior (x, y) scan of 12, and kills the planner (SIGKILL) after 3
+/// observations; returns the scan's id.
+fn scan_then_kill(rig: &Rig, client: &mut Client) -> u64 {
+    let mut first = rig.planner(0);
+    client.wait_for(&first, "from a live planner", |_| true);
+    client.send(start(PriorKind::Zero, SearchVars::Xy, 12));
+    let id = client
+        .wait_for(&first, "3 observations", |s| s.iteration >= 3)
+        .scan_id;
+    first.signal(libc::SIGKILL);
+    id
+}
+
 #[test]
 fn a_start_is_refused_while_the_newest_log_is_unreadable_and_a_changed_config_starts_anew() {
     let rig = Rig::new("unreadable");
@@ -534,13 +547,7 @@ fn a_start_is_refused_while_the_newest_log_is_unreadable_and_a_changed_config_st
     let world = fake_world(rig.settings.clone(), dim, false, stop.clone(), seen.clone());
     {
         let mut client = Client::new(&rig);
-        let mut first = rig.planner(0);
-        client.wait_for(&first, "from a live planner", |_| true);
-        client.send(start(PriorKind::Zero, SearchVars::Xy, 12));
-        let id = client
-            .wait_for(&first, "3 observations", |s| s.iteration >= 3)
-            .scan_id;
-        first.signal(libc::SIGKILL);
+        let id = scan_then_kill(&rig, &mut client);
         let path = log::path_of(&rig.logs(), id);
         let whole = std::fs::read(&path).unwrap();
         let text = String::from_utf8(whole.clone()).unwrap();
@@ -610,13 +617,7 @@ fn a_scan_is_scored_by_one_scorer_across_a_restart_and_within_a_run() {
     let world = fake_world(rig.settings.clone(), dim, false, stop.clone(), seen.clone());
     {
         let mut client = Client::new(&rig);
-        let mut first = rig.planner(0);
-        client.wait_for(&first, "from a live planner", |_| true);
-        client.send(start(PriorKind::Zero, SearchVars::Xy, 12));
-        let id = client
-            .wait_for(&first, "3 observations", |s| s.iteration >= 3)
-            .scan_id;
-        first.signal(libc::SIGKILL);
+        let id = scan_then_kill(&rig, &mut client);
         // While the planner was down, the scorer came back with another model.
         seen.model_id.store(7, Ordering::Relaxed);
         let second = rig.planner(1);
