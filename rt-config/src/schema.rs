@@ -209,6 +209,14 @@ pub struct Arm {
     pub heartbeat_timeout_ms: u16,
     /// Time allowed for one SDO answer during start-up, ms.
     pub sdo_timeout_ms: u32,
+    /// Following error window, rad: a joint further than this from where it was commanded
+    /// is not following (blocked, overloaded, or its position reading is wrong). Written to
+    /// each drive (0x6065), which then faults; the controller checks it too, against the
+    /// positions it commanded, and quick-stops (`FollowingError`).
+    pub following_error_rad: f64,
+    /// How long a joint may be outside the window before it counts, ms (0x6066; the
+    /// controller's check too).
+    pub following_error_ms: u16,
 }
 
 /// `[kinematics]`: standard DH parameters, one entry per joint.

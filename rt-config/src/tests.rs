@@ -233,6 +233,21 @@ fn cross_section_rules_are_checked() {
             "planner.kernel.ard",
             "needs planner.kernel.fit = true",
         ),
+        (
+            with("following_error_rad = 0.05", "following_error_rad = 0.02"),
+            "arm.following_error_rad",
+            "at least 3 x control.ik.max_step_rad = 0.01",
+        ),
+        (
+            with("following_error_rad = 0.05", "following_error_rad = inf"),
+            "arm.following_error_rad",
+            "must be within",
+        ),
+        (
+            with("following_error_ms = 10", "following_error_ms = 0"),
+            "arm.following_error_ms",
+            "2..=1000",
+        ),
     ];
     for (text, key, expected) in cases {
         let err = error_text(&text);

@@ -94,7 +94,7 @@ pub(crate) fn check(c: &Config) -> Result<(), Vec<Problem>> {
         k.fail("logging.fault_report_dir", "\"\"", "must name a directory");
     }
     check_control(&mut k, c);
-    check_arm(&mut k, &c.arm);
+    check_arm(&mut k, c);
     check_kinematics(&mut k, c);
     check_safety(&mut k, &c.safety, c.control.rate_hz);
     check_imaging(&mut k, &c.imaging);
@@ -274,7 +274,8 @@ fn check_control(k: &mut Checker, c: &Config) {
     }
 }
 
-fn check_arm(k: &mut Checker, arm: &Arm) {
+fn check_arm(k: &mut Checker, c: &Config) {
+    let arm = &c.arm;
     if arm.bus == BusKind::Socketcan && arm.interface.as_deref().is_none_or(str::is_empty) {
         k.fail(
             "arm.interface",
@@ -341,7 +342,37 @@ fn check_arm(k: &mut Checker, arm: &Arm) {
     if arm.sdo_timeout_ms == 0 {
         k.fail("arm.sdo_timeout_ms", 0, "must be at least 1");
     }
+    // The controller compares each joint with its commands of the last ticks: the window must
+    // hold a few ticks of the largest step (transport lag), and still mean something.
+    let step = c.control.ik.max_step_rad;
+    let low = FOLLOWING_ERROR_STEPS * step;
+    if !(arm.following_error_rad.is_finite()
+        && arm.following_error_rad >= low
+        && arm.following_error_rad <= MAX_FOLLOWING_ERROR_RAD)
+    {
+        k.fail(
+            "arm.following_error_rad",
+            arm.following_error_rad,
+            format!(
+                "must be within [{low}, {MAX_FOLLOWING_ERROR_RAD}]: at least \
+                 {FOLLOWING_ERROR_STEPS} x control.ik.max_step_rad = {step} (a joint lags its \
+                 command by a few ticks)"
+            ),
+        );
+    }
+    if !(2..=1000).contains(&arm.following_error_ms) {
+        k.fail(
+            "arm.following_error_ms",
+            arm.following_error_ms,
+            "must be within 2..=1000",
+        );
+    }
 }
+
+/// Steps of `control.ik.max_step_rad` the following error window must hold at least.
+pub const FOLLOWING_ERROR_STEPS: f64 = 3.0;
+/// Largest following error window, rad (about 29 degrees: beyond it the check protects nothing).
+pub const MAX_FOLLOWING_ERROR_RAD: f64 = 0.5;
 
 fn check_kinematics(k: &mut Checker, c: &Config) {
     let kin = &c.kinematics;

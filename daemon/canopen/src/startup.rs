@@ -15,11 +15,15 @@
 //! 6. 0x1017:00 = heartbeat producer time (u16, ms).
 //! 7. 0x1016:01 = consumer heartbeat entry (u32: producer node << 16 | timeout ms), if configured:
 //!    the drive watches the controller's heartbeat.
-//! 8. 0x6007:00 = abort connection option code (i16). We choose 3 = quick stop: when the drive
+//! 8. If [`DriveConfig::following_error`]: 0x6065:00 = following error window (u32, counts) and
+//!    0x6066:00 = following error time out (u16, ms): the drive faults (CiA 402, EMCY 0x8611)
+//!    when its position stays further than the window from its set-point for longer than the
+//!    time out, instead of relying on whatever its factory setting is.
+//! 9. 0x6007:00 = abort connection option code (i16). We choose 3 = quick stop: when the drive
 //!    loses the controller (heartbeat consumer timeout, bus-off, ...) it stops on the quick-stop
 //!    ramp rather than coasting (0, 2) or braking hard into fault (1), matching the system's
 //!    "connection lost -> quick stop" policy.
-//! 9. NMT start for the node.
+//! 10. NMT start for the node.
 //!
 //! Any SDO abort or timeout stops the sequence with a [`StartupError`] naming the step and object;
 //! nothing is retried (a drive that refuses its configuration needs a human).
@@ -30,7 +34,7 @@ use crate::pdo::mapping;
 use crate::sdo::{SdoClient, SdoError, SdoEvent};
 
 /// Most writes a plan can hold.
-pub const MAX_WRITES: usize = 32;
+pub const MAX_WRITES: usize = 40;
 
 /// Bit 31 of a PDO COB-ID entry: PDO not valid.
 pub const PDO_DISABLED: u32 = 0x8000_0000;
@@ -150,12 +154,24 @@ pub struct DriveConfig {
     pub heartbeat_producer_ms: u16,
     /// Heartbeat consumer entry written to 0x1016:01; `None` leaves 0x1016 untouched.
     pub heartbeat_consumer: Option<ConsumerEntry>,
+    /// Following error window and time out written to 0x6065 and 0x6066; `None` leaves the
+    /// drive's own.
+    pub following_error: Option<FollowingErrorLimit>,
     /// Abort connection option code written to 0x6007.
     pub abort_connection: AbortConnectionOption,
     /// Whether to disable RPDO2-4 and TPDO3-4.
     pub disable_unused_pdos: bool,
     /// SDO response timeout, µs.
     pub sdo_timeout_us: u64,
+}
+
+/// A drive's following error monitoring (CiA 402 objects 0x6065 and 0x6066).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct FollowingErrorLimit {
+    /// Largest distance of the actual position from the set-point, encoder counts (0x6065).
+    pub window_counts: u32,
+    /// How long it may be exceeded before the drive faults, ms (0x6066).
+    pub timeout_ms: u16,
 }
 
 /// A configuration value that cannot work.
@@ -191,6 +207,14 @@ impl DriveConfig {
         }
         if self.sdo_timeout_us == 0 {
             return zero("sdo_timeout_us");
+        }
+        // A zero window faults a drive at the first count of lag; 0xFFFF_FFFF switches the
+        // monitoring off (CiA 402).
+        if self
+            .following_error
+            .is_some_and(|f| f.window_counts == 0 || f.window_counts == u32::MAX)
+        {
+            return zero("following_error.window_counts");
         }
         Ok(())
     }
@@ -233,6 +257,10 @@ impl DriveConfig {
         if let Some(c) = self.heartbeat_consumer {
             p.push(0x1016, 1, SdoValue::U32(c.to_u32()));
         }
+        if let Some(f) = self.following_error {
+            p.push(0x6065, 0, SdoValue::U32(f.window_counts));
+            p.push(0x6066, 0, SdoValue::U16(f.timeout_ms));
+        }
         p.push(0x6007, 0, SdoValue::I16(self.abort_connection.code()));
         p
     }
@@ -260,6 +288,10 @@ impl Default for StartupPlan {
 
 impl StartupPlan {
     fn push(&mut self, index: u16, sub: u8, value: SdoValue) {
+        debug_assert!(
+            self.len < MAX_WRITES,
+            "MAX_WRITES is too small for the plan"
+        );
         if let Some(slot) = self.writes.get_mut(self.len) {
             *slot = SdoWrite { index, sub, value };
             self.len += 1;
@@ -459,6 +491,10 @@ mod tests {
                 producer: NodeId::new(0x7F).unwrap(),
                 timeout_ms: 50,
             }),
+            following_error: Some(FollowingErrorLimit {
+                window_counts: 4172,
+                timeout_ms: 10,
+            }),
             abort_connection: AbortConnectionOption::QuickStop,
             disable_unused_pdos: true,
             sdo_timeout_us: 50_000,
@@ -490,7 +526,39 @@ mod tests {
             sub: 1,
             value: SdoValue::U32(0x007F_0032)
         }));
-        assert_eq!(w.len(), 1 + 7 + 7 + 6 + 5 + 4);
+        assert!(w.contains(&SdoWrite {
+            index: 0x6065,
+            sub: 0,
+            value: SdoValue::U32(4172)
+        }));
+        assert!(w.contains(&SdoWrite {
+            index: 0x6066,
+            sub: 0,
+            value: SdoValue::U16(10)
+        }));
+        // Every write fits: `push` has room for all of them.
+        assert_eq!(w.len(), 1 + 7 + 7 + 6 + 5 + 4 + 2);
+        assert!(w.len() <= MAX_WRITES);
+        let without = DriveConfig {
+            following_error: None,
+            ..cfg()
+        };
+        assert!(!without.plan().as_slice().iter().any(|w| w.index == 0x6065));
+    }
+
+    #[test]
+    fn a_following_error_window_that_cannot_work_is_refused() {
+        for window_counts in [0, u32::MAX] {
+            let c = DriveConfig {
+                following_error: Some(FollowingErrorLimit {
+                    window_counts,
+                    timeout_ms: 10,
+                }),
+                ..cfg()
+            };
+            assert!(c.validate().is_err(), "{window_counts}");
+        }
+        assert!(cfg().validate().is_ok());
     }
 
     #[test]

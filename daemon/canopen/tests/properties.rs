@@ -182,6 +182,7 @@ proptest! {
             cycle_period_us: 1000,
             heartbeat_producer_ms: 10,
             heartbeat_consumer: None,
+            following_error: None,
             abort_connection: AbortConnectionOption::QuickStop,
             disable_unused_pdos: false,
             sdo_timeout_us: 5000,

@@ -21,6 +21,7 @@ fn cfg() -> DriveConfig {
             producer: NodeId::new(0x7F).unwrap(),
             timeout_ms: 60,
         }),
+        following_error: None,
         abort_connection: AbortConnectionOption::QuickStop,
         disable_unused_pdos: true,
         sdo_timeout_us: 20_000,

@@ -50,7 +50,15 @@ pub mod faults {
     /// pre-operational, ignoring its RPDOs). Quick stop; ClearFault re-enables a drive that is
     /// Operational again.
     pub const DRIVE_STOPPED: u32 = 1 << 21;
+    /// A joint stayed further than `arm.following_error_rad` from every one of its last
+    /// commands for `arm.following_error_ms`: blocked, overloaded, or its position feedback is
+    /// wrong (frozen, say) while the arm moves. Quick stop.
+    pub const FOLLOWING_ERROR: u32 = 1 << 22;
 }
+
+/// Commands kept for the following-error check: a drive's reading lags the command it follows
+/// by the transport (sent at one tick, applied at the SYNC, read back at the next tick).
+const FOLLOWING_LAG_TICKS: usize = 3;
 
 /// Ticks a drive start-up may take before it counts as failed (10 s at 1 kHz).
 const STARTUP_TIMEOUT_TICKS: u64 = 10_000;
@@ -153,6 +161,12 @@ pub struct Controller {
     target: Option<(LawTarget, u64)>,
     q_cmd: JointVector,
     q_cmd_valid: bool,
+    /// The joint commands sent at the last ticks, newest first; `sent_len` of them are valid
+    /// (the ticks since the drives last got something else: a hold, a quick stop).
+    sent_q: [JointVector; FOLLOWING_LAG_TICKS],
+    sent_len: usize,
+    /// Consecutive fresh readings outside the following-error window, per joint.
+    following_ticks: [u32; JOINTS],
     controller_faults: u32,
     reject_base: [u32; REJECT_REASONS],
     rejected: [u32; REJECT_REASONS],
@@ -229,6 +243,9 @@ impl Controller {
             target: None,
             q_cmd: settings.home_q_rad,
             q_cmd_valid: false,
+            sent_q: [settings.home_q_rad; FOLLOWING_LAG_TICKS],
+            sent_len: 0,
+            following_ticks: [0; JOINTS],
             controller_faults: 0,
             reject_base: [0; REJECT_REASONS],
             rejected: [0; REJECT_REASONS],
@@ -827,9 +844,13 @@ impl Controller {
             },
             self.s.period_s,
         );
+        self.check_following();
         let quick_stop = shaped.action == SafetyAction::QuickStop
             || self.controller_faults
-                & (faults::DRIVE_FAULT | faults::DRIVE_REBOOTED | faults::DRIVE_STOPPED)
+                & (faults::DRIVE_FAULT
+                    | faults::DRIVE_REBOOTED
+                    | faults::DRIVE_STOPPED
+                    | faults::FOLLOWING_ERROR)
                 != 0;
         match shaped.action {
             SafetyAction::Retract => self.pending_law = Some(LawCommand::Retract),
@@ -930,6 +951,13 @@ impl Controller {
                 };
                 out.push(master.command(cmd, hold).encode(self.s.drives[joint]));
             }
+            if active && !quick_stop {
+                self.sent_q.rotate_right(1);
+                self.sent_q[0] = self.q_cmd;
+                self.sent_len = (self.sent_len + 1).min(FOLLOWING_LAG_TICKS);
+            } else {
+                self.sent_len = 0;
+            }
             self.sync_counter = self.sync_counter.wrapping_add(1);
             out.push(Sync { counter: None }.encode());
         } else {
@@ -949,6 +977,52 @@ impl Controller {
         self.joint_fresh = [false; JOINTS];
         self.wrench_fresh = false;
         (out, &self.state)
+    }
+
+    /// The following-error check, on this tick's readings: a joint whose fresh reading is
+    /// further than the window from each of its last commands, on enough ticks in a row, latches
+    /// `FOLLOWING_ERROR`. Judged only while every drive is in Operation enabled and has been
+    /// sent commands (not holds) for the whole lag. RT-safe.
+    fn check_following(&mut self) {
+        let following = self.sent_len == FOLLOWING_LAG_TICKS
+            && self
+                .masters
+                .iter()
+                .all(|m| m.state() == Some(DriveState::OperationEnabled));
+        if !following {
+            self.following_ticks = [0; JOINTS];
+            return;
+        }
+        for joint in 0..JOINTS {
+            if !self.joint_fresh[joint] {
+                continue;
+            }
+            let error = self
+                .sent_q
+                .iter()
+                .map(|q| (self.q_meas[joint] - q[joint]).abs())
+                .fold(f64::INFINITY, f64::min);
+            // A NaN reading counts as outside.
+            if error <= self.s.following_error_rad {
+                self.following_ticks[joint] = 0;
+                continue;
+            }
+            self.following_ticks[joint] = self.following_ticks[joint].saturating_add(1);
+            if self.following_ticks[joint] >= self.s.following_error_ticks
+                && self.controller_faults & faults::FOLLOWING_ERROR == 0
+            {
+                self.controller_faults |= faults::FOLLOWING_ERROR;
+                let mrad = if error.is_finite() {
+                    (error * 1e3).round().min(f64::from(u32::MAX)) as u32
+                } else {
+                    u32::MAX
+                };
+                self.events.push(Event::FollowingError {
+                    joint: joint as u8,
+                    error_mrad: mrad,
+                });
+            }
+        }
     }
 
     /// Feeds the sensor mounting check one tick and reports a changed verdict. RT-safe.
@@ -1226,6 +1300,7 @@ mod tests {
             (faults::SENSOR_FAULT, "SensorFault"),
             (faults::SENSOR_IMPLAUSIBLE, "SensorImplausible"),
             (faults::DRIVE_STOPPED, "DriveStopped"),
+            (faults::FOLLOWING_ERROR, "FollowingError"),
         ]);
         assert_eq!(expected, sono_ipc_types::FAULT_BITS.to_vec());
     }

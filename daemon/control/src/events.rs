@@ -46,6 +46,13 @@ pub enum Event {
         /// Node id.
         node: u8,
     },
+    /// A joint did not follow its commands (see `faults::FOLLOWING_ERROR`).
+    FollowingError {
+        /// Joint index, 0 = base.
+        joint: u8,
+        /// How far it was from its nearest recent command, mrad (`u32::MAX`: not a number).
+        error_mrad: u32,
+    },
     /// The CAN bus reported an error (the first of a stretch of ticks with errors).
     BusError(sono_canbus::BusError),
     /// A frame on an EMCY COB-ID that does not decode (e.g. too short): taken as an EMCY.
@@ -124,6 +131,7 @@ impl Event {
             | Self::HeartbeatLost { .. }
             | Self::DriveFault { .. }
             | Self::DriveStopped { .. }
+            | Self::FollowingError { .. }
             | Self::UnreadableEmcy { .. }
             | Self::FaultLatched { .. }
             | Self::SensorTareFailed => Level::ERROR,
@@ -200,6 +208,11 @@ impl std::fmt::Display for Event {
                 f,
                 "drive node {node} stopped following set-points by itself (left Operation \
                  enabled or NMT Operational): quick stop"
+            ),
+            Self::FollowingError { joint, error_mrad } => write!(
+                f,
+                "joint {joint} is not following its commands ({error_mrad} mrad from the nearest \
+                 recent one): blocked, overloaded, or its position reading is wrong; quick stop"
             ),
             Self::BusError(e) => write!(f, "{e}"),
             Self::UnreadableEmcy { node } => {

@@ -4,7 +4,9 @@
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use sono_canopen::frame::NodeId;
 use sono_canopen::pdo::PositionScale;
-use sono_canopen::startup::{AbortConnectionOption, ConsumerEntry, DriveConfig};
+use sono_canopen::startup::{
+    AbortConnectionOption, ConsumerEntry, DriveConfig, FollowingErrorLimit,
+};
 use sono_motion::Arm;
 use sono_motion::kinematics::{DhJoint, IkParams, JOINTS, JointLimit, JointVector};
 use sono_motion::law::{ForcePi, HandGuide, LawConfig, PhaseParams, SettleCriteria, XyMotion};
@@ -75,6 +77,10 @@ pub struct Settings {
     pub command_max_age_ns: u64,
     /// Oldest accepted target, ns.
     pub target_max_age_ns: u64,
+    /// A joint further than this from its recent commands is not following, rad.
+    pub following_error_rad: f64,
+    /// Consecutive ticks outside the window that latch `FollowingError`.
+    pub following_error_ticks: u32,
 }
 
 fn node(id: u8) -> Result<NodeId, SettingsError> {
@@ -98,6 +104,15 @@ impl Settings {
             *slot = node(*id)?;
         }
         let controller = node(CONTROLLER_NODE_ID)?;
+        let scale = PositionScale::new(c.arm.counts_per_rev)
+            .map_err(|e| SettingsError::Scale(c.arm.counts_per_rev, format!("{e:?}")))?;
+        let following_error = FollowingErrorLimit {
+            window_counts: (c.arm.following_error_rad * f64::from(c.arm.counts_per_rev)
+                / core::f64::consts::TAU)
+                .round()
+                .clamp(1.0, f64::from(u32::MAX - 1)) as u32,
+            timeout_ms: c.arm.following_error_ms,
+        };
         let drive_configs = drives.map(|drive| DriveConfig {
             node: drive,
             cycle_period_us: (period_s * 1e6).round() as u32,
@@ -106,6 +121,7 @@ impl Settings {
                 producer: controller,
                 timeout_ms: c.arm.heartbeat_timeout_ms,
             }),
+            following_error: Some(following_error),
             abort_connection: AbortConnectionOption::QuickStop,
             disable_unused_pdos: true,
             sdo_timeout_us: u64::from(c.arm.sdo_timeout_ms) * 1000,
@@ -176,8 +192,6 @@ impl Settings {
             ),
             ctl.target_max_age_ms,
         );
-        let scale = PositionScale::new(c.arm.counts_per_rev)
-            .map_err(|e| SettingsError::Scale(c.arm.counts_per_rev, format!("{e:?}")))?;
         Ok(Self {
             period_s,
             period_ns,
@@ -204,6 +218,10 @@ impl Settings {
             target_limits: c.target_limits(),
             command_max_age_ns: (ctl.command_max_age_ms * 1e6) as u64,
             target_max_age_ns: (ctl.target_max_age_ms * 1e6) as u64,
+            following_error_rad: c.arm.following_error_rad,
+            following_error_ticks: ((f64::from(c.arm.following_error_ms) * 1e-3 / period_s).ceil()
+                as u32)
+                .max(1),
         })
     }
 }

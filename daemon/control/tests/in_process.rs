@@ -421,6 +421,75 @@ fn a_drive_that_quick_stops_by_itself_is_a_fault_and_is_not_re_enabled_unasked()
 }
 
 #[test]
+fn a_joint_whose_reading_freezes_while_the_arm_moves_is_a_following_error_and_stops_it() {
+    let mut b = Bench::pressing();
+    // The drives follow, but their position readings stay those of the freeze (a stuck
+    // encoder feed): the controller's pose estimate would no longer be the arm's. The F/T
+    // sensor is not frozen (that is staleness, caught by its sequence numbers).
+    let faults = b.arm.faults_mut();
+    faults.nodes = NodeMask(0b0011_1111);
+    faults.freeze_feedback = true;
+    b.target(0.14, 0.075, 14.0);
+    let s = b.run_until("the following error latched", 5.0, |s| {
+        s.fault_bits & faults::FOLLOWING_ERROR != 0
+    });
+    assert_eq!(s.mode, ControlMode::Faulted as u32);
+    assert_eq!(
+        s.fault_bits & faults::DRIVE_FAULT,
+        0,
+        "the drives did follow"
+    );
+    assert!(
+        b.events
+            .iter()
+            .any(|e| matches!(e, Event::FollowingError { error_mrad, .. } if *error_mrad > 50)),
+        "{:?}",
+        b.events
+    );
+    // Quick stop: the arm itself (not its frozen reading) stops within the ramp.
+    let at_fault = b.arm.tip_region_m();
+    b.run_for(0.2);
+    let stopped = b.arm.tip_region_m();
+    b.run_for(1.0);
+    let later = b.arm.tip_region_m();
+    let moved = |a: [f64; 3], c: [f64; 3]| {
+        a.iter()
+            .zip(c)
+            .map(|(a, c)| (a - c).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    };
+    assert!(moved(at_fault, stopped) < 0.01, "ramp too long");
+    assert!(moved(stopped, later) < 1e-4, "moved after the stop");
+    for joint in 0..6 {
+        assert_ne!(
+            b.arm.drive(joint).unwrap().state(),
+            DriveState::OperationEnabled,
+            "joint {joint}"
+        );
+    }
+}
+
+#[test]
+fn a_healthy_arm_moving_across_the_region_at_full_speed_has_no_following_error() {
+    let mut b = Bench::pressing();
+    for (x, y, f) in [
+        (0.01, 0.01, 10.0),
+        (0.14, 0.14, 18.0),
+        (0.01, 0.14, 12.0),
+        (0.14, 0.01, 20.0),
+    ] {
+        let s = b.settle_at(x, y, f);
+        assert_eq!(s.fault_bits, 0, "at ({x}, {y}, {f})");
+    }
+    assert!(
+        !b.events
+            .iter()
+            .any(|e| matches!(e, Event::FollowingError { .. }))
+    );
+}
+
+#[test]
 fn an_emcy_too_short_to_read_is_still_an_emergency() {
     let short = CanFrame::new(0x081, &[0x10, 0x23]).unwrap();
     let (b, _) = pressing_until_fault(

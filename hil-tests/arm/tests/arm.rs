@@ -189,6 +189,7 @@ fn drive_configs() -> Vec<DriveConfig> {
                 producer: NodeId::new(0x7F).unwrap(),
                 timeout_ms: 100,
             }),
+            following_error: None,
             abort_connection: AbortConnectionOption::QuickStop,
             disable_unused_pdos: true,
             sdo_timeout_us: 500_000,

@@ -9,7 +9,8 @@ use sono_canopen::nmt::{NmtCommand, NmtRequest, NmtState, Sync};
 use sono_canopen::pdo::{PositionScale, Rpdo1, Tpdo1, Tpdo2};
 use sono_canopen::sdo::{SdoClient, SdoEvent};
 use sono_canopen::startup::{
-    AbortConnectionOption, ConsumerEntry, DriveConfig, StartupDriver, StartupStatus,
+    AbortConnectionOption, ConsumerEntry, DriveConfig, FollowingErrorLimit, StartupDriver,
+    StartupStatus,
 };
 use sono_canopen::{CanFrame, NodeId};
 use sono_fake_arm::drive::emcy_codes;
@@ -43,6 +44,7 @@ fn drive_config() -> DriveConfig {
             producer: NodeId::new(CONTROLLER).unwrap(),
             timeout_ms: 60,
         }),
+        following_error: None,
         abort_connection: AbortConnectionOption::QuickStop,
         disable_unused_pdos: true,
         sdo_timeout_us: 20_000,
@@ -167,7 +169,14 @@ fn a_drive_boots_pre_operational_with_a_boot_up_message() {
 #[test]
 fn the_controllers_startup_plan_is_accepted_and_starts_the_node() {
     let mut b = Bench::new(params());
-    assert_eq!(b.start_up(&drive_config()), StartupStatus::Done);
+    let cfg = DriveConfig {
+        following_error: Some(FollowingErrorLimit {
+            window_counts: 1234,
+            timeout_ms: 7,
+        }),
+        ..drive_config()
+    };
+    assert_eq!(b.start_up(&cfg), StartupStatus::Done);
     assert_eq!(b.drive.nmt_state(), NmtState::Operational);
     let od = b.drive.objects();
     assert_eq!(od.mode_display, 8);
@@ -175,6 +184,8 @@ fn the_controllers_startup_plan_is_accepted_and_starts_the_node() {
     assert_eq!(od.producer_heartbeat_ms, 20);
     assert_eq!(od.consumer_heartbeat, 0x007F_003C);
     assert_eq!(od.abort_connection, 3);
+    assert_eq!(od.following_error_window, 1234);
+    assert_eq!(od.following_error_timeout_ms, 7);
     assert_eq!(od.rpdo_comm[0].cob_id, 0x203);
     assert_eq!(od.tpdo_comm[1].cob_id, 0x283);
     assert!(!od.rpdo_comm[1].enabled() && !od.tpdo_comm[3].enabled());
