@@ -123,6 +123,17 @@ pub enum LogError {
         /// What is wrong.
         reason: String,
     },
+    /// Another planner holds the directory's lock ([`DirLock`]).
+    #[error(
+        "scan log directory {dir} is in use by another sono-planner (it holds {lock}): two \
+         planners appending to one directory would mix their scans"
+    )]
+    InUse {
+        /// The directory.
+        dir: String,
+        /// The lock file.
+        lock: String,
+    },
     /// The file has no complete header line: the planner stopped while creating it, before
     /// anything was recorded.
     #[error("scan log {path}: no header (nothing was recorded in it)")]
@@ -301,6 +312,40 @@ pub fn newest_unfinished(dir: &Path) -> Result<Option<(PathBuf, Contents)>, LogE
 pub struct ScanLog {
     path: PathBuf,
     file: File,
+}
+
+/// Name of the lock file in a scan-log directory (not a scan log: [`scan_ids`] passes over it).
+pub const LOCK_FILE: &str = "planner.lock";
+
+/// One planner's exclusive use of a scan-log directory, for as long as the value lives (an
+/// advisory `flock` on [`LOCK_FILE`], released by the OS when the process ends, however it
+/// ends).
+#[derive(Debug)]
+pub struct DirLock {
+    _file: File,
+}
+
+impl DirLock {
+    /// Creates `dir` if needed and takes its lock; [`LogError::InUse`] when another planner
+    /// holds it.
+    pub fn acquire(dir: &Path) -> Result<Self, LogError> {
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
+        let path = dir.join(LOCK_FILE);
+        let file = OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&path)
+            .map_err(io(&path))?;
+        match file.try_lock() {
+            Ok(()) => Ok(Self { _file: file }),
+            Err(std::fs::TryLockError::WouldBlock) => Err(LogError::InUse {
+                dir: dir.display().to_string(),
+                lock: path.display().to_string(),
+            }),
+            Err(std::fs::TryLockError::Error(e)) => Err(io(&path)(e)),
+        }
+    }
 }
 
 fn fsync_dir(dir: &Path) -> Result<(), LogError> {

@@ -166,11 +166,15 @@ pub fn run(config: &Config, options: &Options) -> anyhow::Result<()> {
             .clone()
             .or_else(|| config.ipc.root_dir.clone()),
     };
+    // Held until the planner exits: a second planner on this directory (in this namespace or
+    // another) is refused before it opens IPC or reads or writes a log.
+    let log_dir = PathBuf::from(&config.planner.scan_log_dir);
+    let _dir_lock = log::DirLock::acquire(&log_dir)?;
     let ipc = Ipc::open(&settings, "sono-planner")?;
     let mut p = Planner {
         cfg: &config.planner,
         scorer: config.scorer.method,
-        log_dir: PathBuf::from(&config.planner.scan_log_dir),
+        log_dir,
         targets: ipc.publisher(topics::TARGET)?,
         commands: ipc.publisher(topics::COMMAND)?,
         status_pub: ipc.publisher(topics::SCAN_STATUS)?,

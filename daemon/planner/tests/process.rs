@@ -660,6 +660,35 @@ fn a_scan_is_scored_by_one_scorer_across_a_restart_and_within_a_run() {
 }
 
 #[test]
+fn a_second_planner_on_the_same_scan_log_directory_exits_with_a_clear_error() {
+    let rig = Rig::new("dirlock");
+    let first = rig.planner(0);
+    eventually("the first planner is ready", || {
+        first.stderr().contains("ready in namespace")
+    });
+    // Another namespace, the same config: it would append to the first one's logs.
+    let out = Command::new(env!("CARGO_BIN_EXE_sono-planner"))
+        .env_remove("SONO_LOG")
+        .arg("--config")
+        .arg(rig.dir.join("sono.toml"))
+        .args([
+            "--namespace",
+            &format!("{}-other", rig.settings.namespace.as_str()),
+        ])
+        .arg("--ipc-root-dir")
+        .arg(rig.dir.join("ipc"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("is in use by another sono-planner") && stderr.contains("planner.lock"),
+        "{stderr}"
+    );
+    drop(first);
+}
+
+#[test]
 fn sigterm_mid_scan_exits_zero_and_leaves_a_resumable_log() {
     let rig = Rig::new("term");
     let stop = Arc::new(AtomicBool::new(false));

@@ -328,3 +328,20 @@ fn a_resumed_zero_prior_scan_suggests_what_the_uninterrupted_one_would() {
 fn a_resumed_expert_prior_scan_suggests_what_the_uninterrupted_one_would() {
     resume_matches_the_live_scan(PriorChoice::Expert);
 }
+
+#[test]
+fn a_second_planner_on_the_same_log_directory_is_refused_until_the_first_ends() {
+    let dir = TempDir::new("dir-lock");
+    let first = log::DirLock::acquire(&dir.0).unwrap();
+    let err = log::DirLock::acquire(&dir.0).unwrap_err();
+    assert!(matches!(err, LogError::InUse { .. }));
+    let text = err.to_string();
+    assert!(
+        text.contains("in use by another sono-planner") && text.contains(log::LOCK_FILE),
+        "{text}"
+    );
+    // The lock file is not a scan log.
+    assert_eq!(log::scan_ids(&dir.0).unwrap(), Vec::<u64>::new());
+    drop(first);
+    let _again = log::DirLock::acquire(&dir.0).unwrap();
+}
