@@ -19,7 +19,7 @@ pub mod rt;
 pub use error::{ConfigError, Problem};
 pub use explain::{KeyExplanation, explain, section_docs};
 pub use schema::*;
-pub use validate::CONTROLLER_NODE_ID;
+pub use validate::{ARM_JOINTS, CONTROLLER_NODE_ID, MAX_JOINT_SPEED_RAD_S};
 
 use std::path::Path;
 

@@ -244,6 +244,19 @@ fn cross_section_rules_are_checked() {
             "must be within",
         ),
         (
+            with(
+                "drive_node_ids = [1, 2, 3, 4, 5, 6]",
+                "drive_node_ids = [1, 2, 3, 4, 5]",
+            ),
+            "arm.drive_node_ids",
+            "must list 6 drives",
+        ),
+        (
+            with("max_step_rad = 0.01", "max_step_rad = 0.5"),
+            "control.ik.max_step_rad",
+            "at most 10 rad/s / control.rate_hz = 0.01",
+        ),
+        (
             with("following_error_ms = 10", "following_error_ms = 0"),
             "arm.following_error_ms",
             "2..=1000",

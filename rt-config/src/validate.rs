@@ -119,6 +119,14 @@ pub(crate) fn check(c: &Config) -> Result<(), Vec<Problem>> {
 /// The controller's own CANopen node id (its heartbeat); no drive or sensor may have it.
 pub const CONTROLLER_NODE_ID: u8 = 127;
 
+/// Joints of the arms sono-control drives (its kinematics are for 6; `sono-control` checks
+/// that both agree at compile time).
+pub const ARM_JOINTS: usize = 6;
+
+/// The fastest a joint may be commanded to turn, rad/s: `control.ik.max_step_rad` per tick
+/// may not allow more (it is the limit of one IK step, beyond which the step is a failure).
+pub const MAX_JOINT_SPEED_RAD_S: f64 = 10.0;
+
 fn check_control(k: &mut Checker, c: &Config) {
     let ctl = &c.control;
     k.range("control.rate_hz", ctl.rate_hz, 100.0, 4000.0);
@@ -256,7 +264,20 @@ fn check_control(k: &mut Checker, c: &Config) {
     }
     k.positive("control.ik.pos_tolerance_m", ctl.ik.pos_tolerance_m);
     k.positive("control.ik.rot_tolerance_rad", ctl.ik.rot_tolerance_rad);
-    k.positive("control.ik.max_step_rad", ctl.ik.max_step_rad);
+    let most = MAX_JOINT_SPEED_RAD_S / ctl.rate_hz;
+    if !(ctl.ik.max_step_rad.is_finite()
+        && ctl.ik.max_step_rad > 0.0
+        && ctl.ik.max_step_rad <= most)
+    {
+        k.fail(
+            "control.ik.max_step_rad",
+            ctl.ik.max_step_rad,
+            format!(
+                "must be positive and at most {MAX_JOINT_SPEED_RAD_S} rad/s / control.rate_hz = \
+                 {most} (one tick's joint step)"
+            ),
+        );
+    }
     let hg = &ctl.hand_guide;
     k.positive("control.hand_guide.gain_m_s_per_n", hg.gain_m_s_per_n);
     // A zero deadband would let the sensor's noise and bias walk the probe.
@@ -285,11 +306,14 @@ fn check_arm(k: &mut Checker, c: &Config) {
     }
     let mut ids = arm.drive_node_ids.clone();
     ids.push(arm.ft_sensor_node_id);
-    if arm.drive_node_ids.is_empty() || arm.drive_node_ids.len() > sono_ipc_types::MAX_JOINTS {
+    if arm.drive_node_ids.len() != ARM_JOINTS {
         k.fail(
             "arm.drive_node_ids",
             format!("{:?}", arm.drive_node_ids),
-            format!("must list 1..={} drives", sono_ipc_types::MAX_JOINTS),
+            format!(
+                "must list {ARM_JOINTS} drives, base to wrist (sono-control's kinematics are for \
+                 {ARM_JOINTS}-joint arms)"
+            ),
         );
     }
     if ids.iter().any(|id| !(1..CONTROLLER_NODE_ID).contains(id)) {

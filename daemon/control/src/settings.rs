@@ -19,6 +19,8 @@ use thiserror::Error;
 /// Node id the controller uses for its own heartbeat (the drives consume it, 0x1016).
 pub use sono_rt_config::CONTROLLER_NODE_ID;
 
+const _: () = assert!(sono_rt_config::ARM_JOINTS == JOINTS);
+
 /// A config the controller cannot run with even though it is a valid deployment file.
 #[derive(Debug, Error)]
 pub enum SettingsError {
