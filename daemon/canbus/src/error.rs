@@ -31,6 +31,11 @@ pub enum BusError {
     /// kind this bus does not carry: extended, remote, error, FD); it was counted and dropped.
     #[error("malformed CAN frame dropped")]
     Invalid,
+    /// The CAN controller reported a problem in an error frame (SocketCAN: bus-off, error
+    /// passive, no acknowledgement, ...; see [`ControllerReport`]). The bus may recover by
+    /// itself (the interface's `restart-ms`); what it cost shows as missing frames.
+    #[error("CAN controller: {0}")]
+    Controller(ControllerReport),
     /// The operating system reported an error (`errno`).
     #[error("CAN I/O error (os error {errno})")]
     Io {
@@ -45,7 +50,81 @@ impl BusError {
     pub const fn is_report(&self) -> bool {
         matches!(
             self,
-            BusError::Overrun { .. } | BusError::TxFull | BusError::Undelivered | BusError::Invalid
+            BusError::Overrun { .. }
+                | BusError::TxFull
+                | BusError::Undelivered
+                | BusError::Invalid
+                | BusError::Controller(_)
         )
+    }
+}
+
+/// What a Linux CAN error frame says (`linux/can/error.h`): its error classes (the identifier's
+/// low bits) and, for a controller problem, the controller's status byte (`data[1]`). Plain
+/// numbers, decoded into words only when displayed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct ControllerReport {
+    /// Error classes (`CAN_ERR_TX_TIMEOUT` 0x001 ... `CAN_ERR_CNT` 0x200).
+    pub classes: u32,
+    /// Controller status (`CAN_ERR_CRTL_*`), meaningful with class `CAN_ERR_CRTL` (0x004).
+    pub controller: u8,
+}
+
+/// `linux/can/error.h` error classes (the identifier's bits) and their meaning, most severe first.
+const CLASSES: [(u32, &str); 9] = [
+    (
+        0x040,
+        "bus-off (too many errors: the controller left the bus)",
+    ),
+    (
+        0x020,
+        "no acknowledgement (no other node took the frame: cable, termination, or every node off)",
+    ),
+    (0x001, "transmit timeout"),
+    (0x010, "transceiver problem"),
+    (0x008, "protocol violation"),
+    (0x080, "bus error"),
+    (0x002, "lost arbitration"),
+    (0x100, "restarted after bus-off"),
+    (0x004, "controller problem"),
+];
+
+/// `CAN_ERR_CRTL_*` status bits.
+const CONTROLLER: [(u8, &str); 7] = [
+    (0x20, "transmit error passive"),
+    (0x10, "receive error passive"),
+    (0x08, "transmit error warning"),
+    (0x04, "receive error warning"),
+    (0x02, "transmit buffer overflow"),
+    (0x01, "receive buffer overflow"),
+    (0x40, "back to error active"),
+];
+
+impl core::fmt::Display for ControllerReport {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        let mut first = true;
+        let mut item = |f: &mut core::fmt::Formatter<'_>, text: &str| {
+            let sep = if first { "" } else { ", " };
+            first = false;
+            write!(f, "{sep}{text}")
+        };
+        for (bit, text) in CLASSES {
+            if self.classes & bit == 0 {
+                continue;
+            }
+            if bit == 0x004 && self.controller != 0 {
+                for (cbit, ctext) in CONTROLLER {
+                    if self.controller & cbit != 0 {
+                        item(f, ctext)?;
+                    }
+                }
+            } else {
+                item(f, text)?;
+            }
+        }
+        if first {
+            write!(f, "error frame, classes {:#05x}", self.classes)?;
+        }
+        Ok(())
     }
 }

@@ -26,7 +26,7 @@ pub mod shm;
 mod socket;
 mod stats;
 
-pub use error::BusError;
+pub use error::{BusError, ControllerReport};
 pub use memory::{DEFAULT_CAPACITY, MemoryBus, MemoryHub};
 pub use shm::{RX_QUEUE_FRAMES, ShmBus, TRACKED_SENDERS};
 pub use socket::{SocketCanBus, SocketCanOpenError};

@@ -1,8 +1,13 @@
 //! A Linux SocketCAN raw socket as a [`CanBus`]: real hardware (`can0`) or a virtual bus
 //! (`vcan0`).
 //!
-//! Classic frames with 11-bit identifiers only: extended, remote, error and FD frames that
-//! arrive are counted and reported as [`BusError::Invalid`]. The kernel does not loop an
+//! Classic frames with 11-bit identifiers only: extended, remote and FD frames that arrive are
+//! counted and reported as [`BusError::Invalid`]. The socket subscribes to the controller's
+//! error frames of [`ERROR_CLASSES`] (bus-off, error warning and passive, no acknowledgement,
+//! transmit timeout, transceiver, restarted): each is reported as a [`BusError::Controller`]
+//! saying what the controller saw, so that a stopped arm's log says "bus-off" rather than only
+//! that feedback went stale. Protocol and bus errors, which a noisy bus raises on every frame,
+//! and lost arbitration, normal on a shared bus, are not subscribed. The kernel does not loop an
 //! endpoint's own frames back to its own socket (`CAN_RAW_RECV_OWN_MSGS` off), while other
 //! sockets on the same interface see them, which is the bus behaviour of the trait.
 //!
@@ -14,9 +19,32 @@ use std::io;
 use std::os::fd::AsRawFd;
 use std::time::Instant;
 
-use socketcan::{CanDataFrame, CanSocket, EmbeddedFrame, Socket, StandardId};
+use socketcan::{CanDataFrame, CanSocket, EmbeddedFrame, Socket, SocketOptions, StandardId};
 
-use crate::{BusError, BusStats, CanBus, CanFrame};
+use crate::{BusError, BusStats, CanBus, CanFrame, ControllerReport};
+
+/// Error classes the socket subscribes to (`CAN_RAW_ERR_FILTER`, `linux/can/error.h`).
+pub const ERROR_CLASSES: u32 = libc::CAN_ERR_TX_TIMEOUT
+    | libc::CAN_ERR_CRTL
+    | libc::CAN_ERR_TRX
+    | libc::CAN_ERR_ACK
+    | libc::CAN_ERR_BUSOFF
+    | libc::CAN_ERR_RESTARTED;
+
+/// What a received raw frame is: a data frame this bus carries, a controller's error report,
+/// or a frame kind it does not carry (`None`). Pure, RT-safe.
+pub fn classify(can_id: u32, dlc: u8, data: [u8; 8]) -> Result<CanFrame, Option<ControllerReport>> {
+    if can_id & libc::CAN_ERR_FLAG != 0 {
+        return Err(Some(ControllerReport {
+            classes: can_id & libc::CAN_ERR_MASK,
+            controller: data[1],
+        }));
+    }
+    if can_id & (libc::CAN_EFF_FLAG | libc::CAN_RTR_FLAG) != 0 {
+        return Err(None);
+    }
+    CanFrame::from_raw(can_id, dlc, data).map_err(|_| None)
+}
 
 /// Why a SocketCAN interface could not be opened; names the interface.
 #[derive(Debug, thiserror::Error)]
@@ -66,7 +94,7 @@ fn io_error(e: &io::Error) -> BusError {
 
 impl SocketCanBus {
     /// Opens a raw socket on `iface` (e.g. `"vcan0"`), non-blocking, all identifiers accepted,
-    /// no error frames. Not RT-safe (start-up).
+    /// the error frames of [`ERROR_CLASSES`] subscribed. Not RT-safe (start-up).
     pub fn open(iface: &str) -> Result<Self, SocketCanOpenError> {
         let err = |source| SocketCanOpenError {
             iface: iface.to_owned(),
@@ -74,6 +102,7 @@ impl SocketCanBus {
         };
         let socket = CanSocket::open(iface).map_err(err)?;
         socket.set_nonblocking(true).map_err(err)?;
+        socket.set_error_filter(ERROR_CLASSES).map_err(err)?;
         Ok(Self {
             socket,
             iface: iface.to_owned(),
@@ -99,18 +128,16 @@ impl SocketCanBus {
             Err(e) if e.kind() == io::ErrorKind::Interrupted => return Ok(None),
             Err(e) => return Err(io_error(&e)),
         };
-        let flags = libc::CAN_EFF_FLAG | libc::CAN_RTR_FLAG | libc::CAN_ERR_FLAG;
-        let frame = if raw.can_id & flags != 0 {
-            None
-        } else {
-            CanFrame::from_raw(raw.can_id, raw.can_dlc, raw.data).ok()
-        };
-        match frame {
-            Some(frame) => {
+        match classify(raw.can_id, raw.can_dlc, raw.data) {
+            Ok(frame) => {
                 self.stats.received += 1;
                 Ok(Some(frame))
             }
-            None => {
+            Err(Some(report)) => {
+                self.stats.error_frames += 1;
+                Err(BusError::Controller(report))
+            }
+            Err(None) => {
                 self.stats.invalid += 1;
                 Err(BusError::Invalid)
             }
@@ -200,6 +227,48 @@ mod tests {
             matches!(e.errno(), Some(libc::ENODEV | libc::EAFNOSUPPORT)),
             "{e} ({:?})",
             e.errno()
+        );
+    }
+
+    #[test]
+    fn error_frames_are_controller_reports_and_other_kinds_invalid() {
+        // A bus-off as the kernel sends it (CAN_ERR_BUSOFF | CAN_ERR_CNT, counters in 6..8).
+        let busoff = libc::CAN_ERR_FLAG | libc::CAN_ERR_BUSOFF | libc::CAN_ERR_CNT;
+        let Err(Some(report)) = classify(busoff, 8, [0, 0, 0, 0, 0, 0, 255, 0]) else {
+            panic!("not a report");
+        };
+        assert_eq!(report.classes, 0x240);
+        assert!(report.to_string().starts_with("bus-off"), "{report}");
+        assert!(BusError::Controller(report).is_report());
+        // Error passive on both sides, with the counters.
+        let passive = libc::CAN_ERR_FLAG | libc::CAN_ERR_CRTL | libc::CAN_ERR_CNT;
+        let Err(Some(report)) = classify(passive, 8, [0, 0x30, 0, 0, 0, 0, 128, 130]) else {
+            panic!("not a report");
+        };
+        assert_eq!(
+            BusError::Controller(report).to_string(),
+            "CAN controller: transmit error passive, receive error passive"
+        );
+        let ack = libc::CAN_ERR_FLAG | libc::CAN_ERR_ACK;
+        let Err(Some(report)) = classify(ack, 8, [0; 8]) else {
+            panic!("not a report");
+        };
+        assert!(
+            report.to_string().contains("no acknowledgement"),
+            "{report}"
+        );
+        // Only the error counters: still says what it is.
+        let Err(Some(report)) = classify(libc::CAN_ERR_FLAG | libc::CAN_ERR_CNT, 8, [0; 8]) else {
+            panic!("not a report");
+        };
+        assert_eq!(report.to_string(), "error frame, classes 0x200");
+        // Extended and remote frames are not carried; a data frame passes.
+        assert_eq!(classify(libc::CAN_EFF_FLAG | 0x123, 0, [0; 8]), Err(None));
+        assert_eq!(classify(libc::CAN_RTR_FLAG | 0x123, 0, [0; 8]), Err(None));
+        assert_eq!(classify(0x123, 9, [0; 8]), Err(None));
+        assert_eq!(
+            classify(0x181, 2, [1, 2, 0, 0, 0, 0, 0, 0]),
+            Ok(CanFrame::new(0x181, &[1, 2]).unwrap())
         );
     }
 

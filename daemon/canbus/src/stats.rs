@@ -17,4 +17,6 @@ pub struct BusStats {
     pub overruns: u64,
     /// Sends that failed (`TxFull` or `Undelivered`).
     pub send_failed: u64,
+    /// Error frames of the CAN controller (SocketCAN only; each a `BusError::Controller`).
+    pub error_frames: u64,
 }

@@ -251,7 +251,7 @@ fn receive_loop(
 fn print_stats(opened: &Opened) {
     let s = opened.bus.stats();
     eprintln!(
-        "# {}: received {}, sent {}, invalid {}, lost {} in {} overrun(s), own skipped {}, send failures {}",
+        "# {}: received {}, sent {}, invalid {}, lost {} in {} overrun(s), own skipped {}, send failures {}, controller error frames {}",
         opened.name,
         s.received,
         s.sent,
@@ -259,7 +259,8 @@ fn print_stats(opened: &Opened) {
         s.lost,
         s.overruns,
         s.own_skipped,
-        s.send_failed
+        s.send_failed,
+        s.error_frames
     );
 }
 
