@@ -384,11 +384,18 @@ fn check_arm(k: &mut Checker, c: &Config) {
             ),
         );
     }
-    if !(2..=1000).contains(&arm.following_error_ms) {
+    // At least two ticks: one late reading is not a joint that does not follow.
+    let two_ticks_ms = 2000.0 / c.control.rate_hz;
+    let ms = f64::from(arm.following_error_ms);
+    if !(ms >= two_ticks_ms && (2.0..=1000.0).contains(&ms)) {
         k.fail(
             "arm.following_error_ms",
             arm.following_error_ms,
-            "must be within 2..=1000",
+            format!(
+                "must be within 2..=1000 and at least two control periods ({two_ticks_ms} ms at \
+                 control.rate_hz = {})",
+                c.control.rate_hz
+            ),
         );
     }
 }
@@ -400,7 +407,9 @@ pub const MAX_FOLLOWING_ERROR_RAD: f64 = 0.5;
 
 fn check_kinematics(k: &mut Checker, c: &Config) {
     let kin = &c.kinematics;
-    let n = c.arm.drive_node_ids.len();
+    // Against the controller's joint count, not the drive list's: a list one drive short would
+    // otherwise have every array reported as one entry too long.
+    let n = ARM_JOINTS;
     k.joints("kinematics.dh_d_m", &kin.dh_d_m, n);
     k.joints("kinematics.dh_a_m", &kin.dh_a_m, n);
     k.joints("kinematics.dh_alpha_rad", &kin.dh_alpha_rad, n);

@@ -28,7 +28,7 @@ pub enum BusError {
     #[error("frame not delivered to every endpoint")]
     Undelivered,
     /// A malformed frame arrived (bad length, id above 0x7FF, wrong wire version, or a frame
-    /// kind this bus does not carry: extended, remote, error, FD); it was counted and dropped.
+    /// kind this bus does not carry: extended, remote, FD); it was counted and dropped.
     #[error("malformed CAN frame dropped")]
     Invalid,
     /// The CAN controller reported a problem in an error frame (SocketCAN: bus-off, error
@@ -68,6 +68,16 @@ pub struct ControllerReport {
     pub classes: u32,
     /// Controller status (`CAN_ERR_CRTL_*`), meaningful with class `CAN_ERR_CRTL` (0x004).
     pub controller: u8,
+    /// Transmit and receive error counters (`data[6]`, `data[7]`), meaningful with class
+    /// `CAN_ERR_CNT` (0x200).
+    pub counters: [u8; 2],
+}
+
+impl ControllerReport {
+    /// The controller left the bus (bus-off): nothing is sent or received until it restarts.
+    pub const fn bus_off(&self) -> bool {
+        self.classes & 0x040 != 0
+    }
 }
 
 /// `linux/can/error.h` error classes (the identifier's bits) and their meaning, most severe first.
@@ -112,7 +122,10 @@ impl core::fmt::Display for ControllerReport {
             if self.classes & bit == 0 {
                 continue;
             }
-            if bit == 0x004 && self.controller != 0 {
+            let known = CONTROLLER
+                .iter()
+                .any(|(cbit, _)| self.controller & cbit != 0);
+            if bit == 0x004 && known {
                 for (cbit, ctext) in CONTROLLER {
                     if self.controller & cbit != 0 {
                         item(f, ctext)?;
@@ -124,6 +137,10 @@ impl core::fmt::Display for ControllerReport {
         }
         if first {
             write!(f, "error frame, classes {:#05x}", self.classes)?;
+        }
+        if self.classes & 0x200 != 0 {
+            let [tx, rx] = self.counters;
+            write!(f, " (error counters: transmit {tx}, receive {rx})")?;
         }
         Ok(())
     }

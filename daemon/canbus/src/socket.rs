@@ -7,7 +7,8 @@
 //! transmit timeout, transceiver, restarted): each is reported as a [`BusError::Controller`]
 //! saying what the controller saw, so that a stopped arm's log says "bus-off" rather than only
 //! that feedback went stale. Protocol and bus errors, which a noisy bus raises on every frame,
-//! and lost arbitration, normal on a shared bus, are not subscribed. The kernel does not loop an
+//! and lost arbitration, normal on a shared bus, are not subscribed for themselves (a frame
+//! that also carries a subscribed class, as many drivers send a missing ACK, still arrives). The kernel does not loop an
 //! endpoint's own frames back to its own socket (`CAN_RAW_RECV_OWN_MSGS` off), while other
 //! sockets on the same interface see them, which is the bus behaviour of the trait.
 //!
@@ -38,6 +39,7 @@ pub fn classify(can_id: u32, dlc: u8, data: [u8; 8]) -> Result<CanFrame, Option<
         return Err(Some(ControllerReport {
             classes: can_id & libc::CAN_ERR_MASK,
             controller: data[1],
+            counters: [data[6], data[7]],
         }));
     }
     if can_id & (libc::CAN_EFF_FLAG | libc::CAN_RTR_FLAG) != 0 {
@@ -238,6 +240,7 @@ mod tests {
             panic!("not a report");
         };
         assert_eq!(report.classes, 0x240);
+        assert!(report.bus_off());
         assert!(report.to_string().starts_with("bus-off"), "{report}");
         assert!(BusError::Controller(report).is_report());
         // Error passive on both sides, with the counters.
@@ -247,8 +250,18 @@ mod tests {
         };
         assert_eq!(
             BusError::Controller(report).to_string(),
-            "CAN controller: transmit error passive, receive error passive"
+            "CAN controller: transmit error passive, receive error passive (error counters: \
+             transmit 128, receive 130)"
         );
+        // A status byte of unknown bits still names the class.
+        let Err(Some(report)) = classify(
+            libc::CAN_ERR_FLAG | libc::CAN_ERR_CRTL,
+            8,
+            [0, 0x80, 0, 0, 0, 0, 0, 0],
+        ) else {
+            panic!("not a report");
+        };
+        assert_eq!(report.to_string(), "controller problem");
         let ack = libc::CAN_ERR_FLAG | libc::CAN_ERR_ACK;
         let Err(Some(report)) = classify(ack, 8, [0; 8]) else {
             panic!("not a report");
@@ -261,7 +274,10 @@ mod tests {
         let Err(Some(report)) = classify(libc::CAN_ERR_FLAG | libc::CAN_ERR_CNT, 8, [0; 8]) else {
             panic!("not a report");
         };
-        assert_eq!(report.to_string(), "error frame, classes 0x200");
+        assert_eq!(
+            report.to_string(),
+            "error frame, classes 0x200 (error counters: transmit 0, receive 0)"
+        );
         // Extended and remote frames are not carried; a data frame passes.
         assert_eq!(classify(libc::CAN_EFF_FLAG | 0x123, 0, [0; 8]), Err(None));
         assert_eq!(classify(libc::CAN_RTR_FLAG | 0x123, 0, [0; 8]), Err(None));

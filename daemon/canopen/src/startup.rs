@@ -185,6 +185,14 @@ pub enum ConfigError {
         /// The field name.
         field: &'static str,
     },
+    /// A value that switches a drive's monitoring off.
+    #[error("node {node}: {field} = 0xFFFFFFFF switches the drive's monitoring off")]
+    MonitoringOff {
+        /// The drive.
+        node: NodeId,
+        /// The field name.
+        field: &'static str,
+    },
 }
 
 impl DriveConfig {
@@ -208,13 +216,21 @@ impl DriveConfig {
         if self.sdo_timeout_us == 0 {
             return zero("sdo_timeout_us");
         }
-        // A zero window faults a drive at the first count of lag; 0xFFFF_FFFF switches the
-        // monitoring off (CiA 402).
-        if self
-            .following_error
-            .is_some_and(|f| f.window_counts == 0 || f.window_counts == u32::MAX)
-        {
-            return zero("following_error.window_counts");
+        if let Some(f) = self.following_error {
+            // A zero window faults a drive at the first count of lag.
+            if f.window_counts == 0 {
+                return zero("following_error.window_counts");
+            }
+            if f.timeout_ms == 0 {
+                return zero("following_error.timeout_ms");
+            }
+            // CiA 402: 0xFFFF_FFFF switches the monitoring off.
+            if f.window_counts == u32::MAX {
+                return Err(ConfigError::MonitoringOff {
+                    node: self.node,
+                    field: "following_error.window_counts",
+                });
+            }
         }
         Ok(())
     }
@@ -548,15 +564,20 @@ mod tests {
 
     #[test]
     fn a_following_error_window_that_cannot_work_is_refused() {
-        for window_counts in [0, u32::MAX] {
+        for (window_counts, timeout_ms, says) in [
+            (0, 10, "must be positive"),
+            (100, 0, "must be positive"),
+            (u32::MAX, 10, "switches the drive's monitoring off"),
+        ] {
             let c = DriveConfig {
                 following_error: Some(FollowingErrorLimit {
                     window_counts,
-                    timeout_ms: 10,
+                    timeout_ms,
                 }),
                 ..cfg()
             };
-            assert!(c.validate().is_err(), "{window_counts}");
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains(says), "{window_counts} {timeout_ms}: {e}");
         }
         assert!(cfg().validate().is_ok());
     }

@@ -56,6 +56,10 @@ pub mod faults {
     pub const FOLLOWING_ERROR: u32 = 1 << 22;
 }
 
+/// Controller faults that quick-stop the drives.
+const QUICK_STOP_FAULTS: u32 =
+    faults::DRIVE_FAULT | faults::DRIVE_REBOOTED | faults::DRIVE_STOPPED | faults::FOLLOWING_ERROR;
+
 /// Commands kept for the following-error check: a drive's reading lags the command it follows
 /// by the transport (sent at one tick, applied at the SYNC, read back at the next tick).
 const FOLLOWING_LAG_TICKS: usize = 3;
@@ -178,6 +182,8 @@ pub struct Controller {
     /// The bus reported an error this tick, and the tick before (see `on_bus_error`).
     bus_errors_this_tick: bool,
     bus_errors_last_tick: bool,
+    /// The CAN controller's last error report logged (classes and status; see `on_bus_error`).
+    last_controller_report: Option<(u32, u8)>,
     /// Frames produced while taking in frames (SDO answers), sent with the next tick's.
     pending_out: Outbox,
     // Output.
@@ -255,6 +261,7 @@ impl Controller {
             target_this_tick: false,
             bus_errors_this_tick: false,
             bus_errors_last_tick: false,
+            last_controller_report: None,
             pending_out: Outbox::new(),
             state: RobotState::new(Header::new(0, 0)),
             sync_counter: 0,
@@ -457,7 +464,19 @@ impl Controller {
     /// frames, a closed bus or a full transmit queue is an event, once per stretch of ticks
     /// with errors (lost feedback itself is the staleness policy's). RT-safe.
     pub fn on_bus_error(&mut self, error: &BusError) {
-        if !self.bus_errors_this_tick && !self.bus_errors_last_tick {
+        let quiet = !self.bus_errors_this_tick && !self.bus_errors_last_tick;
+        // A CAN controller's report of another state (error passive, then bus-off) is logged
+        // even inside a stretch of errors (a failing bus fills every tick with failed sends);
+        // the same report again (one per unacknowledged frame, say) is not.
+        let news = match error {
+            BusError::Controller(r) => {
+                self.last_controller_report
+                    .replace((r.classes, r.controller))
+                    != Some((r.classes, r.controller))
+            }
+            _ => false,
+        };
+        if quiet || news {
             self.events.push(Event::BusError(*error));
         }
         self.bus_errors_this_tick = true;
@@ -643,8 +662,12 @@ impl Controller {
 
     fn clear_faults(&mut self) {
         // Every drive still enabled with the probe down (a latched sensor fault, say, that
-        // stopped nothing): disabling them now would take the torque off a pressing arm.
-        let in_use = self.lifecycle == Lifecycle::Running
+        // stopped nothing): disabling them now would take the torque off a pressing arm. Not
+        // after a fault that quick-stopped the drives: their statuswords may still say enabled
+        // (a frozen feed does), and they must not be walked back into following unasked.
+        let quick_stopped = self.controller_faults & QUICK_STOP_FAULTS != 0;
+        let in_use = !quick_stopped
+            && self.lifecycle == Lifecycle::Running
             && self.enable_requested
             && !matches!(self.law.phase(), Phase::Idle)
             && self
@@ -846,12 +869,7 @@ impl Controller {
         );
         self.check_following();
         let quick_stop = shaped.action == SafetyAction::QuickStop
-            || self.controller_faults
-                & (faults::DRIVE_FAULT
-                    | faults::DRIVE_REBOOTED
-                    | faults::DRIVE_STOPPED
-                    | faults::FOLLOWING_ERROR)
-                != 0;
+            || self.controller_faults & QUICK_STOP_FAULTS != 0;
         match shaped.action {
             SafetyAction::Retract => self.pending_law = Some(LawCommand::Retract),
             SafetyAction::QuickStop => self.law.stop(),
@@ -938,22 +956,28 @@ impl Controller {
         // Drive goals and set-points.
         if self.lifecycle != Lifecycle::Starting {
             let goal = self.drive_goal(quick_stop);
+            // What each drive is sent, in radians, for the following-error check.
+            let mut sent = self.q_meas;
             for (joint, master) in self.masters.iter_mut().enumerate() {
                 // A fault reset runs until the drive has left Fault; then the normal goal applies.
                 if master.goal() != Goal::FaultReset || master.goal_reached() {
                     master.set_goal(goal);
                 }
                 let hold = self.s.scale.to_counts(self.q_meas[joint]).unwrap_or(0);
-                let cmd = if active && !quick_stop {
-                    self.s.scale.to_counts(self.q_cmd[joint]).unwrap_or(hold)
+                let commanded = if active && !quick_stop {
+                    self.s.scale.to_counts(self.q_cmd[joint]).ok()
                 } else {
-                    hold
+                    None
                 };
+                if commanded.is_some() {
+                    sent[joint] = self.q_cmd[joint];
+                }
+                let cmd = commanded.unwrap_or(hold);
                 out.push(master.command(cmd, hold).encode(self.s.drives[joint]));
             }
             if active && !quick_stop {
                 self.sent_q.rotate_right(1);
-                self.sent_q[0] = self.q_cmd;
+                self.sent_q[0] = sent;
                 self.sent_len = (self.sent_len + 1).min(FOLLOWING_LAG_TICKS);
             } else {
                 self.sent_len = 0;

@@ -136,6 +136,7 @@ impl Event {
             | Self::FaultLatched { .. }
             | Self::SensorTareFailed => Level::ERROR,
             Self::SensorAxes { verdict: 2, .. } => Level::ERROR,
+            Self::BusError(sono_canbus::BusError::Controller(r)) if r.bus_off() => Level::ERROR,
             Self::LateTick { late_us } if *late_us < 1000 => Level::DEBUG,
             Self::Emcy { .. }
             | Self::BusError(_)

@@ -442,7 +442,7 @@ fn a_joint_whose_reading_freezes_while_the_arm_moves_is_a_following_error_and_st
     assert!(
         b.events
             .iter()
-            .any(|e| matches!(e, Event::FollowingError { error_mrad, .. } if *error_mrad > 50)),
+            .any(|e| matches!(e, Event::FollowingError { error_mrad, .. } if *error_mrad >= 50)),
         "{:?}",
         b.events
     );
@@ -468,6 +468,84 @@ fn a_joint_whose_reading_freezes_while_the_arm_moves_is_a_following_error_and_st
             "joint {joint}"
         );
     }
+    // The frozen statuswords still say "enabled": ClearFault must not take that for an arm in
+    // use and walk the quick-stopped drives back into following.
+    b.command(CommandKind::ClearFault);
+    for _ in 0..200 {
+        let s = b.tick();
+        assert_ne!(
+            s.mode,
+            ControlMode::Enabled as u32,
+            "re-enabled by ClearFault"
+        );
+    }
+    assert!(
+        moved(later, b.arm.tip_region_m()) < 1e-4,
+        "moved after ClearFault"
+    );
+}
+
+#[test]
+fn a_joint_too_slow_for_its_commands_is_stopped_by_the_window_the_config_gave_its_drive() {
+    let mut b = Bench::configured(|c| c.arm.following_error_rad = 0.08, [0.0; 3]);
+    let mut params = b.arm.params().clone();
+    params.ft.force_noise_n = 0.0;
+    params.ft.torque_noise_nm = 0.0;
+    b.arm = FakeArm::new(params, FlatSpring::default());
+    b.run_until("drives configured", 10.0, |s| {
+        s.mode == ControlMode::Disabled as u32
+    });
+    // The start-up wrote the configured window and time to every drive (0x6065, 0x6066).
+    let counts = (0.08_f64 * 524_288.0 / std::f64::consts::TAU).round() as u32;
+    for joint in 0..6 {
+        let od = b.arm.drive(joint).unwrap().objects();
+        assert_eq!(
+            (od.following_error_window, od.following_error_timeout_ms),
+            (counts, 10),
+            "joint {joint}"
+        );
+    }
+    b.command(CommandKind::Enable);
+    b.run_until("enabled", 5.0, |s| s.mode == ControlMode::Enabled as u32);
+    b.settle_at(0.075, 0.075, 14.0);
+    // Now every joint can turn at 0.01 rad/s only (a blocked or overloaded joint): the move
+    // across the region outruns it.
+    for joint in 0..6 {
+        let drive = b.arm.drive_mut(joint).unwrap();
+        let mut p = drive.params().joint;
+        p.max_velocity_rad_s = 0.01;
+        drive.set_joint_params(p);
+    }
+    b.target(0.14, 0.075, 14.0);
+    let s = b.run_until("a following error latched", 10.0, |s| {
+        s.fault_bits & (faults::FOLLOWING_ERROR | faults::DRIVE_FAULT) != 0
+    });
+    assert_eq!(s.mode, ControlMode::Faulted as u32);
+    let at_fault = b.arm.tip_region_m();
+    b.run_for(0.5);
+    let later = b.arm.tip_region_m();
+    let moved: f64 = at_fault
+        .iter()
+        .zip(later)
+        .map(|(a, c)| (a - c).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(moved < 0.005, "moved {moved} m after the fault");
+}
+
+#[test]
+fn a_healthy_arm_whose_feedback_arrives_two_cycles_late_has_no_following_error() {
+    let mut b = Bench::pressing();
+    b.arm.faults_mut().delay_cycles = 2;
+    for (x, y) in [(0.02, 0.03), (0.13, 0.12)] {
+        let s = b.settle_at(x, y, 14.0);
+        assert_eq!(s.fault_bits, 0, "at ({x}, {y})");
+    }
+    assert!(
+        !b.events
+            .iter()
+            .any(|e| matches!(e, Event::FollowingError { .. }))
+    );
 }
 
 #[test]
@@ -591,6 +669,34 @@ fn bus_errors_are_one_event_per_stretch_of_ticks_with_errors() {
         bus_events(&b)[1..],
         [Event::BusError(sono_canbus::BusError::Overrun { lost: 3 })]
     );
+    // A failing bus: every tick's sends fail, and inside that stretch the CAN controller goes
+    // error passive, then bus-off, each reported once per frame it sends: each new state is
+    // logged, its repeats are not.
+    b.run_for(0.002);
+    let report = |classes, controller| {
+        sono_canbus::BusError::Controller(sono_canbus::ControllerReport {
+            classes,
+            controller,
+            counters: [0; 2],
+        })
+    };
+    let (passive, bus_off) = (report(0x204, 0x20), report(0x240, 0));
+    for i in 0..10 {
+        b.ctl.on_bus_error(&sono_canbus::BusError::TxFull);
+        b.ctl.on_bus_error(if i < 5 { &passive } else { &bus_off });
+        b.tick();
+    }
+    let events = bus_events(&b);
+    assert_eq!(
+        events[2..],
+        [
+            Event::BusError(sono_canbus::BusError::TxFull),
+            Event::BusError(passive),
+            Event::BusError(bus_off)
+        ]
+    );
+    assert_eq!(events[4].level(), tracing::Level::ERROR);
+    assert_eq!(events[3].level(), tracing::Level::WARN);
 }
 
 #[test]

@@ -331,19 +331,30 @@ impl DirLock {
     pub fn acquire(dir: &Path) -> Result<Self, LogError> {
         std::fs::create_dir_all(dir).map_err(io(dir))?;
         let path = dir.join(LOCK_FILE);
-        let file = OpenOptions::new()
-            .create(true)
-            .truncate(false)
-            .write(true)
-            .open(&path)
-            .map_err(io(&path))?;
+        // Read-only when it exists (a lock file another user left, 0644, still locks), created
+        // when it does not.
+        let file = match File::open(&path) {
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => OpenOptions::new()
+                .create(true)
+                .truncate(false)
+                .write(true)
+                .open(&path),
+            other => other,
+        }
+        .map_err(io(&path))?;
         match file.try_lock() {
             Ok(()) => Ok(Self { _file: file }),
             Err(std::fs::TryLockError::WouldBlock) => Err(LogError::InUse {
                 dir: dir.display().to_string(),
                 lock: path.display().to_string(),
             }),
-            Err(std::fs::TryLockError::Error(e)) => Err(io(&path)(e)),
+            Err(std::fs::TryLockError::Error(source)) => Err(LogError::Io {
+                path: format!(
+                    "{} (cannot lock it: does this file system support flock?)",
+                    path.display()
+                ),
+                source,
+            }),
         }
     }
 }

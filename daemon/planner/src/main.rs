@@ -96,7 +96,17 @@ fn main() -> ExitCode {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) => {
                     tracing::error!("{e:#}");
-                    ExitCode::FAILURE
+                    // Another planner on the scan-log directory needs a human, as a bad config
+                    // does: exit 2, which the unit does not restart.
+                    let in_use = matches!(
+                        e.downcast_ref::<sono_planner::log::LogError>(),
+                        Some(sono_planner::log::LogError::InUse { .. })
+                    );
+                    if in_use {
+                        ExitCode::from(2)
+                    } else {
+                        ExitCode::FAILURE
+                    }
                 }
             }
         }

@@ -680,7 +680,7 @@ fn a_second_planner_on_the_same_scan_log_directory_exits_with_a_clear_error() {
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "{stderr}");
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(
         stderr.contains("is in use by another sono-planner") && stderr.contains("planner.lock"),
         "{stderr}"

@@ -307,6 +307,12 @@ impl<C: Contact> FakeArm<C> {
         self.drives.get(joint)
     }
 
+    /// The drive of joint `joint` (0..6), to change its dynamics (see
+    /// [`FakeDrive::set_joint_params`]).
+    pub fn drive_mut(&mut self, joint: usize) -> Option<&mut FakeDrive> {
+        self.drives.get_mut(joint)
+    }
+
     /// The F/T sensor.
     pub fn sensor(&self) -> &FakeFtSensor {
         &self.ft

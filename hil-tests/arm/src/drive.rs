@@ -209,9 +209,14 @@ impl FakeDrive {
         self.params.node
     }
 
-    /// The parameters it was built with.
+    /// The parameters it was built with (the joint's as last set).
     pub fn params(&self) -> &DriveParams {
         &self.params
+    }
+
+    /// Changes the joint's dynamics from now on (a joint that becomes blocked or overloaded).
+    pub fn set_joint_params(&mut self, joint: JointParams) {
+        self.params.joint = joint;
     }
 
     /// NMT state.
