@@ -15,6 +15,7 @@ const FORCE_MARGIN_N: f64 = 2.0;
 const FORCE_TRIP: u32 = 1 << 0;
 const HEARTBEAT_LOST: u32 = 1 << 2;
 const ESTOP: u32 = 1 << 4;
+const FOLLOWING_ERROR: u32 = 1 << 22;
 
 fn rig(name: &str) -> Rig {
     let mut rig = Rig::new(name, |c| c);
@@ -266,6 +267,25 @@ fn the_arm_falling_silent_stops_the_controller() {
         s.mode == ControlMode::Faulted as u32
     });
     assert!(faulted.fault_bits != 0, "{}", summary(&faulted));
+    assert_force_stayed_bounded(&rig);
+}
+
+#[test]
+fn joint_readings_that_freeze_while_the_arm_moves_are_a_following_error_and_stop_it() {
+    let rig = rig("following");
+    rig.enable_and_settle(0.075, 0.075, 14.0);
+    // The drives' position readings stop changing (a stuck feed); the F/T sensor's do not.
+    inject(&rig, &["freeze", "--nodes", "1,2,3,4,5,6"]);
+    rig.target(0.13, 0.075, 14.0);
+    let stopped = rig.wait_for("a following error", Duration::from_secs(10), |s| {
+        s.fault_bits & FOLLOWING_ERROR != 0
+    });
+    assert_eq!(
+        stopped.mode,
+        ControlMode::Faulted as u32,
+        "{}",
+        summary(&stopped)
+    );
     assert_force_stayed_bounded(&rig);
 }
 
