@@ -12,12 +12,17 @@
 //! endpoint's own frames back to its own socket (`CAN_RAW_RECV_OWN_MSGS` off), while other
 //! sockets on the same interface see them, which is the bus behaviour of the trait.
 //!
+//! Frames the kernel dropped because this socket's receive queue was full are counted
+//! (`SO_RXQ_OVFL`: each received frame carries the socket's cumulative drop count) and reported
+//! as [`BusError::Overrun`] with how many were lost, before the frame that revealed the gap
+//! (returned by the next receive), as the shared-memory bus does.
+//!
 //! Kernels without CAN support (no `AF_CAN`, as on the development VMs) make
 //! [`SocketCanBus::open`] fail with a [`SocketCanOpenError`] naming the interface.
 
 use core::time::Duration;
 use std::io;
-use std::os::fd::AsRawFd;
+use std::os::fd::{AsRawFd, RawFd};
 use std::time::Instant;
 
 use socketcan::{CanDataFrame, CanSocket, EmbeddedFrame, Socket, SocketOptions, StandardId};
@@ -82,6 +87,86 @@ pub struct SocketCanBus {
     socket: CanSocket,
     iface: String,
     stats: BusStats,
+    /// The kernel's cumulative count of frames dropped for this socket, as last seen.
+    kernel_drops: u32,
+    /// What revealed a drop (a frame, an error report), handed out by the next receive.
+    pending: Option<Result<CanFrame, BusError>>,
+}
+
+/// Bytes of a classic CAN frame on a raw socket (`CAN_MTU`: id 4, dlc 1, padding 3, data 8).
+const CAN_MTU: usize = 16;
+
+/// Turns on `SO_RXQ_OVFL` for `fd`: every datagram received then carries the socket's
+/// cumulative count of datagrams the kernel dropped for a full receive queue.
+pub(crate) fn count_drops(fd: RawFd) -> io::Result<()> {
+    let on: libc::c_int = 1;
+    // SAFETY: `on` is a valid c_int for the duration of the call; its size is passed.
+    let r = unsafe {
+        libc::setsockopt(
+            fd,
+            libc::SOL_SOCKET,
+            libc::SO_RXQ_OVFL,
+            (&raw const on).cast(),
+            size_of::<libc::c_int>() as libc::socklen_t,
+        )
+    };
+    if r == 0 {
+        Ok(())
+    } else {
+        Err(io::Error::last_os_error())
+    }
+}
+
+/// Aligned storage for `recvmsg(2)`'s control messages (`cmsghdr` needs `usize` alignment).
+#[repr(C, align(8))]
+struct Control([u8; 64]);
+
+/// One non-blocking `recvmsg(2)` on `fd` into `buf`: the datagram's length (the real one, even
+/// when `buf` was shorter) and the `SO_RXQ_OVFL` drop count it carries (the kernel sends none
+/// while the count is 0); `Ok(None)` when nothing is queued. RT-safe: no allocation, the control buffer is on the stack.
+pub(crate) fn recv_counting_drops(
+    fd: RawFd,
+    buf: &mut [u8],
+) -> io::Result<Option<(usize, Option<u32>)>> {
+    let mut iov = libc::iovec {
+        iov_base: buf.as_mut_ptr().cast(),
+        iov_len: buf.len(),
+    };
+    let mut control = Control([0; 64]);
+    // SAFETY: an all-zero msghdr is a valid empty one; the pointers set below outlive the call.
+    let mut msg: libc::msghdr = unsafe { core::mem::zeroed() };
+    msg.msg_iov = &raw mut iov;
+    msg.msg_iovlen = 1;
+    msg.msg_control = control.0.as_mut_ptr().cast();
+    msg.msg_controllen = control.0.len() as _;
+    // SAFETY: `msg` describes `buf` and `control`, both valid and writable for their lengths.
+    let n = unsafe { libc::recvmsg(fd, &raw mut msg, libc::MSG_DONTWAIT | libc::MSG_TRUNC) };
+    if n < 0 {
+        let e = io::Error::last_os_error();
+        return match e.kind() {
+            io::ErrorKind::WouldBlock | io::ErrorKind::Interrupted => Ok(None),
+            _ => Err(e),
+        };
+    }
+    let mut drops = None;
+    // SAFETY: `msg` was filled by the kernel; CMSG_FIRSTHDR/NXTHDR walk its control buffer
+    // within `msg_controllen`, and the payload is read unaligned after a length check.
+    unsafe {
+        let want = libc::CMSG_LEN(size_of::<u32>() as u32) as usize;
+        let mut cmsg = libc::CMSG_FIRSTHDR(&raw const msg);
+        while !cmsg.is_null() {
+            if (*cmsg).cmsg_level == libc::SOL_SOCKET
+                && (*cmsg).cmsg_type == libc::SO_RXQ_OVFL
+                && (*cmsg).cmsg_len as usize >= want
+            {
+                drops = Some(core::ptr::read_unaligned(
+                    libc::CMSG_DATA(cmsg).cast::<u32>(),
+                ));
+            }
+            cmsg = libc::CMSG_NXTHDR(&raw const msg, cmsg);
+        }
+    }
+    Ok(Some((n as usize, drops)))
 }
 
 fn io_error(e: &io::Error) -> BusError {
@@ -105,10 +190,13 @@ impl SocketCanBus {
         let socket = CanSocket::open(iface).map_err(err)?;
         socket.set_nonblocking(true).map_err(err)?;
         socket.set_error_filter(ERROR_CLASSES).map_err(err)?;
+        count_drops(socket.as_raw_fd()).map_err(err)?;
         Ok(Self {
             socket,
             iface: iface.to_owned(),
             stats: BusStats::default(),
+            kernel_drops: 0,
+            pending: None,
         })
     }
 
@@ -124,24 +212,55 @@ impl SocketCanBus {
 
     /// One non-blocking read: `Ok(None)` when the socket queue is empty.
     fn read_now(&mut self) -> Result<Option<CanFrame>, BusError> {
-        let raw = match self.socket.read_raw_frame() {
-            Ok(raw) => raw,
-            Err(e) if e.kind() == io::ErrorKind::WouldBlock => return Ok(None),
-            Err(e) if e.kind() == io::ErrorKind::Interrupted => return Ok(None),
+        if let Some(item) = self.pending.take() {
+            return self.deliver(item);
+        }
+        let mut buf = [0u8; CAN_MTU];
+        let (len, drops) = match recv_counting_drops(self.socket.as_raw_fd(), &mut buf) {
+            Ok(Some(got)) => got,
+            Ok(None) => return Ok(None),
             Err(e) => return Err(io_error(&e)),
         };
-        match classify(raw.can_id, raw.can_dlc, raw.data) {
+        let lost = drops.map_or(0, |d| d.wrapping_sub(self.kernel_drops));
+        if let Some(d) = drops {
+            self.kernel_drops = d;
+        }
+        let item = if len == CAN_MTU {
+            let can_id = u32::from_ne_bytes([buf[0], buf[1], buf[2], buf[3]]);
+            let mut data = [0u8; 8];
+            data.copy_from_slice(&buf[8..16]);
+            classify(can_id, buf[4], data)
+                .map_err(|e| e.map_or(BusError::Invalid, BusError::Controller))
+        } else {
+            // An FD frame (72 bytes) or anything else this bus does not carry.
+            Err(BusError::Invalid)
+        };
+        if lost > 0 {
+            // The loss first; what revealed it comes with the next receive.
+            self.pending = Some(item);
+            self.stats.lost += u64::from(lost);
+            self.stats.overruns += 1;
+            return Err(BusError::Overrun {
+                lost: u64::from(lost),
+            });
+        }
+        self.deliver(item)
+    }
+
+    /// Counts a received item and hands it out.
+    fn deliver(&mut self, item: Result<CanFrame, BusError>) -> Result<Option<CanFrame>, BusError> {
+        match item {
             Ok(frame) => {
                 self.stats.received += 1;
                 Ok(Some(frame))
             }
-            Err(Some(report)) => {
-                self.stats.error_frames += 1;
-                Err(BusError::Controller(report))
-            }
-            Err(None) => {
-                self.stats.invalid += 1;
-                Err(BusError::Invalid)
+            Err(e) => {
+                if matches!(e, BusError::Controller(_)) {
+                    self.stats.error_frames += 1;
+                } else {
+                    self.stats.invalid += 1;
+                }
+                Err(e)
             }
         }
     }
@@ -286,6 +405,79 @@ mod tests {
             classify(0x181, 2, [1, 2, 0, 0, 0, 0, 0, 0]),
             Ok(CanFrame::new(0x181, &[1, 2]).unwrap())
         );
+    }
+
+    #[test]
+    fn kernel_drops_are_counted_from_the_control_messages_of_recvmsg() {
+        // No AF_CAN here: the same SO_RXQ_OVFL path on a raw IP socket (queued through
+        // `sock_queue_rcv_skb`, as CAN raw sockets are; UDP does not stamp the count), whose
+        // receive queue is made small and then overfilled over loopback. Needs root, as the
+        // development VM and CI give.
+        use std::os::fd::{FromRawFd, OwnedFd};
+        const PROTO: libc::c_int = 253; // RFC 3692: for experiments
+        let raw = || {
+            // SAFETY: plain socket(2); the fd is owned at once.
+            let fd = unsafe { libc::socket(libc::AF_INET, libc::SOCK_RAW, PROTO) };
+            assert!(fd >= 0, "raw socket: {}", io::Error::last_os_error());
+            // SAFETY: `fd` is a fresh, valid descriptor owned by nobody else.
+            unsafe { OwnedFd::from_raw_fd(fd) }
+        };
+        let (rx, tx) = (raw(), raw());
+        count_drops(rx.as_raw_fd()).unwrap();
+        let small: libc::c_int = 4096;
+        // SAFETY: `small` is a valid c_int for the call; its size is passed.
+        let r = unsafe {
+            libc::setsockopt(
+                rx.as_raw_fd(),
+                libc::SOL_SOCKET,
+                libc::SO_RCVBUF,
+                (&raw const small).cast(),
+                size_of::<libc::c_int>() as libc::socklen_t,
+            )
+        };
+        assert_eq!(r, 0);
+        let to = libc::sockaddr_in {
+            sin_family: libc::AF_INET as libc::sa_family_t,
+            sin_port: 0,
+            sin_addr: libc::in_addr {
+                s_addr: u32::from_be_bytes([127, 0, 0, 1]).to_be(),
+            },
+            sin_zero: [0; 8],
+        };
+        let send = || {
+            let payload = [0x5a_u8; CAN_MTU];
+            // SAFETY: `payload` and `to` are valid for the call; their sizes are passed.
+            let n = unsafe {
+                libc::sendto(
+                    tx.as_raw_fd(),
+                    payload.as_ptr().cast(),
+                    payload.len(),
+                    0,
+                    (&raw const to).cast(),
+                    size_of::<libc::sockaddr_in>() as libc::socklen_t,
+                )
+            };
+            assert_eq!(n, CAN_MTU as isize, "{}", io::Error::last_os_error());
+        };
+        let sent = 2000u32;
+        for _ in 0..sent {
+            send();
+        }
+        // Each datagram arrives with its 20-byte IP header. Those queued before the queue
+        // filled carry no count (the kernel leaves the message out while it is 0).
+        let mut buf = [0u8; 20 + CAN_MTU];
+        let mut received = 0u32;
+        while let Some((len, drops)) = recv_counting_drops(rx.as_raw_fd(), &mut buf).unwrap() {
+            assert_eq!((len, drops), (20 + CAN_MTU, None));
+            received += 1;
+        }
+        assert!(received > 0 && received < sent, "{received} received");
+        // The next datagram queued carries the drops before it, all of them.
+        send();
+        let next = recv_counting_drops(rx.as_raw_fd(), &mut buf).unwrap();
+        assert_eq!(next, Some((20 + CAN_MTU, Some(sent - received))));
+        // Nothing queued: no datagram, no error.
+        assert_eq!(recv_counting_drops(rx.as_raw_fd(), &mut buf).unwrap(), None);
     }
 
     #[test]
