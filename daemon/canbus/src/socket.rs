@@ -117,22 +117,31 @@ pub(crate) fn count_drops(fd: RawFd) -> io::Result<()> {
     }
 }
 
-/// Aligned storage for `recvmsg(2)`'s control messages (`cmsghdr` needs `usize` alignment).
+/// Aligned storage for `recvmsg(2)`'s control messages (`cmsghdr` needs `usize` alignment);
+/// room for the `SO_RXQ_OVFL` message (24 bytes) and more.
 #[repr(C, align(8))]
-struct Control([u8; 64]);
+struct Control([u8; 128]);
 
-/// One non-blocking `recvmsg(2)` on `fd` into `buf`: the datagram's length (the real one, even
-/// when `buf` was shorter) and the `SO_RXQ_OVFL` drop count it carries (the kernel sends none
-/// while the count is 0); `Ok(None)` when nothing is queued. RT-safe: no allocation, the control buffer is on the stack.
-pub(crate) fn recv_counting_drops(
-    fd: RawFd,
-    buf: &mut [u8],
-) -> io::Result<Option<(usize, Option<u32>)>> {
+/// One datagram taken by [`recv_counting_drops`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Datagram {
+    /// Bytes copied into the buffer.
+    pub len: usize,
+    /// The datagram was longer than the buffer (an FD frame read as a classic one, say).
+    pub truncated: bool,
+    /// The socket's cumulative drop count it carries (`SO_RXQ_OVFL`); the kernel sends none
+    /// while the count is 0.
+    pub drops: Option<u32>,
+}
+
+/// One non-blocking `recvmsg(2)` on `fd` into `buf`; `Ok(None)` when nothing is queued. RT-safe:
+/// no allocation, the control buffer is on the stack.
+pub(crate) fn recv_counting_drops(fd: RawFd, buf: &mut [u8]) -> io::Result<Option<Datagram>> {
     let mut iov = libc::iovec {
         iov_base: buf.as_mut_ptr().cast(),
         iov_len: buf.len(),
     };
-    let mut control = Control([0; 64]);
+    let mut control = Control([0; 128]);
     // SAFETY: an all-zero msghdr is a valid empty one; the pointers set below outlive the call.
     let mut msg: libc::msghdr = unsafe { core::mem::zeroed() };
     msg.msg_iov = &raw mut iov;
@@ -140,7 +149,7 @@ pub(crate) fn recv_counting_drops(
     msg.msg_control = control.0.as_mut_ptr().cast();
     msg.msg_controllen = control.0.len() as _;
     // SAFETY: `msg` describes `buf` and `control`, both valid and writable for their lengths.
-    let n = unsafe { libc::recvmsg(fd, &raw mut msg, libc::MSG_DONTWAIT | libc::MSG_TRUNC) };
+    let n = unsafe { libc::recvmsg(fd, &raw mut msg, libc::MSG_DONTWAIT) };
     if n < 0 {
         let e = io::Error::last_os_error();
         return match e.kind() {
@@ -149,15 +158,21 @@ pub(crate) fn recv_counting_drops(
         };
     }
     let mut drops = None;
+    let control_len = msg.msg_controllen as usize;
     // SAFETY: `msg` was filled by the kernel; CMSG_FIRSTHDR/NXTHDR walk its control buffer
-    // within `msg_controllen`, and the payload is read unaligned after a length check.
+    // within `msg_controllen`, and a payload is read (unaligned) only when the whole message
+    // lies inside that length.
     unsafe {
         let want = libc::CMSG_LEN(size_of::<u32>() as u32) as usize;
+        let base = control.0.as_ptr() as usize;
         let mut cmsg = libc::CMSG_FIRSTHDR(&raw const msg);
         while !cmsg.is_null() {
+            let len = (*cmsg).cmsg_len as usize;
+            let inside = (cmsg as usize - base) + len <= control_len;
             if (*cmsg).cmsg_level == libc::SOL_SOCKET
                 && (*cmsg).cmsg_type == libc::SO_RXQ_OVFL
-                && (*cmsg).cmsg_len as usize >= want
+                && len >= want
+                && inside
             {
                 drops = Some(core::ptr::read_unaligned(
                     libc::CMSG_DATA(cmsg).cast::<u32>(),
@@ -166,7 +181,11 @@ pub(crate) fn recv_counting_drops(
             cmsg = libc::CMSG_NXTHDR(&raw const msg, cmsg);
         }
     }
-    Ok(Some((n as usize, drops)))
+    Ok(Some(Datagram {
+        len: n as usize,
+        truncated: msg.msg_flags & libc::MSG_TRUNC != 0,
+        drops,
+    }))
 }
 
 fn io_error(e: &io::Error) -> BusError {
@@ -216,7 +235,11 @@ impl SocketCanBus {
             return self.deliver(item);
         }
         let mut buf = [0u8; CAN_MTU];
-        let (len, drops) = match recv_counting_drops(self.socket.as_raw_fd(), &mut buf) {
+        let Datagram {
+            len,
+            truncated,
+            drops,
+        } = match recv_counting_drops(self.socket.as_raw_fd(), &mut buf) {
             Ok(Some(got)) => got,
             Ok(None) => return Ok(None),
             Err(e) => return Err(io_error(&e)),
@@ -225,14 +248,15 @@ impl SocketCanBus {
         if let Some(d) = drops {
             self.kernel_drops = d;
         }
-        let item = if len == CAN_MTU {
+        let item = if len == CAN_MTU && !truncated {
             let can_id = u32::from_ne_bytes([buf[0], buf[1], buf[2], buf[3]]);
             let mut data = [0u8; 8];
             data.copy_from_slice(&buf[8..16]);
             classify(can_id, buf[4], data)
                 .map_err(|e| e.map_or(BusError::Invalid, BusError::Controller))
         } else {
-            // An FD frame (72 bytes) or anything else this bus does not carry.
+            // An FD frame (72 bytes, truncated into the buffer) or anything else this bus does
+            // not carry.
             Err(BusError::Invalid)
         };
         if lost > 0 {
@@ -409,26 +433,20 @@ mod tests {
 
     #[test]
     fn kernel_drops_are_counted_from_the_control_messages_of_recvmsg() {
-        // No AF_CAN here: the same SO_RXQ_OVFL path on a raw IP socket (queued through
-        // `sock_queue_rcv_skb`, as CAN raw sockets are; UDP does not stamp the count), whose
-        // receive queue is made small and then overfilled over loopback. Needs root, as the
-        // development VM and CI give.
-        use std::os::fd::{FromRawFd, OwnedFd};
-        const PROTO: libc::c_int = 253; // RFC 3692: for experiments
-        let raw = || {
-            // SAFETY: plain socket(2); the fd is owned at once.
-            let fd = unsafe { libc::socket(libc::AF_INET, libc::SOCK_RAW, PROTO) };
-            assert!(fd >= 0, "raw socket: {}", io::Error::last_os_error());
-            // SAFETY: `fd` is a fresh, valid descriptor owned by nobody else.
-            unsafe { OwnedFd::from_raw_fd(fd) }
-        };
-        let (rx, tx) = (raw(), raw());
-        count_drops(rx.as_raw_fd()).unwrap();
+        // No AF_CAN here: the same SO_RXQ_OVFL path on a UDP socket over loopback, its receive
+        // queue made small and overfilled; the count a datagram carries is checked against the
+        // socket's own (SO_MEMINFO), so drops before the socket (loopback's backlog) cannot
+        // make it flaky.
+        use std::net::UdpSocket;
+        let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let fd = rx.as_raw_fd();
+        count_drops(fd).unwrap();
         let small: libc::c_int = 4096;
         // SAFETY: `small` is a valid c_int for the call; its size is passed.
         let r = unsafe {
             libc::setsockopt(
-                rx.as_raw_fd(),
+                fd,
                 libc::SOL_SOCKET,
                 libc::SO_RCVBUF,
                 (&raw const small).cast(),
@@ -436,48 +454,67 @@ mod tests {
             )
         };
         assert_eq!(r, 0);
-        let to = libc::sockaddr_in {
-            sin_family: libc::AF_INET as libc::sa_family_t,
-            sin_port: 0,
-            sin_addr: libc::in_addr {
-                s_addr: u32::from_be_bytes([127, 0, 0, 1]).to_be(),
-            },
-            sin_zero: [0; 8],
-        };
-        let send = || {
-            let payload = [0x5a_u8; CAN_MTU];
-            // SAFETY: `payload` and `to` are valid for the call; their sizes are passed.
-            let n = unsafe {
-                libc::sendto(
-                    tx.as_raw_fd(),
-                    payload.as_ptr().cast(),
-                    payload.len(),
-                    0,
-                    (&raw const to).cast(),
-                    size_of::<libc::sockaddr_in>() as libc::socklen_t,
+        let socket_drops = || {
+            let mut info = [0u32; 16];
+            let mut len = size_of_val(&info) as libc::socklen_t;
+            // SAFETY: `info` is writable for `len` bytes; the kernel writes at most that.
+            let r = unsafe {
+                libc::getsockopt(
+                    fd,
+                    libc::SOL_SOCKET,
+                    libc::SO_MEMINFO,
+                    info.as_mut_ptr().cast(),
+                    &raw mut len,
                 )
             };
-            assert_eq!(n, CAN_MTU as isize, "{}", io::Error::last_os_error());
+            assert_eq!(r, 0, "{}", io::Error::last_os_error());
+            info[libc::SK_MEMINFO_DROPS as usize]
         };
-        let sent = 2000u32;
-        for _ in 0..sent {
-            send();
+        let to = rx.local_addr().unwrap();
+        for _ in 0..200 {
+            tx.send_to(&[0x5a; CAN_MTU], to).unwrap();
         }
-        // Each datagram arrives with its 20-byte IP header. Those queued before the queue
-        // filled carry no count (the kernel leaves the message out while it is 0).
-        let mut buf = [0u8; 20 + CAN_MTU];
+        let mut buf = [0u8; CAN_MTU];
         let mut received = 0u32;
-        while let Some((len, drops)) = recv_counting_drops(rx.as_raw_fd(), &mut buf).unwrap() {
-            assert_eq!((len, drops), (20 + CAN_MTU, None));
-            received += 1;
+        let mut last = 0;
+        while let Some(d) = recv_counting_drops(fd, &mut buf).unwrap() {
+            assert_eq!((d.len, d.truncated), (CAN_MTU, false));
+            let count = d.drops.unwrap_or(0);
+            assert!(count >= last, "the count only grows");
+            (received, last) = (received + 1, count);
         }
-        assert!(received > 0 && received < sent, "{received} received");
-        // The next datagram queued carries the drops before it, all of them.
-        send();
-        let next = recv_counting_drops(rx.as_raw_fd(), &mut buf).unwrap();
-        assert_eq!(next, Some((20 + CAN_MTU, Some(sent - received))));
+        let dropped = socket_drops();
+        assert!(
+            received > 0 && dropped > 0,
+            "{received} received, {dropped} dropped"
+        );
+        // The next datagram queued carries every drop before it.
+        tx.send_to(&[0x5a; CAN_MTU], to).unwrap();
+        let next = (0..1000)
+            .find_map(|_| {
+                let d = recv_counting_drops(fd, &mut buf).unwrap();
+                if d.is_none() {
+                    std::thread::sleep(std::time::Duration::from_millis(1));
+                }
+                d
+            })
+            .expect("the last datagram arrived");
+        assert_eq!(next.drops, Some(socket_drops()));
+        assert!(next.drops >= Some(dropped));
+        // A datagram longer than the buffer says so.
+        tx.send_to(&[0x5a; 2 * CAN_MTU], to).unwrap();
+        let long = (0..1000)
+            .find_map(|_| {
+                let d = recv_counting_drops(fd, &mut buf).unwrap();
+                if d.is_none() {
+                    std::thread::sleep(std::time::Duration::from_millis(1));
+                }
+                d
+            })
+            .expect("the long datagram arrived");
+        assert!(long.truncated);
         // Nothing queued: no datagram, no error.
-        assert_eq!(recv_counting_drops(rx.as_raw_fd(), &mut buf).unwrap(), None);
+        assert_eq!(recv_counting_drops(fd, &mut buf).unwrap(), None);
     }
 
     #[test]
