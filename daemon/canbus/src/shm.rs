@@ -140,8 +140,9 @@ pub struct ShmBus {
     sender_id: u64,
     next_seq: u64,
     senders: SenderTable,
-    /// A valid frame whose arrival revealed an overrun; returned by the next receive.
-    pending: Option<CanFrame>,
+    /// What revealed an overrun (a valid frame, or a malformed one's `Invalid`); handed out by
+    /// the next receive.
+    pending: Option<Result<CanFrame, BusError>>,
     stats: BusStats,
     ipc: Option<Ipc>,
 }
@@ -219,9 +220,16 @@ impl ShmBus {
 
     /// One pass over the subscriber: the next valid frame of another endpoint, if any.
     fn poll(&mut self) -> Result<Option<CanFrame>, BusError> {
-        if let Some(frame) = self.pending.take() {
-            self.stats.received += 1;
-            return Ok(Some(frame));
+        match self.pending.take() {
+            Some(Ok(frame)) => {
+                self.stats.received += 1;
+                return Ok(Some(frame));
+            }
+            Some(Err(e)) => {
+                self.stats.invalid += 1;
+                return Err(e);
+            }
+            None => {}
         }
         loop {
             let Some(sample) = self.subscriber.receive() else {
@@ -234,20 +242,30 @@ impl ShmBus {
                 self.stats.own_skipped += 1;
                 continue;
             }
-            let frame = match wire.validate() {
-                Ok(()) => CanFrame::from_raw(wire.can_id, wire.dlc, wire.data),
-                Err(_) => {
-                    self.stats.invalid += 1;
-                    return Err(BusError::Invalid);
-                }
+            let frame = wire
+                .validate()
+                .ok()
+                .and_then(|()| CanFrame::from_raw(wire.can_id, wire.dlc, wire.data).ok());
+            // A malformed frame under a readable header still took its place in its sender's
+            // sequence: not a loss at the sender's next frame as well as an invalid one.
+            let tracked = frame.is_some() || wire.header.validate().is_ok();
+            let lost = if tracked {
+                self.senders.track(wire.sender_id, wire.header.seq)
+            } else {
+                0
             };
-            let Ok(frame) = frame else {
+            let Some(frame) = frame else {
+                if lost > 0 {
+                    self.pending = Some(Err(BusError::Invalid));
+                    self.stats.lost += lost;
+                    self.stats.overruns += 1;
+                    return Err(BusError::Overrun { lost });
+                }
                 self.stats.invalid += 1;
                 return Err(BusError::Invalid);
             };
-            let lost = self.senders.track(wire.sender_id, wire.header.seq);
             if lost > 0 {
-                self.pending = Some(frame);
+                self.pending = Some(Ok(frame));
                 self.stats.lost += lost;
                 self.stats.overruns += 1;
                 return Err(BusError::Overrun { lost });

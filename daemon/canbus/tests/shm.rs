@@ -167,6 +167,39 @@ fn malformed_wire_frames_are_counted_and_skipped() {
 }
 
 #[test]
+fn a_malformed_frame_is_invalid_once_not_also_lost_at_its_senders_next_frame() {
+    let mut rig = ShmRig::new("malformed-seq");
+    let mut peer = rig.endpoint();
+    let mut me = rig.endpoint();
+    let bad = |seq| CanWireFrame {
+        dlc: 9,
+        ..wire(78, seq)
+    };
+    peer.publish_raw(&wire(78, 1)).unwrap();
+    peer.publish_raw(&bad(2)).unwrap();
+    peer.publish_raw(&wire(78, 3)).unwrap();
+    // A gap before a malformed frame is still a loss, reported before it.
+    peer.publish_raw(&bad(6)).unwrap();
+    peer.publish_raw(&wire(78, 7)).unwrap();
+    assert_eq!(expect_frame(&mut me, "first").id(), 0x181);
+    assert_eq!(me.recv_timeout(Duration::ZERO), Err(BusError::Invalid));
+    assert_eq!(expect_frame(&mut me, "after the malformed one").id(), 0x181);
+    assert_eq!(
+        me.recv_timeout(Duration::ZERO),
+        Err(BusError::Overrun { lost: 2 })
+    );
+    assert_eq!(me.recv_timeout(Duration::ZERO), Err(BusError::Invalid));
+    assert_eq!(expect_frame(&mut me, "the last").id(), 0x181);
+    expect_empty(&mut me, "after the frames");
+    let s = me.stats();
+    assert_eq!(
+        (s.received, s.invalid, s.lost, s.overruns),
+        (3, 2, 2, 1),
+        "{s:?}"
+    );
+}
+
+#[test]
 fn a_gap_in_a_senders_sequence_is_reported_as_an_overrun_and_the_frame_still_arrives() {
     let mut rig = ShmRig::new("gap");
     let mut peer = rig.endpoint();
