@@ -76,38 +76,50 @@ pub struct ControllerReport {
 impl ControllerReport {
     /// The controller left the bus (bus-off): nothing is sent or received until it restarts.
     pub const fn bus_off(&self) -> bool {
-        self.classes & 0x040 != 0
+        self.classes & libc::CAN_ERR_BUSOFF != 0
     }
 }
 
 /// `linux/can/error.h` error classes (the identifier's bits) and their meaning, most severe first.
 const CLASSES: [(u32, &str); 9] = [
     (
-        0x040,
+        libc::CAN_ERR_BUSOFF,
         "bus-off (too many errors: the controller left the bus)",
     ),
     (
-        0x020,
+        libc::CAN_ERR_ACK,
         "no acknowledgement (no other node took the frame: cable, termination, or every node off)",
     ),
-    (0x001, "transmit timeout"),
-    (0x010, "transceiver problem"),
-    (0x008, "protocol violation"),
-    (0x080, "bus error"),
-    (0x002, "lost arbitration"),
-    (0x100, "restarted after bus-off"),
-    (0x004, "controller problem"),
+    (libc::CAN_ERR_TX_TIMEOUT, "transmit timeout"),
+    (libc::CAN_ERR_TRX, "transceiver problem"),
+    (libc::CAN_ERR_PROT, "protocol violation"),
+    (libc::CAN_ERR_BUSERROR, "bus error"),
+    (libc::CAN_ERR_LOSTARB, "lost arbitration"),
+    (libc::CAN_ERR_RESTARTED, "restarted after bus-off"),
+    (libc::CAN_ERR_CRTL, "controller problem"),
 ];
 
 /// `CAN_ERR_CRTL_*` status bits.
 const CONTROLLER: [(u8, &str); 7] = [
-    (0x20, "transmit error passive"),
-    (0x10, "receive error passive"),
-    (0x08, "transmit error warning"),
-    (0x04, "receive error warning"),
-    (0x02, "transmit buffer overflow"),
-    (0x01, "receive buffer overflow"),
-    (0x40, "back to error active"),
+    (
+        libc::CAN_ERR_CRTL_TX_PASSIVE as u8,
+        "transmit error passive",
+    ),
+    (libc::CAN_ERR_CRTL_RX_PASSIVE as u8, "receive error passive"),
+    (
+        libc::CAN_ERR_CRTL_TX_WARNING as u8,
+        "transmit error warning",
+    ),
+    (libc::CAN_ERR_CRTL_RX_WARNING as u8, "receive error warning"),
+    (
+        libc::CAN_ERR_CRTL_TX_OVERFLOW as u8,
+        "transmit buffer overflow",
+    ),
+    (
+        libc::CAN_ERR_CRTL_RX_OVERFLOW as u8,
+        "receive buffer overflow",
+    ),
+    (libc::CAN_ERR_CRTL_ACTIVE as u8, "back to error active"),
 ];
 
 impl core::fmt::Display for ControllerReport {
@@ -125,7 +137,7 @@ impl core::fmt::Display for ControllerReport {
             let known = CONTROLLER
                 .iter()
                 .any(|(cbit, _)| self.controller & cbit != 0);
-            if bit == 0x004 && known {
+            if bit == libc::CAN_ERR_CRTL && known {
                 for (cbit, ctext) in CONTROLLER {
                     if self.controller & cbit != 0 {
                         item(f, ctext)?;
@@ -138,7 +150,7 @@ impl core::fmt::Display for ControllerReport {
         if first {
             write!(f, "error frame, classes {:#05x}", self.classes)?;
         }
-        if self.classes & 0x200 != 0 {
+        if self.classes & libc::CAN_ERR_CNT != 0 {
             let [tx, rx] = self.counters;
             write!(f, " (error counters: transmit {tx}, receive {rx})")?;
         }

@@ -8,9 +8,10 @@
 //! saying what the controller saw, so that a stopped arm's log says "bus-off" rather than only
 //! that feedback went stale. Protocol and bus errors, which a noisy bus raises on every frame,
 //! and lost arbitration, normal on a shared bus, are not subscribed for themselves (a frame
-//! that also carries a subscribed class, as many drivers send a missing ACK, still arrives). The kernel does not loop an
-//! endpoint's own frames back to its own socket (`CAN_RAW_RECV_OWN_MSGS` off), while other
-//! sockets on the same interface see them, which is the bus behaviour of the trait.
+//! that also carries a subscribed class, as many drivers send a missing ACK, still arrives).
+//! The kernel does not loop an endpoint's own frames back to its own socket
+//! (`CAN_RAW_RECV_OWN_MSGS` off), while other sockets on the same interface see them, which is
+//! the bus behaviour of the trait.
 //!
 //! Frames the kernel dropped because this socket's receive queue was full are counted
 //! (`SO_RXQ_OVFL`: each received frame carries the socket's cumulative drop count) and reported
@@ -96,25 +97,10 @@ pub struct SocketCanBus {
 /// Bytes of a classic CAN frame on a raw socket (`CAN_MTU`: id 4, dlc 1, padding 3, data 8).
 const CAN_MTU: usize = 16;
 
-/// Turns on `SO_RXQ_OVFL` for `fd`: every datagram received then carries the socket's
-/// cumulative count of datagrams the kernel dropped for a full receive queue.
-pub(crate) fn count_drops(fd: RawFd) -> io::Result<()> {
-    let on: libc::c_int = 1;
-    // SAFETY: `on` is a valid c_int for the duration of the call; its size is passed.
-    let r = unsafe {
-        libc::setsockopt(
-            fd,
-            libc::SOL_SOCKET,
-            libc::SO_RXQ_OVFL,
-            (&raw const on).cast(),
-            size_of::<libc::c_int>() as libc::socklen_t,
-        )
-    };
-    if r == 0 {
-        Ok(())
-    } else {
-        Err(io::Error::last_os_error())
-    }
+/// Turns on `SO_RXQ_OVFL`: every datagram received then carries the socket's cumulative count
+/// of datagrams the kernel dropped for a full receive queue.
+pub(crate) fn count_drops(socket: &impl SocketOptions) -> io::Result<()> {
+    socket.set_socket_option_int(libc::SOL_SOCKET, libc::SO_RXQ_OVFL, 1)
 }
 
 /// Aligned storage for `recvmsg(2)`'s control messages (`cmsghdr` needs `usize` alignment);
@@ -209,7 +195,7 @@ impl SocketCanBus {
         let socket = CanSocket::open(iface).map_err(err)?;
         socket.set_nonblocking(true).map_err(err)?;
         socket.set_error_filter(ERROR_CLASSES).map_err(err)?;
-        count_drops(socket.as_raw_fd()).map_err(err)?;
+        count_drops(&socket).map_err(err)?;
         Ok(Self {
             socket,
             iface: iface.to_owned(),
@@ -438,22 +424,21 @@ mod tests {
         // socket's own (SO_MEMINFO), so drops before the socket (loopback's backlog) cannot
         // make it flaky.
         use std::net::UdpSocket;
+        /// A UDP socket takes socketcan's option setters as a CAN socket does.
+        struct Udp<'a>(&'a UdpSocket);
+        impl AsRawFd for Udp<'_> {
+            fn as_raw_fd(&self) -> RawFd {
+                self.0.as_raw_fd()
+            }
+        }
+        impl SocketOptions for Udp<'_> {}
         let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
         let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
         let fd = rx.as_raw_fd();
-        count_drops(fd).unwrap();
-        let small: libc::c_int = 4096;
-        // SAFETY: `small` is a valid c_int for the call; its size is passed.
-        let r = unsafe {
-            libc::setsockopt(
-                fd,
-                libc::SOL_SOCKET,
-                libc::SO_RCVBUF,
-                (&raw const small).cast(),
-                size_of::<libc::c_int>() as libc::socklen_t,
-            )
-        };
-        assert_eq!(r, 0);
+        count_drops(&Udp(&rx)).unwrap();
+        Udp(&rx)
+            .set_socket_option_int(libc::SOL_SOCKET, libc::SO_RCVBUF, 4096)
+            .unwrap();
         let socket_drops = || {
             let mut info = [0u32; 16];
             let mut len = size_of_val(&info) as libc::socklen_t;

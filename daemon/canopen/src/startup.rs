@@ -304,14 +304,14 @@ impl Default for StartupPlan {
 
 impl StartupPlan {
     fn push(&mut self, index: u16, sub: u8, value: SdoValue) {
-        debug_assert!(
+        // Built once at start-up from fixed lists: overflowing is a programming error, never
+        // a silently shorter plan.
+        assert!(
             self.len < MAX_WRITES,
             "MAX_WRITES is too small for the plan"
         );
-        if let Some(slot) = self.writes.get_mut(self.len) {
-            *slot = SdoWrite { index, sub, value };
-            self.len += 1;
-        }
+        self.writes[self.len] = SdoWrite { index, sub, value };
+        self.len += 1;
     }
 
     fn pdo(&mut self, comm: u16, map: u16, cob_id: u32, entries: &[u32]) {
@@ -552,9 +552,7 @@ mod tests {
             sub: 0,
             value: SdoValue::U16(10)
         }));
-        // Every write fits: `push` has room for all of them.
         assert_eq!(w.len(), 1 + 7 + 7 + 6 + 5 + 4 + 2);
-        assert!(w.len() <= MAX_WRITES);
         let without = DriveConfig {
             following_error: None,
             ..cfg()

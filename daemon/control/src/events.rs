@@ -53,7 +53,8 @@ pub enum Event {
         /// How far it was from its nearest recent command, mrad (`u32::MAX`: not a number).
         error_mrad: u32,
     },
-    /// The CAN bus reported an error (the first of a stretch of ticks with errors).
+    /// The CAN bus reported an error: the first of a stretch of ticks with errors, and each
+    /// new state the CAN controller reports within one (`Controller::on_bus_error`).
     BusError(sono_canbus::BusError),
     /// A frame on an EMCY COB-ID that does not decode (e.g. too short): taken as an EMCY.
     UnreadableEmcy {

@@ -108,11 +108,12 @@ impl Settings {
         let controller = node(CONTROLLER_NODE_ID)?;
         let scale = PositionScale::new(c.arm.counts_per_rev)
             .map_err(|e| SettingsError::Scale(c.arm.counts_per_rev, format!("{e:?}")))?;
+        // The config bounds the window (0.03..=0.5 rad at >= 1000 counts per revolution), so
+        // the conversion cannot fail; a failure would give the tightest window, not none.
         let following_error = FollowingErrorLimit {
-            window_counts: (c.arm.following_error_rad * f64::from(c.arm.counts_per_rev)
-                / core::f64::consts::TAU)
-                .round()
-                .clamp(1.0, f64::from(u32::MAX - 1)) as u32,
+            window_counts: scale
+                .to_counts(c.arm.following_error_rad)
+                .map_or(1, |counts| counts.max(1).unsigned_abs()),
             timeout_ms: c.arm.following_error_ms,
         };
         let drive_configs = drives.map(|drive| DriveConfig {

@@ -270,6 +270,11 @@ fn lateral(a: &RobotState, b: &RobotState) -> f64 {
     (a.region_pos_m[0] - b.region_pos_m[0]).hypot(a.region_pos_m[1] - b.region_pos_m[1])
 }
 
+/// Distance between two probe-tip positions (the fake arm's own, not a reading), m.
+fn tip_moved(a: [f64; 3], b: [f64; 3]) -> f64 {
+    nalgebra::Vector3::from(a).metric_distance(&nalgebra::Vector3::from(b))
+}
+
 #[test]
 fn the_controller_allocates_nothing_from_start_up_through_contact_sliding_guiding_and_stops() {
     // The counter counts (a test that cannot fail is no test).
@@ -452,15 +457,8 @@ fn a_joint_whose_reading_freezes_while_the_arm_moves_is_a_following_error_and_st
     let stopped = b.arm.tip_region_m();
     b.run_for(1.0);
     let later = b.arm.tip_region_m();
-    let moved = |a: [f64; 3], c: [f64; 3]| {
-        a.iter()
-            .zip(c)
-            .map(|(a, c)| (a - c).powi(2))
-            .sum::<f64>()
-            .sqrt()
-    };
-    assert!(moved(at_fault, stopped) < 0.01, "ramp too long");
-    assert!(moved(stopped, later) < 1e-4, "moved after the stop");
+    assert!(tip_moved(at_fault, stopped) < 0.01, "ramp too long");
+    assert!(tip_moved(stopped, later) < 1e-4, "moved after the stop");
     for joint in 0..6 {
         assert_ne!(
             b.arm.drive(joint).unwrap().state(),
@@ -480,7 +478,7 @@ fn a_joint_whose_reading_freezes_while_the_arm_moves_is_a_following_error_and_st
         );
     }
     assert!(
-        moved(later, b.arm.tip_region_m()) < 1e-4,
+        tip_moved(later, b.arm.tip_region_m()) < 1e-4,
         "moved after ClearFault"
     );
 }
@@ -524,22 +522,18 @@ fn a_joint_too_slow_for_its_commands_is_stopped_by_the_window_the_config_gave_it
     let at_fault = b.arm.tip_region_m();
     b.run_for(0.5);
     let later = b.arm.tip_region_m();
-    let moved: f64 = at_fault
-        .iter()
-        .zip(later)
-        .map(|(a, c)| (a - c).powi(2))
-        .sum::<f64>()
-        .sqrt();
+    let moved = tip_moved(at_fault, later);
     assert!(moved < 0.005, "moved {moved} m after the fault");
 }
 
-#[test]
-fn a_healthy_arm_whose_feedback_arrives_two_cycles_late_has_no_following_error() {
+/// Presses, then settles at each of `moves` with the fake arm's feedback `delay_cycles` late;
+/// no fault, and no following error on the way.
+fn moves_without_following_error(delay_cycles: u32, moves: &[(f64, f64, f64)]) {
     let mut b = Bench::pressing();
-    b.arm.faults_mut().delay_cycles = 2;
-    for (x, y) in [(0.02, 0.03), (0.13, 0.12)] {
-        let s = b.settle_at(x, y, 14.0);
-        assert_eq!(s.fault_bits, 0, "at ({x}, {y})");
+    b.arm.faults_mut().delay_cycles = delay_cycles;
+    for &(x, y, f) in moves {
+        let s = b.settle_at(x, y, f);
+        assert_eq!(s.fault_bits, 0, "at ({x}, {y}, {f})");
     }
     assert!(
         !b.events
@@ -549,21 +543,20 @@ fn a_healthy_arm_whose_feedback_arrives_two_cycles_late_has_no_following_error()
 }
 
 #[test]
-fn a_healthy_arm_moving_across_the_region_at_full_speed_has_no_following_error() {
-    let mut b = Bench::pressing();
-    for (x, y, f) in [
-        (0.01, 0.01, 10.0),
-        (0.14, 0.14, 18.0),
-        (0.01, 0.14, 12.0),
-        (0.14, 0.01, 20.0),
-    ] {
-        let s = b.settle_at(x, y, f);
-        assert_eq!(s.fault_bits, 0, "at ({x}, {y}, {f})");
-    }
-    assert!(
-        !b.events
-            .iter()
-            .any(|e| matches!(e, Event::FollowingError { .. }))
+fn a_healthy_arm_whose_feedback_arrives_two_cycles_late_has_no_following_error() {
+    moves_without_following_error(2, &[(0.02, 0.03, 14.0), (0.13, 0.12, 14.0)]);
+}
+
+#[test]
+fn a_healthy_arm_moving_across_the_region_has_no_following_error() {
+    moves_without_following_error(
+        0,
+        &[
+            (0.01, 0.01, 10.0),
+            (0.14, 0.14, 18.0),
+            (0.01, 0.14, 12.0),
+            (0.14, 0.01, 20.0),
+        ],
     );
 }
 
