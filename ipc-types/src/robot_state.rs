@@ -94,7 +94,7 @@ wire_enum! {
 
 /// The meaning of each bit of `RobotState::fault_bits` (bits 0..16 from the safety shaper of
 /// `sono-motion`, 16.. from the controller itself); `sono-control` tests that both agree.
-pub const FAULT_BITS: [(u32, &str); 16] = [
+pub const FAULT_BITS: [(u32, &str); 17] = [
     (1 << 0, "ForceTrip"),
     (1 << 1, "FeedbackStale"),
     (1 << 2, "HeartbeatLost"),
@@ -111,6 +111,7 @@ pub const FAULT_BITS: [(u32, &str); 16] = [
     (1 << 20, "SensorImplausible"),
     (1 << 21, "DriveStopped"),
     (1 << 22, "FollowingError"),
+    (1 << 23, "LoopStalled"),
 ];
 
 /// Median, 99th percentile and worst case of a duration, nanoseconds.

@@ -160,6 +160,18 @@ pub const STATE: Topic<RobotState> = Topic::polled(
 pub const TARGET: Topic<ProbeTarget> = Topic::new("target", SMALL);
 /// `command`: [`ControlCommand`]s for the controller. No history, for the same reason.
 pub const COMMAND: Topic<ControlCommand> = Topic::new("command", SMALL);
+/// `estop`: EStops for the controller, apart from `command` so that the clients holding a
+/// command publisher (the planner, every `sonoctl` sending one) can never leave an EStop
+/// without one. Only an EStop client opens a publisher here, for as long as it takes to send
+/// and see it taken; whatever arrives on it is taken as an EStop.
+pub const ESTOP: Topic<ControlCommand> = Topic::new(
+    "estop",
+    Qos {
+        max_publishers: 16,
+        max_subscribers: 4,
+        ..SMALL
+    },
+);
 /// `frames`: [`UsFrame`]s (about 1 MiB each) from the frame source. Small buffers: consumers
 /// want the newest frame, never a backlog.
 pub const FRAMES: Topic<UsFrame> = Topic::new(

@@ -217,6 +217,13 @@ pub struct Arm {
     /// How long a joint may be outside the window before it counts, ms (0x6066; the
     /// controller's check too).
     pub following_error_ms: u16,
+    /// RPDO deadline written to each drive (0x1400:05, CiA 301 event timer), ms: a drive whose
+    /// set-points stop for this long (a stalled or dead controller, a cut bus) sends EMCY
+    /// 0x8250 and quick-stops by itself (0x6007 = 3).
+    pub rpdo_timeout_ms: u16,
+    /// Quick stop deceleration written to each drive (0x6085), rad/s^2: how hard a quick stop
+    /// brakes a moving joint before the drive holds it (0x605A = 6).
+    pub quick_stop_decel_rad_s2: f64,
 }
 
 /// `[kinematics]`: standard DH parameters, one entry per joint.
@@ -235,6 +242,11 @@ pub struct Kinematics {
     pub joint_min_rad: Vec<f64>,
     /// Upper joint limit, rad.
     pub joint_max_rad: Vec<f64>,
+    /// Fastest commanded joint speed, rad/s: a joint step beyond it is scaled down (all
+    /// joints together, so the path keeps its shape).
+    pub joint_max_speed_rad_s: Vec<f64>,
+    /// Largest commanded joint acceleration, rad/s^2.
+    pub joint_max_accel_rad_s2: Vec<f64>,
     /// Probe tip relative to the flange, along the flange axes, m.
     pub tool_offset_m: [f64; 3],
     /// How the force/torque sensor is mounted: its axes in the tool frame as roll, pitch, yaw
@@ -273,8 +285,10 @@ pub struct Safety {
     pub stale_retract_ticks: u32,
     /// Time without valid feedback before a quick stop, ms (20).
     pub stale_quick_stop_ms: f64,
-    /// Rate of the force ramp-down on a stale retract, N/s.
-    pub force_ramp_down_n_s: f64,
+    /// A tick later than this after the one before (the controller itself stalled: a
+    /// scheduler, a hypervisor, SIGSTOP) is lost control: the arm quick-stops and holds
+    /// (`LoopStalled`, latched), ms.
+    pub stall_limit_ms: f64,
 }
 
 /// Where frames come from.

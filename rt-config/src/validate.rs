@@ -386,6 +386,24 @@ fn check_arm(k: &mut Checker, c: &Config) {
     }
     // At least two ticks: one late reading is not a joint that does not follow.
     let two_ticks_ms = 2000.0 / c.control.rate_hz;
+    let rpdo_ms = f64::from(arm.rpdo_timeout_ms);
+    if !(rpdo_ms >= two_ticks_ms && rpdo_ms <= 1000.0) {
+        k.fail(
+            "arm.rpdo_timeout_ms",
+            arm.rpdo_timeout_ms,
+            format!(
+                "must be within 1..=1000 and at least two control periods ({two_ticks_ms} ms at \
+                 control.rate_hz = {})",
+                c.control.rate_hz
+            ),
+        );
+    }
+    k.range(
+        "arm.quick_stop_decel_rad_s2",
+        arm.quick_stop_decel_rad_s2,
+        0.1,
+        1000.0,
+    );
     let ms = f64::from(arm.following_error_ms);
     if !(ms >= two_ticks_ms && (2.0..=1000.0).contains(&ms)) {
         k.fail(
@@ -421,6 +439,43 @@ fn check_kinematics(k: &mut Checker, c: &Config) {
     k.joints("kinematics.joint_min_rad", &kin.joint_min_rad, n);
     k.joints("kinematics.joint_max_rad", &kin.joint_max_rad, n);
     k.joints("kinematics.home_joints_rad", &kin.home_joints_rad, n);
+    k.joints(
+        "kinematics.joint_max_speed_rad_s",
+        &kin.joint_max_speed_rad_s,
+        n,
+    );
+    k.joints(
+        "kinematics.joint_max_accel_rad_s2",
+        &kin.joint_max_accel_rad_s2,
+        n,
+    );
+    // Within what the IK's own step bound lets through (10 rad/s), and positive.
+    let max_speed = c.control.ik.max_step_rad * c.control.rate_hz;
+    if !kin
+        .joint_max_speed_rad_s
+        .iter()
+        .all(|v| v.is_finite() && *v > 0.0 && *v <= max_speed.max(0.0))
+    {
+        k.fail(
+            "kinematics.joint_max_speed_rad_s",
+            format!("{:?}", kin.joint_max_speed_rad_s),
+            format!(
+                "must be positive and at most control.ik.max_step_rad x control.rate_hz = \
+                 {max_speed} rad/s for every joint"
+            ),
+        );
+    }
+    if !kin
+        .joint_max_accel_rad_s2
+        .iter()
+        .all(|a| a.is_finite() && *a > 0.0 && *a <= 1000.0)
+    {
+        k.fail(
+            "kinematics.joint_max_accel_rad_s2",
+            format!("{:?}", kin.joint_max_accel_rad_s2),
+            "must be within (0, 1000] rad/s^2 for every joint",
+        );
+    }
     if kin
         .joint_min_rad
         .iter()
@@ -523,7 +578,23 @@ fn check_safety(k: &mut Checker, s: &Safety, rate_hz: f64) {
             format!("must be at most {MAX_STALE_QUICK_STOP_MS} ms (the quick stop after lost feedback must come)"),
         );
     }
-    k.positive("safety.force_ramp_down_n_s", s.force_ramp_down_n_s);
+    // From two periods (one late tick is the scheduler's jitter, not a stall) to the time
+    // without valid control that quick-stops anyway.
+    let two_ticks_ms = 2000.0 / rate_hz;
+    if !(s.stall_limit_ms.is_finite()
+        && s.stall_limit_ms >= two_ticks_ms
+        && s.stall_limit_ms <= s.stale_quick_stop_ms)
+    {
+        k.fail(
+            "safety.stall_limit_ms",
+            s.stall_limit_ms,
+            format!(
+                "must be within [{two_ticks_ms}, safety.stale_quick_stop_ms = {}]: at least two \
+                 control periods",
+                s.stale_quick_stop_ms
+            ),
+        );
+    }
 }
 
 fn check_imaging(k: &mut Checker, im: &Imaging) {

@@ -86,7 +86,7 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
         }
         Command::Estop => {
             // Always sent, whatever the state: stopping is always allowed.
-            send(link, CommandKind::EStop)?;
+            send_estop(link)?;
             wait_for(
                 link,
                 &states,
@@ -589,12 +589,34 @@ pub fn send(link: &Link, kind: CommandKind) -> Result<u64, Exit> {
     publish(link, |header| ControlCommand::new(header, kind))
 }
 
+/// Sends an EStop on the controller's EStop topic, where no other client holds a publisher;
+/// should even that be full, on the command topic as well. Returns its sequence number.
+pub fn send_estop(link: &Link) -> Result<u64, Exit> {
+    let seq = now_ns();
+    let command = ControlCommand::new(Header::new(seq, now_ns()), CommandKind::EStop);
+    let on_estop_topic = link
+        .estops()
+        .and_then(|p| p.publish(&command).map_err(|e| Exit::Failed(e.to_string())));
+    match on_estop_topic {
+        Ok(()) => Ok(seq),
+        Err(first) => {
+            eprintln!(
+                "sonoctl: the EStop topic did not take it ({}); sending it as a command",
+                first.message().unwrap_or("no reason given")
+            );
+            publish(link, |header| {
+                ControlCommand::new(header, CommandKind::EStop)
+            })
+        }
+    }
+}
+
 /// Sends the command `build` makes from a fresh header; returns its sequence number.
 fn publish(link: &Link, build: impl FnOnce(Header) -> ControlCommand) -> Result<u64, Exit> {
     // Unique enough across clients: the controller echoes it in RobotState::target_seq.
     let seq = now_ns();
     let command = build(Header::new(seq, now_ns()));
-    link.commands.publish(&command).map_err(|e| {
+    link.commands()?.publish(&command).map_err(|e| {
         let kind = command
             .kind()
             .map_or("a command".to_owned(), |k| format!("{k:?}"));

@@ -1,5 +1,6 @@
 //! The client's connection to one deployment: its config and its IPC node.
 
+use std::cell::OnceCell;
 use std::time::{Duration, Instant};
 
 use sono_ipc::{Ipc, IpcSettings, Publisher, Subscriber};
@@ -10,15 +11,16 @@ use crate::exit::Exit;
 
 /// Config + IPC node of the deployment the client talks to.
 ///
-/// The publishers live as long as the link: a sample stays readable only while its publisher
-/// exists, so a command must not be published from a port that is dropped right away.
+/// Publishers are opened when the client first sends (a `status --watch` holds none: each
+/// topic admits a few publishers only, and a watcher must not take an EStop's place) and live
+/// as long as the link: a sample stays readable only while its publisher exists, so a command
+/// must not be published from a port that is dropped right away.
 pub struct Link {
     /// The deployment file.
     pub config: Config,
-    /// Commands to the controller.
-    pub commands: Publisher<ControlCommand>,
-    /// Requests to the planner.
-    pub scan_commands: Publisher<ScanCommand>,
+    commands: OnceCell<Publisher<ControlCommand>>,
+    estops: OnceCell<Publisher<ControlCommand>>,
+    scan_commands: OnceCell<Publisher<ScanCommand>>,
     /// This client's node (declared last: dropped after its ports).
     pub ipc: Ipc,
 }
@@ -42,13 +44,29 @@ impl Link {
                 .or_else(|| config.ipc.root_dir.clone()),
         };
         let ipc = Ipc::open(&settings, &format!("sonoctl-{}", std::process::id()))?;
-        let commands = ipc.publisher(topics::COMMAND)?;
-        let scan_commands = ipc.publisher(topics::SCAN_COMMAND)?;
         Ok(Self {
             config,
-            commands,
-            scan_commands,
+            commands: OnceCell::new(),
+            estops: OnceCell::new(),
+            scan_commands: OnceCell::new(),
             ipc,
+        })
+    }
+
+    /// This client's publisher of controller commands (opened on first use).
+    pub fn commands(&self) -> Result<&Publisher<ControlCommand>, Exit> {
+        open_once(&self.commands, || self.ipc.publisher(topics::COMMAND))
+    }
+
+    /// This client's publisher on the controller's EStop topic (opened on first use).
+    pub fn estops(&self) -> Result<&Publisher<ControlCommand>, Exit> {
+        open_once(&self.estops, || self.ipc.publisher(topics::ESTOP))
+    }
+
+    /// This client's publisher of planner requests (opened on first use).
+    pub fn scan_commands(&self) -> Result<&Publisher<ScanCommand>, Exit> {
+        open_once(&self.scan_commands, || {
+            self.ipc.publisher(topics::SCAN_COMMAND)
         })
     }
 
@@ -82,4 +100,15 @@ impl Link {
             }
         }
     }
+}
+
+fn open_once<T>(
+    cell: &OnceCell<T>,
+    open: impl FnOnce() -> Result<T, sono_ipc::IpcError>,
+) -> Result<&T, Exit> {
+    if let Some(port) = cell.get() {
+        return Ok(port);
+    }
+    let port = open()?;
+    Ok(cell.get_or_init(|| port))
 }

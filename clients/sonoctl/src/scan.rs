@@ -56,7 +56,7 @@ fn latest_status(
 }
 
 fn send(link: &Link, command: ScanCommand) -> Result<(), Exit> {
-    link.scan_commands
+    link.scan_commands()?
         .publish(&command)
         .map_err(|e| Exit::Failed(format!("sending the scan command: {e}")))
 }

@@ -356,6 +356,11 @@ impl DeviceDrive {
         self.state
     }
 
+    /// What the drive does at the end of a quick stop from now on (object 0x605A written).
+    pub fn set_quick_stop_option(&mut self, option: QuickStopOption) {
+        self.quick_stop_option = option;
+    }
+
     /// The statusword: the state pattern plus the flags set with [`set_flags`](Self::set_flags)
     /// (bit 9 "remote" by default). RT-safe.
     pub const fn statusword(&self) -> u16 {

@@ -9,6 +9,10 @@
 //!    requires: disable (comm :01 = 0x8000_0000 | COB-ID), clear the mapping (map :00 = 0), write
 //!    the entries of [`crate::pdo::mapping`] (map :01..), set the count (map :00 = n), set the
 //!    transmission type (comm :02 = 1, synchronous every SYNC), enable (comm :01 = COB-ID).
+//!    RPDO1 also gets its event timer (comm :05, u16 ms, before it is enabled) when
+//!    [`DriveConfig::rpdo_timeout_ms`] is set: CiA 301's deadline monitoring of a received PDO, so that a drive whose set-points
+//!    stop (a stalled or dead controller, a cut bus) signals EMCY 0x8250 and takes its 0x6007
+//!    reaction by itself.
 //! 4. If [`DriveConfig::disable_unused_pdos`]: RPDO2-4 and TPDO3-4 disabled (comm :01 = 0x8000_0000
 //!    | default COB-ID), so that factory mappings do not load the bus.
 //! 5. 0x1006:00 = communication cycle period (u32, µs).
@@ -23,7 +27,12 @@
 //!    loses the controller (heartbeat consumer timeout, bus-off, ...) it stops on the quick-stop
 //!    ramp rather than coasting (0, 2) or braking hard into fault (1), matching the system's
 //!    "connection lost -> quick stop" policy.
-//! 10. NMT start for the node.
+//! 10. 0x605A:00 = quick stop option code (i16) = 6: stop on the quick-stop ramp and stay in
+//!     Quick stop active, holding the position under torque (a braked hold), rather than
+//!     falling to Switch on disabled, where what holds the arm is the drive's factory default
+//!     (brake or none). 0x6085:00 = quick stop deceleration (u32, counts/s^2), when
+//!     [`DriveConfig::quick_stop_decel_counts_s2`] is set.
+//! 11. NMT start for the node.
 //!
 //! Any SDO abort or timeout stops the sequence with a [`StartupError`] naming the step and object;
 //! nothing is retried (a drive that refuses its configuration needs a human).
@@ -35,6 +44,10 @@ use crate::sdo::{SdoClient, SdoError, SdoEvent};
 
 /// Most writes a plan can hold.
 pub const MAX_WRITES: usize = 40;
+
+/// The quick stop option code written to 0x605A: 6, slow down on the quick-stop ramp and stay
+/// in Quick stop active (the drive holds the joint where it stopped).
+pub const QUICK_STOP_HOLD: i16 = 6;
 
 /// Bit 31 of a PDO COB-ID entry: PDO not valid.
 pub const PDO_DISABLED: u32 = 0x8000_0000;
@@ -159,6 +172,10 @@ pub struct DriveConfig {
     pub following_error: Option<FollowingErrorLimit>,
     /// Abort connection option code written to 0x6007.
     pub abort_connection: AbortConnectionOption,
+    /// RPDO1 deadline written to 0x1400:05 (event timer), ms; `None` leaves the drive's own.
+    pub rpdo_timeout_ms: Option<u16>,
+    /// Quick stop deceleration written to 0x6085, counts/s^2; `None` leaves the drive's own.
+    pub quick_stop_decel_counts_s2: Option<u32>,
     /// Whether to disable RPDO2-4 and TPDO3-4.
     pub disable_unused_pdos: bool,
     /// SDO response timeout, µs.
@@ -216,6 +233,13 @@ impl DriveConfig {
         if self.sdo_timeout_us == 0 {
             return zero("sdo_timeout_us");
         }
+        // CiA 301: an event timer of 0 switches the deadline monitoring off.
+        if self.rpdo_timeout_ms == Some(0) {
+            return zero("rpdo_timeout_ms");
+        }
+        if self.quick_stop_decel_counts_s2 == Some(0) {
+            return zero("quick_stop_decel_counts_s2");
+        }
         if let Some(f) = self.following_error {
             // A zero window faults a drive at the first count of lag.
             if f.window_counts == 0 {
@@ -245,18 +269,21 @@ impl DriveConfig {
             0x1600,
             u32::from(cob::rpdo(PdoNum::Pdo1, node)),
             &mapping::RPDO1,
+            self.rpdo_timeout_ms,
         );
         p.pdo(
             0x1800,
             0x1A00,
             u32::from(cob::tpdo(PdoNum::Pdo1, node)),
             &mapping::TPDO1,
+            None,
         );
         p.pdo(
             0x1801,
             0x1A01,
             u32::from(cob::tpdo(PdoNum::Pdo2, node)),
             &mapping::TPDO2,
+            None,
         );
         if self.disable_unused_pdos {
             for pdo in [PdoNum::Pdo2, PdoNum::Pdo3, PdoNum::Pdo4] {
@@ -278,6 +305,10 @@ impl DriveConfig {
             p.push(0x6066, 0, SdoValue::U16(f.timeout_ms));
         }
         p.push(0x6007, 0, SdoValue::I16(self.abort_connection.code()));
+        p.push(0x605A, 0, SdoValue::I16(QUICK_STOP_HOLD));
+        if let Some(decel) = self.quick_stop_decel_counts_s2 {
+            p.push(0x6085, 0, SdoValue::U32(decel));
+        }
         p
     }
 }
@@ -314,7 +345,14 @@ impl StartupPlan {
         self.len += 1;
     }
 
-    fn pdo(&mut self, comm: u16, map: u16, cob_id: u32, entries: &[u32]) {
+    fn pdo(
+        &mut self,
+        comm: u16,
+        map: u16,
+        cob_id: u32,
+        entries: &[u32],
+        event_timer_ms: Option<u16>,
+    ) {
         self.push(comm, 1, SdoValue::U32(PDO_DISABLED | cob_id));
         self.push(map, 0, SdoValue::U8(0));
         for (i, e) in entries.iter().enumerate() {
@@ -322,6 +360,9 @@ impl StartupPlan {
         }
         self.push(map, 0, SdoValue::U8(entries.len() as u8));
         self.push(comm, 2, SdoValue::U8(1));
+        if let Some(ms) = event_timer_ms {
+            self.push(comm, 5, SdoValue::U16(ms));
+        }
         self.push(comm, 1, SdoValue::U32(cob_id));
     }
 
@@ -512,13 +553,15 @@ mod tests {
                 timeout_ms: 10,
             }),
             abort_connection: AbortConnectionOption::QuickStop,
+            rpdo_timeout_ms: Some(15),
+            quick_stop_decel_counts_s2: Some(500_000),
             disable_unused_pdos: true,
             sdo_timeout_us: 50_000,
         }
     }
 
     #[test]
-    fn plan_starts_with_csp_mode_and_ends_with_quick_stop_on_connection_loss() {
+    fn plan_starts_with_csp_mode_and_ends_with_the_stop_reactions() {
         let plan = cfg().plan();
         let w = plan.as_slice();
         assert_eq!(
@@ -529,13 +572,31 @@ mod tests {
                 value: SdoValue::I8(8)
             })
         );
+        let tail: Vec<_> = w[w.len() - 3..]
+            .iter()
+            .map(|w| (w.index, w.value))
+            .collect();
         assert_eq!(
-            w.last(),
-            Some(&SdoWrite {
-                index: 0x6007,
-                sub: 0,
-                value: SdoValue::I16(3)
-            })
+            tail,
+            [
+                (0x6007, SdoValue::I16(3)),
+                (0x605A, SdoValue::I16(6)),
+                (0x6085, SdoValue::U32(500_000)),
+            ]
+        );
+        // The RPDO's deadline is set with its mapping, before it is enabled again.
+        let timer = w
+            .iter()
+            .position(|w| (w.index, w.sub) == (0x1400, 5))
+            .unwrap();
+        assert_eq!(w[timer].value, SdoValue::U16(15));
+        let enabled = w
+            .iter()
+            .rposition(|w| (w.index, w.sub) == (0x1400, 1) && w.value == SdoValue::U32(0x201))
+            .unwrap();
+        assert!(
+            timer > enabled,
+            "written after the mapping, while the PDO is valid"
         );
         assert!(w.contains(&SdoWrite {
             index: 0x1016,
@@ -552,12 +613,22 @@ mod tests {
             sub: 0,
             value: SdoValue::U16(10)
         }));
-        assert_eq!(w.len(), 1 + 7 + 7 + 6 + 5 + 4 + 2);
+        assert_eq!(w.len(), 1 + 7 + 1 + 7 + 6 + 5 + 4 + 2 + 2);
         let without = DriveConfig {
             following_error: None,
+            rpdo_timeout_ms: None,
+            quick_stop_decel_counts_s2: None,
             ..cfg()
         };
-        assert!(!without.plan().as_slice().iter().any(|w| w.index == 0x6065));
+        let plan = without.plan();
+        assert!(!plan.as_slice().iter().any(|w| w.index == 0x6065));
+        assert!(
+            !plan
+                .as_slice()
+                .iter()
+                .any(|w| (w.index, w.sub) == (0x1400, 5))
+        );
+        assert_eq!(plan.as_slice().last().map(|w| w.index), Some(0x605A));
     }
 
     #[test]

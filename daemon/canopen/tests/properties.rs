@@ -184,6 +184,8 @@ proptest! {
             heartbeat_consumer: None,
             following_error: None,
             abort_connection: AbortConnectionOption::QuickStop,
+            rpdo_timeout_ms: None,
+            quick_stop_decel_counts_s2: None,
             disable_unused_pdos: false,
             sdo_timeout_us: 5000,
         };

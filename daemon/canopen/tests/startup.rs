@@ -23,6 +23,8 @@ fn cfg() -> DriveConfig {
         }),
         following_error: None,
         abort_connection: AbortConnectionOption::QuickStop,
+        rpdo_timeout_ms: None,
+        quick_stop_decel_counts_s2: None,
         disable_unused_pdos: true,
         sdo_timeout_us: 20_000,
     }

@@ -54,11 +54,17 @@ pub mod faults {
     /// commands for `arm.following_error_ms`: blocked, overloaded, or its position feedback is
     /// wrong (frozen, say) while the arm moves. Quick stop.
     pub const FOLLOWING_ERROR: u32 = 1 << 22;
+    /// The loop itself stalled (woke more than `safety.stall_limit_ms` after its last tick)
+    /// while the drives were enabled: whatever it knew is that old. Quick stop and hold.
+    pub const LOOP_STALLED: u32 = 1 << 23;
 }
 
 /// Controller faults that quick-stop the drives.
-const QUICK_STOP_FAULTS: u32 =
-    faults::DRIVE_FAULT | faults::DRIVE_REBOOTED | faults::DRIVE_STOPPED | faults::FOLLOWING_ERROR;
+const QUICK_STOP_FAULTS: u32 = faults::DRIVE_FAULT
+    | faults::DRIVE_REBOOTED
+    | faults::DRIVE_STOPPED
+    | faults::FOLLOWING_ERROR
+    | faults::LOOP_STALLED;
 
 /// Commands kept for the following-error check: a drive's reading lags the command it follows
 /// by the transport (sent at one tick, applied at the SYNC, read back at the next tick).
@@ -133,6 +139,10 @@ pub struct Controller {
     shaper: SafetyShaper,
     lifecycle: Lifecycle,
     lifecycle_ticks: u64,
+    /// When the last tick ran (its `now_ns`), for the measured time between ticks.
+    last_tick_ns: Option<u64>,
+    /// The joint steps commanded at the last tick (for the joint acceleration limit), rad.
+    last_dq: JointVector,
     watching: bool,
     startup_attempts: [u8; JOINTS],
     // Feedback of the current tick.
@@ -226,6 +236,8 @@ impl Controller {
             shaper: SafetyShaper::new(settings.safety, home_region),
             lifecycle: Lifecycle::Starting,
             lifecycle_ticks: 0,
+            last_tick_ns: None,
+            last_dq: JointVector::zeros(),
             watching: false,
             startup_attempts: [0; JOINTS],
             q_meas: settings.home_q_rad,
@@ -390,7 +402,7 @@ impl Controller {
                 self.qd_meas[joint] = self.s.scale.to_rad_per_s(tpdo2.velocity_actual);
             }
             Ok(BusEvent::Other(Message::Emcy { node, emcy })) if emcy.error_code != 0 => {
-                self.emcy = true;
+                self.on_emcy(node);
                 self.events.push(Event::Emcy {
                     node: node.get(),
                     code: emcy.error_code,
@@ -400,7 +412,7 @@ impl Controller {
             Err(_) => {
                 // An emergency that cannot be read (a short frame) is still an emergency.
                 if let CobKind::Emcy(node) = frame.kind() {
-                    self.emcy = true;
+                    self.on_emcy(node);
                     self.events.push(Event::UnreadableEmcy { node: node.get() });
                 }
                 self.events.push(Event::BadFrame { can_id: frame.id() });
@@ -415,6 +427,26 @@ impl Controller {
         (0..3).all(|i| {
             p[i] >= limits.workspace_min_m[i] - 1e-3 && p[i] <= limits.workspace_max_m[i] + 1e-3
         })
+    }
+
+    /// An emergency from `node`. A drive's may mean it no longer follows: quick stop. The
+    /// sensor's leaves the drives following, but no force reading to trust: a sensor fault,
+    /// and the probe retracts along its axis under position control.
+    fn on_emcy(&mut self, node: NodeId) {
+        if node == self.roles.ft_sensor {
+            self.sensor_lost();
+        } else {
+            self.emcy = true;
+        }
+    }
+
+    /// The force/torque sensor is lost (its heartbeat, an emergency): a sensor fault and a
+    /// controlled retract.
+    fn sensor_lost(&mut self) {
+        self.controller_faults |= faults::SENSOR_FAULT;
+        if self.lifecycle == Lifecycle::Running && !matches!(self.law.phase(), Phase::Idle) {
+            self.pending_law = Some(LawCommand::Retract);
+        }
     }
 
     /// `node`'s heartbeat reports it out of NMT Operational while in use.
@@ -541,6 +573,16 @@ impl Controller {
                 });
             }
         }
+    }
+
+    /// Takes in a message of the EStop topic: whatever it says, malformed or stale, it is an
+    /// EStop (stopping is always safe). RT-safe.
+    pub fn on_estop(&mut self, _command: &ControlCommand, now_ns: u64) {
+        self.events.push(Event::Command {
+            kind: CommandKind::EStop as u8,
+        });
+        self.stopped_at_ns = self.stopped_at_ns.max(now_ns);
+        self.estop = true;
     }
 
     /// Takes in a command from IPC. RT-safe.
@@ -736,8 +778,30 @@ impl Controller {
         }
     }
 
-    fn feedback_valid(&self) -> bool {
-        self.joint_fresh.iter().all(|f| *f) && self.wrench_fresh
+    /// The time since the last tick, and whether it was a stall: longer than
+    /// `safety.stall_limit_ms` while a drive was enabled. A stalled tick's readings are not
+    /// fresh (frames queued before the stall would read as new), and the stall latches
+    /// `LOOP_STALLED`. RT-safe.
+    fn check_stall(&mut self, now_ns: u64) -> u64 {
+        let elapsed = self
+            .last_tick_ns
+            .map_or(0, |last| now_ns.saturating_sub(last));
+        self.last_tick_ns = Some(now_ns);
+        let enabled = self
+            .masters
+            .iter()
+            .any(|m| m.state() == Some(DriveState::OperationEnabled));
+        if elapsed > self.s.stall_limit_ns && self.lifecycle != Lifecycle::Starting && enabled {
+            self.joint_fresh = [false; JOINTS];
+            self.wrench_fresh = false;
+            if self.controller_faults & faults::LOOP_STALLED == 0 {
+                self.events.push(Event::LoopStalled {
+                    gap_ms: (elapsed / 1_000_000).min(u64::from(u32::MAX)) as u32,
+                });
+            }
+            self.controller_faults |= faults::LOOP_STALLED;
+        }
+        elapsed
     }
 
     /// One tick: estimate, law, shaping, IK, set-points. Returns the frames to send in order and
@@ -746,6 +810,7 @@ impl Controller {
         let now_us = now_ns / 1000;
         let mut out = Outbox::new();
         self.lifecycle_ticks += 1;
+        let elapsed_ns = self.check_stall(now_ns);
         self.bus_errors_last_tick = core::mem::take(&mut self.bus_errors_this_tick);
         for frame in self.pending_out.iter() {
             out.push(*frame);
@@ -765,14 +830,18 @@ impl Controller {
             self.step_startup(now_us, &mut out);
         } else {
             while let Some(lost) = self.heartbeats.poll(now_us) {
-                self.heartbeat_lost = true;
+                if lost.node == self.roles.ft_sensor {
+                    self.sensor_lost();
+                } else {
+                    self.heartbeat_lost = true;
+                }
                 self.events.push(Event::HeartbeatLost {
                     node: lost.node.get(),
                 });
             }
         }
 
-        let feedback_valid = self.feedback_valid();
+        let joints_fresh = self.joint_fresh.iter().all(|f| *f);
         let tool = self.s.arm.forward(&self.q_meas);
         let region_pos = tool.translation.vector - self.s.region_origin_m;
         let contact_force = self.force_n[2];
@@ -798,7 +867,8 @@ impl Controller {
         // events are judged whatever the mode. Until the drives are enabled the law holds and
         // the commanded joints track the measured ones.
         let active = mode_before == ControlMode::Enabled
-            || (mode_before == ControlMode::Faulted && self.q_cmd_valid);
+            || (matches!(mode_before, ControlMode::Faulted | ControlMode::EStopped)
+                && self.q_cmd_valid);
         if !active {
             self.reset_motion(&region_pos);
         }
@@ -845,7 +915,8 @@ impl Controller {
         }
         let shaped = self.shaper.shape(
             &ShaperInput {
-                feedback_valid: feedback_valid || self.lifecycle == Lifecycle::Starting,
+                joints_fresh: joints_fresh || self.lifecycle == Lifecycle::Starting,
+                wrench_fresh: self.wrench_fresh || self.lifecycle == Lifecycle::Starting,
                 // The trip judges the whole force (the norm, which no mounting error can turn
                 // away from the probe axis), not only its probe-axis part; but not while a hand
                 // may be on the probe (guided, and a while after), whose push is the arm's to
@@ -858,7 +929,7 @@ impl Controller {
                     Vector3::from(self.force_n).norm()
                 },
                 setpoint_m: law_out.setpoint_m,
-                force_setpoint_n: law_out.force_setpoint_n,
+                elapsed_ns,
                 events: SafetyEvents {
                     estop: core::mem::take(&mut self.estop),
                     heartbeat_lost: core::mem::take(&mut self.heartbeat_lost),
@@ -931,7 +1002,9 @@ impl Controller {
             self.events.push(Event::FaultLatched { bits: latched });
         }
 
-        // Differential IK from the commanded joints toward the shaped set-point.
+        // Differential IK from the commanded joints toward the shaped set-point, each joint's
+        // step then bounded by its speed and acceleration limits.
+        let mut dq = JointVector::zeros();
         if active && !quick_stop {
             let desired = Isometry3::from_parts(
                 Translation3::from(region_to_base(&self.s, &shaped.setpoint_m)),
@@ -946,12 +1019,21 @@ impl Controller {
                 Ok(step) if (step.q_rad - self.q_cmd).amax() > self.s.ik.max_step_rad => {
                     self.shaper.reject_last(FaultBits::IK_FAILURE);
                 }
-                Ok(step) => self.q_cmd = step.q_rad,
+                Ok(step) => {
+                    let wanted = step.q_rad - self.q_cmd;
+                    dq = self
+                        .s
+                        .joint_motion
+                        .limit_step(&wanted, &self.last_dq, self.s.period_s)
+                        .dq_rad;
+                    self.q_cmd += dq;
+                }
                 Err(_) => {
                     self.shaper.reject_last(FaultBits::IK_FAILURE);
                 }
             }
         }
+        self.last_dq = dq;
 
         // Drive goals and set-points.
         if self.lifecycle != Lifecycle::Starting {
@@ -1004,7 +1086,8 @@ impl Controller {
     }
 
     /// The following-error check, on this tick's readings: a joint whose fresh reading is
-    /// further than the window from each of its last commands, on enough ticks in a row, latches
+    /// further than the window (`arm.following_error_rad`, widened by the distance the commanded
+    /// speed covers in the transport lag) from each of its last commands, on enough ticks in a row, latches
     /// `FOLLOWING_ERROR`. Judged only while every drive is in Operation enabled and has been
     /// sent commands (not holds) for the whole lag. RT-safe.
     fn check_following(&mut self) {
@@ -1026,8 +1109,13 @@ impl Controller {
                 .iter()
                 .map(|q| (self.q_meas[joint] - q[joint]).abs())
                 .fold(f64::INFINITY, f64::min);
+            // A joint trails its commands by its own dynamics too, more the faster it is
+            // commanded to move: the window grows by the distance the lag covers at the
+            // commanded speed.
+            let step = (self.sent_q[0][joint] - self.sent_q[1][joint]).abs();
+            let window = self.s.following_error_rad + step * FOLLOWING_LAG_TICKS as f64;
             // A NaN reading counts as outside.
-            if error <= self.s.following_error_rad {
+            if error <= window {
                 self.following_ticks[joint] = 0;
                 continue;
             }
@@ -1325,6 +1413,7 @@ mod tests {
             (faults::SENSOR_IMPLAUSIBLE, "SensorImplausible"),
             (faults::DRIVE_STOPPED, "DriveStopped"),
             (faults::FOLLOWING_ERROR, "FollowingError"),
+            (faults::LOOP_STALLED, "LoopStalled"),
         ]);
         assert_eq!(expected, sono_ipc_types::FAULT_BITS.to_vec());
     }

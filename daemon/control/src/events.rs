@@ -107,6 +107,12 @@ pub enum Event {
         /// Lateral bias fitted (drag that does not turn with the motion), 0.1 N.
         bias_dn: u16,
     },
+    /// The loop woke longer after its last tick than `safety.stall_limit_ms` while the drives
+    /// were enabled: lost control (`faults::LOOP_STALLED`).
+    LoopStalled {
+        /// Time since the tick before, ms.
+        gap_ms: u32,
+    },
     /// A tick finished after the next deadline.
     LateTick {
         /// How late, µs.
@@ -133,6 +139,7 @@ impl Event {
             | Self::DriveFault { .. }
             | Self::DriveStopped { .. }
             | Self::FollowingError { .. }
+            | Self::LoopStalled { .. }
             | Self::UnreadableEmcy { .. }
             | Self::FaultLatched { .. }
             | Self::SensorTareFailed => Level::ERROR,
@@ -205,6 +212,11 @@ impl std::fmt::Display for Event {
                 f64::from(bias_dn) / 10.0
             ),
             Self::LateTick { late_us } => write!(f, "tick late by {late_us} us"),
+            Self::LoopStalled { gap_ms } => write!(
+                f,
+                "the control loop stalled: {gap_ms} ms since its last tick, beyond \
+                 safety.stall_limit_ms; quick stop, held until ClearFault"
+            ),
             Self::Emcy { node, code } => write!(f, "EMCY from node {node}: error code {code:#06x}"),
             Self::DriveStopped { node } => write!(
                 f,

@@ -156,6 +156,7 @@ fn rt_loop(
     let state_pub = ipc.publisher(topics::STATE)?;
     let targets = ipc.subscriber(topics::TARGET)?;
     let commands = ipc.subscriber(topics::COMMAND)?;
+    let estops = ipc.subscriber(topics::ESTOP)?;
     let mut bus = open_bus(&ipc, bus_kind, interface.as_deref())?;
     let period_ns = settings.period_ns;
     let mut controller = Controller::new(settings, events.clone());
@@ -182,6 +183,9 @@ fn rt_loop(
                     }
                 }
             }
+        }
+        while let Some(estop) = estops.receive() {
+            controller.on_estop(&estop, woke);
         }
         while let Some(command) = commands.receive() {
             controller.on_command(&command, woke);

@@ -7,12 +7,12 @@ use sono_canopen::pdo::PositionScale;
 use sono_canopen::startup::{
     AbortConnectionOption, ConsumerEntry, DriveConfig, FollowingErrorLimit,
 };
-use sono_motion::Arm;
 use sono_motion::kinematics::{DhJoint, IkParams, JOINTS, JointLimit, JointVector};
 use sono_motion::law::{ForcePi, HandGuide, LawConfig, PhaseParams, SettleCriteria, XyMotion};
 use sono_motion::safety::{
     ForceLimits, RetractParams, SafetyConfig, SetpointLimits, StalenessConfig,
 };
+use sono_motion::{Arm, JointMotionLimits};
 use sono_rt_config::Config;
 use thiserror::Error;
 
@@ -83,6 +83,10 @@ pub struct Settings {
     pub following_error_rad: f64,
     /// Consecutive ticks outside the window that latch `FollowingError`.
     pub following_error_ticks: u32,
+    /// A tick this long after the one before is a stall (`LoopStalled`), ns.
+    pub stall_limit_ns: u64,
+    /// Commanded joint speed and acceleration limits.
+    pub joint_motion: JointMotionLimits,
 }
 
 fn node(id: u8) -> Result<NodeId, SettingsError> {
@@ -126,6 +130,13 @@ impl Settings {
             }),
             following_error: Some(following_error),
             abort_connection: AbortConnectionOption::QuickStop,
+            rpdo_timeout_ms: Some(c.arm.rpdo_timeout_ms),
+            // Validated within 0.1..=1000 rad/s^2, so the conversion cannot fail at the counts
+            // the config allows; a failure would leave the drive's own (not none).
+            quick_stop_decel_counts_s2: scale
+                .to_counts_per_s(c.arm.quick_stop_decel_rad_s2)
+                .ok()
+                .map(|counts| counts.max(1).unsigned_abs()),
             disable_unused_pdos: true,
             sdo_timeout_us: u64::from(c.arm.sdo_timeout_ms) * 1000,
         });
@@ -191,7 +202,6 @@ impl Settings {
                 ctl.phases.retract_speed_m_s,
                 ctl.phases.retract_height_m,
                 s.max_accel_m_s2,
-                s.force_ramp_down_n_s,
             ),
             ctl.target_max_age_ms,
         );
@@ -225,6 +235,11 @@ impl Settings {
             following_error_ticks: ((f64::from(c.arm.following_error_ms) * 1e-3 / period_s).ceil()
                 as u32)
                 .max(1),
+            stall_limit_ns: (c.safety.stall_limit_ms * 1e6).round() as u64,
+            joint_motion: JointMotionLimits::new(
+                joints(&k.joint_max_speed_rad_s),
+                joints(&k.joint_max_accel_rad_s2),
+            ),
         })
     }
 }

@@ -12,7 +12,7 @@
 //! ```text
 //! target  = shaper.validate_target(&request, now_ns)?        // on arrival; rejects are counted
 //! out     = law.step(&LawInput { measured..., last_setpoint_m: shaper.last_setpoint_m(), .. }, dt)
-//! shaped  = shaper.shape(&ShaperInput { feedback_valid, measured_force_n, out.setpoint_m, .. }, dt)
+//! shaped  = shaper.shape(&ShaperInput { joints_fresh, wrench_fresh, measured_force_n, .. }, dt)
 //! match shaped.action { Retract => next law command = Retract, QuickStop => law.stop() + drive
 //!                       quick stop, Hold | Pass => {} }
 //! pose    = region offset * (shaped.setpoint_m, out.orientation)  // region -> base frame
@@ -22,11 +22,13 @@
 //! Feeding the shaped set-point back as the law's `last_setpoint_m` keeps the law from winding up
 //! against the shaper's limits.
 
+pub mod joint_motion;
 pub mod kinematics;
 pub mod law;
 pub mod safety;
 pub mod sensor_axes;
 
+pub use joint_motion::JointMotionLimits;
 pub use kinematics::{Arm, DhJoint, IkError, IkParams, JointLimit, JointVector};
 pub use law::{HybridController, LawCommand, LawConfig, LawInput, LawOutput, LawTarget, Phase};
 pub use safety::{FaultBits, RejectReason, SafetyAction, SafetyConfig, SafetyShaper};

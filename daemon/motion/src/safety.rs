@@ -28,9 +28,10 @@ impl FaultBits {
     pub const FEEDBACK_STALE: Self = Self(1 << 1);
     /// A drive's heartbeat was not seen within its consumer timeout; quick stop. Latched.
     pub const HEARTBEAT_LOST: Self = Self(1 << 2);
-    /// A drive or sensor sent an emergency (EMCY) message; quick stop. Latched.
+    /// A drive sent an emergency (EMCY) message; quick stop. Latched.
     pub const EMCY: Self = Self(1 << 3);
-    /// An EStop command arrived; quick stop. Latched.
+    /// An EStop command arrived: the probe retracts along its axis to the retract height (the
+    /// drives still follow), then the arm quick-stops and holds there. Latched.
     pub const ESTOP: Self = Self(1 << 4);
     /// The set-point could not be converted to joints (IK failed); the previous set-point is held.
     /// Active only on the tick it happened.
@@ -59,9 +60,16 @@ impl FaultBits {
         (Self::NON_FINITE_COMMAND, "NonFiniteCommand"),
     ];
 
-    /// Faults that quick-stop the arm.
+    /// Faults that quick-stop the arm where it is: the drives may no longer follow (a silent
+    /// or failing drive), or there is no valid control to move them with.
     pub const QUICK_STOP: Self =
-        Self(Self::ESTOP.0 | Self::HEARTBEAT_LOST.0 | Self::EMCY.0 | Self::CONTROL_TIMEOUT.0);
+        Self(Self::HEARTBEAT_LOST.0 | Self::EMCY.0 | Self::CONTROL_TIMEOUT.0);
+
+    /// Faults that retract the probe first (the drives still follow), then quick-stop.
+    pub const RETRACT_THEN_STOP: Self = Self::ESTOP;
+
+    /// Faults that retract the probe and then hold it there, enabled.
+    pub const RETRACT: Self = Self(Self::FORCE_TRIP.0 | Self::FEEDBACK_STALE.0);
 
     /// The raw bits.
     pub const fn bits(self) -> u32 {
@@ -246,23 +254,15 @@ pub struct RetractParams {
     /// Set-point acceleration limit while the shaper retracts, m/s^2; may exceed the normal
     /// `max_accel_m_s2` so that a force trip leaves the tissue quickly.
     pub accel_m_s2: f64,
-    /// Rate at which the reported force set-point ramps down to zero, N/s.
-    pub force_ramp_down_n_s: f64,
 }
 
 impl RetractParams {
-    /// Parameters from their values, m/s, m, m/s^2, N/s.
-    pub const fn new(
-        speed_m_s: f64,
-        height_m: f64,
-        accel_m_s2: f64,
-        force_ramp_down_n_s: f64,
-    ) -> Self {
+    /// Parameters from their values, m/s, m, m/s^2.
+    pub const fn new(speed_m_s: f64, height_m: f64, accel_m_s2: f64) -> Self {
         Self {
             speed_m_s,
             height_m,
             accel_m_s2,
-            force_ramp_down_n_s,
         }
     }
 }
@@ -308,14 +308,14 @@ pub enum Staleness {
     Fresh,
     /// Feedback missing for at least the hold threshold: hold the last set-point.
     Hold,
-    /// Feedback missing for at least the retract threshold: ramp force down and retract.
+    /// Feedback missing for at least the retract threshold: retract.
     Retract,
     /// No valid control for the quick-stop time: quick stop.
     QuickStop,
 }
 
 /// The staleness policy as a pure state machine: consecutive ticks without valid feedback, and
-/// nanoseconds since the last tick with valid control.
+/// nanoseconds (measured, not counted ticks) since the last tick with valid control.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct StalenessMonitor {
     missing_feedback_ticks: u32,
@@ -323,14 +323,15 @@ pub struct StalenessMonitor {
 }
 
 impl StalenessMonitor {
-    /// Advances by one tick of `dt_s` seconds. `control_valid` means this tick had valid
-    /// feedback and produced a valid command. RT-safe.
+    /// Advances by one tick that came `elapsed_ns` after the one before. `feedback_valid`:
+    /// every reading of this tick was fresh; `control_valid`: this tick could control the arm
+    /// (fresh enough feedback for what it does, and a valid command). RT-safe.
     pub fn tick(
         &mut self,
         config: &StalenessConfig,
         feedback_valid: bool,
         control_valid: bool,
-        dt_s: f64,
+        elapsed_ns: u64,
     ) -> Staleness {
         self.missing_feedback_ticks = if feedback_valid {
             0
@@ -338,11 +339,10 @@ impl StalenessMonitor {
             self.missing_feedback_ticks.saturating_add(1)
         };
         // Integer nanoseconds: summing 1 ms steps in f64 could miss the 20 ms threshold by a tick.
-        self.since_valid_control_ns = if feedback_valid && control_valid {
+        self.since_valid_control_ns = if control_valid {
             0
         } else {
-            self.since_valid_control_ns
-                .saturating_add((dt_s * 1e9).round() as u64)
+            self.since_valid_control_ns.saturating_add(elapsed_ns)
         };
         let quick_stop_ns = (config.quick_stop_after_ms * 1e6).round() as u64;
         if self.since_valid_control_ns >= quick_stop_ns {
@@ -396,15 +396,18 @@ pub struct SafetyEvents {
 /// One tick's input to the shaper.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ShaperInput {
-    /// The loop got valid drive and sensor feedback this tick (a NaN measured force also counts
-    /// as invalid).
-    pub feedback_valid: bool,
+    /// Every joint's reading of this tick is fresh.
+    pub joints_fresh: bool,
+    /// The force/torque reading of this tick is fresh (a NaN measured force counts as not).
+    /// The force trip is judged on it alone: a missing joint frame never hides an overload.
+    pub wrench_fresh: bool,
     /// Measured contact force along tool z, N (positive pressing).
     pub measured_force_n: f64,
     /// The law's position set-point, region frame, m.
     pub setpoint_m: Vector3<f64>,
-    /// The law's force set-point, N.
-    pub force_setpoint_n: f64,
+    /// Measured time since the previous tick, ns: the staleness timer runs on it, so a stalled
+    /// loop's ticks count for what they took. 0 counts as the nominal period.
+    pub elapsed_ns: u64,
     /// Events seen this tick.
     pub events: SafetyEvents,
 }
@@ -418,8 +421,6 @@ pub struct Limited {
     pub speed: bool,
     /// The acceleration limit changed the set-point step.
     pub accel: bool,
-    /// The force set-point was clamped to `force_max_n` (or to zero from below).
-    pub force: bool,
 }
 
 /// The shaped command: what the loop converts to joints and sends.
@@ -429,8 +430,6 @@ pub struct ShapedCommand {
     pub setpoint_m: Vector3<f64>,
     /// Set-point velocity, region frame, m/s.
     pub velocity_m_s: Vector3<f64>,
-    /// Force set-point, N, in `[0, force_max_n]`.
-    pub force_setpoint_n: f64,
     /// What the loop must do.
     pub action: SafetyAction,
     /// Staleness level this tick.
@@ -468,7 +467,6 @@ pub struct SafetyShaper {
     last_setpoint_m: Vector3<f64>,
     last_velocity_m_s: Vector3<f64>,
     previous_setpoint_m: Vector3<f64>,
-    force_setpoint_n: f64,
     latched: FaultBits,
     pending: FaultBits,
     monitor: StalenessMonitor,
@@ -490,7 +488,6 @@ impl SafetyShaper {
             last_setpoint_m: start_setpoint_m,
             last_velocity_m_s: Vector3::zeros(),
             previous_setpoint_m: start_setpoint_m,
-            force_setpoint_n: 0.0,
             latched: FaultBits::NONE,
             pending: FaultBits::NONE,
             monitor: StalenessMonitor::default(),
@@ -538,11 +535,6 @@ impl SafetyShaper {
         self.pending.insert(fault);
         self.ik_debt_ticks = self.ik_debt_ticks.saturating_add(2);
         self.last_setpoint_m
-    }
-
-    /// Clamps a force target into `[force_min_n, force_max_n]`. RT-safe.
-    pub fn clamp_force_target(&self, force_n: f64) -> f64 {
-        force_n.clamp(self.config.force.force_min_n, self.config.force.force_max_n)
     }
 
     /// Counts a rejection found elsewhere (wrong version, unknown code, ...). RT-safe.
@@ -637,15 +629,23 @@ impl SafetyShaper {
             self.latched.insert(FaultBits::EMCY);
         }
 
-        let feedback_ok = input.feedback_valid && input.measured_force_n.is_finite();
-        if feedback_ok && input.measured_force_n > self.config.force.force_trip_n {
+        // The trip needs a fresh reading of the force and nothing else.
+        let wrench_ok = input.wrench_fresh && input.measured_force_n.is_finite();
+        if wrench_ok && input.measured_force_n > self.config.force.force_trip_n {
             self.latched.insert(FaultBits::FORCE_TRIP);
         }
-        let command_ok = finite3(&input.setpoint_m) && input.force_setpoint_n.is_finite();
+        let feedback_ok = wrench_ok && input.joints_fresh;
+        let command_ok = finite3(&input.setpoint_m);
         if !command_ok {
             active.insert(FaultBits::NON_FINITE_COMMAND);
         }
-        let control_valid = command_ok && active.is_empty();
+        // Moving the probe away from the patient needs the joints, not the force: a retract
+        // on a silent sensor is control, and must not end in a quick stop half-way up.
+        let retracting = self
+            .latched
+            .intersects(FaultBits::RETRACT | FaultBits::RETRACT_THEN_STOP);
+        let control_valid =
+            command_ok && active.is_empty() && input.joints_fresh && (wrench_ok || retracting);
         let unreachable = FaultBits::IK_FAILURE | FaultBits::JOINT_LIMIT;
         if !active.intersects(unreachable) {
             self.ik_debt_ticks = self.ik_debt_ticks.saturating_sub(1);
@@ -659,9 +659,17 @@ impl SafetyShaper {
             self.latched
                 .insert(FaultBits::CONTROL_TIMEOUT | FaultBits(active.bits() & unreachable.bits()));
         }
-        let staleness = self
-            .monitor
-            .tick(&self.config.staleness, feedback_ok, control_valid, dt);
+        let elapsed_ns = if input.elapsed_ns == 0 {
+            (dt * 1e9).round() as u64
+        } else {
+            input.elapsed_ns
+        };
+        let staleness = self.monitor.tick(
+            &self.config.staleness,
+            feedback_ok,
+            control_valid,
+            elapsed_ns,
+        );
         match staleness {
             Staleness::Fresh => {}
             Staleness::Hold => active.insert(FaultBits::FEEDBACK_STALE),
@@ -676,10 +684,13 @@ impl SafetyShaper {
 
         let action = if self.latched.intersects(FaultBits::QUICK_STOP) {
             SafetyAction::QuickStop
-        } else if self
-            .latched
-            .intersects(FaultBits::FORCE_TRIP | FaultBits::FEEDBACK_STALE)
-        {
+        } else if self.latched.intersects(FaultBits::RETRACT_THEN_STOP) {
+            if self.retracted() {
+                SafetyAction::QuickStop
+            } else {
+                SafetyAction::Retract
+            }
+        } else if self.latched.intersects(FaultBits::RETRACT) {
             SafetyAction::Retract
         } else if !active.is_empty() {
             SafetyAction::Hold
@@ -691,16 +702,11 @@ impl SafetyShaper {
         let last = self.last_setpoint_m;
         let max_accel = self.config.setpoint.max_accel_m_s2;
         let (setpoint, velocity) = match action {
-            SafetyAction::QuickStop => {
-                // The drives run their own quick-stop ramp; the set-point freezes.
-                self.force_setpoint_n = 0.0;
-                (last, Vector3::zeros())
-            }
+            // The drives run their own quick-stop ramp; the set-point freezes.
+            SafetyAction::QuickStop => (last, Vector3::zeros()),
             SafetyAction::Hold => self.limit_motion(last, dt, max_accel, &mut limited),
             SafetyAction::Retract => {
                 let r = self.config.retract;
-                let ramp = r.force_ramp_down_n_s * dt;
-                self.force_setpoint_n = (self.force_setpoint_n - ramp).max(0.0);
                 // Brake into the retract height instead of overshooting it under the
                 // acceleration limit.
                 let rise = (r.height_m - last.z).max(0.0);
@@ -713,13 +719,7 @@ impl SafetyShaper {
                     &mut limited,
                 )
             }
-            SafetyAction::Pass => {
-                let max = self.config.force.force_max_n;
-                let clamped = input.force_setpoint_n.clamp(0.0, max);
-                limited.force = clamped != input.force_setpoint_n;
-                self.force_setpoint_n = clamped;
-                self.limit_motion(input.setpoint_m, dt, max_accel, &mut limited)
-            }
+            SafetyAction::Pass => self.limit_motion(input.setpoint_m, dt, max_accel, &mut limited),
         };
         // Only reachable with a non-finite start set-point: nothing finite to hold, so stop.
         if !(finite3(&setpoint) && finite3(&velocity)) {
@@ -727,7 +727,6 @@ impl SafetyShaper {
             return ShapedCommand {
                 setpoint_m: last,
                 velocity_m_s: Vector3::zeros(),
-                force_setpoint_n: 0.0,
                 action: SafetyAction::QuickStop,
                 staleness,
                 faults: self.latched | active,
@@ -740,12 +739,18 @@ impl SafetyShaper {
         ShapedCommand {
             setpoint_m: setpoint,
             velocity_m_s: velocity,
-            force_setpoint_n: self.force_setpoint_n,
             action,
             staleness,
             faults: self.latched | active,
             limited,
         }
+    }
+
+    /// The shaper's own retract has reached its height and stopped there (or the set-point was
+    /// above it to begin with).
+    fn retracted(&self) -> bool {
+        self.last_setpoint_m.z >= self.config.retract.height_m - 1e-9
+            && self.last_velocity_m_s.norm() < 1e-9
     }
 
     /// Box clamp, speed limit, acceleration limit (`max_accel_m_s2`), box clamp again (the
@@ -808,7 +813,7 @@ mod tests {
             ),
             ForceLimits::new(8.0, 20.0, 25.0),
             StalenessConfig::new(3, 5, 20.0, DT),
-            RetractParams::new(0.02, 0.05, 2.0, 100.0),
+            RetractParams::new(0.02, 0.05, 2.0),
             100.0,
         )
     }
@@ -819,17 +824,19 @@ mod tests {
 
     fn ok_input(setpoint: Vector3<f64>, force: f64) -> ShaperInput {
         ShaperInput {
-            feedback_valid: true,
+            joints_fresh: true,
+            wrench_fresh: true,
             measured_force_n: force,
             setpoint_m: setpoint,
-            force_setpoint_n: 16.0,
+            elapsed_ns: 1_000_000,
             events: SafetyEvents::default(),
         }
     }
 
     fn stale_input(setpoint: Vector3<f64>) -> ShaperInput {
         ShaperInput {
-            feedback_valid: false,
+            joints_fresh: false,
+            wrench_fresh: false,
             ..ok_input(setpoint, 16.0)
         }
     }
@@ -842,21 +849,109 @@ mod tests {
         let out = s.shape(&ok_input(wanted, 16.0), DT);
         assert_eq!(out.action, SafetyAction::Pass);
         assert!((out.setpoint_m - wanted).norm() < 1e-15);
-        assert_eq!(out.force_setpoint_n, 16.0);
         assert_eq!(out.faults, FaultBits::NONE);
         assert_eq!(out.limited, Limited::default());
     }
 
     #[test]
-    fn clamps_force_setpoint_to_twenty_newtons() {
+    fn a_force_target_above_twenty_newtons_is_refused_not_followed() {
+        // Where the 20 N bound holds: no target beyond it reaches the law (whose force
+        // set-point only ever ramps to its target), and a measured force beyond the trip
+        // retracts (below).
+        let mut s = shaper();
+        for force_n in [20.01, 30.0, 7.99] {
+            assert_eq!(
+                s.validate_target(&target(0.0, 0.0, force_n, 0), 0),
+                Err(RejectReason::ForceOutOfRange)
+            );
+        }
+        let ok = s.validate_target(&target(0.0, 0.0, 20.0, 0), 0).unwrap();
+        assert_eq!(ok.force_n, 20.0);
+    }
+
+    #[test]
+    fn a_force_above_the_trip_with_a_joint_frame_missing_still_trips() {
+        let mut s = shaper();
+        let mut input = ok_input(Vector3::zeros(), 30.0);
+        input.joints_fresh = false;
+        let out = s.shape(&input, DT);
+        assert!(out.faults.contains(FaultBits::FORCE_TRIP));
+        assert_eq!(out.action, SafetyAction::Retract);
+        // A stale force reading is no reading: it never trips (its staleness does the rest).
+        let mut s = shaper();
+        let mut input = ok_input(Vector3::zeros(), 30.0);
+        input.wrench_fresh = false;
+        assert!(!s.shape(&input, DT).faults.contains(FaultBits::FORCE_TRIP));
+    }
+
+    #[test]
+    fn an_estop_retracts_to_the_retract_height_then_quick_stops_there() {
+        let mut s = SafetyShaper::new(config(), Vector3::new(0.01, 0.02, -0.01));
+        let mut input = ok_input(Vector3::new(0.05, 0.02, -0.02), 16.0);
+        input.events.estop = true;
+        let out = s.shape(&input, DT);
+        assert!(out.faults.contains(FaultBits::ESTOP));
+        assert_eq!(
+            out.action,
+            SafetyAction::Retract,
+            "the drives still follow: up"
+        );
+        assert!(out.velocity_m_s.z > 0.0 && out.setpoint_m.x == 0.01);
+        input.events.estop = false;
+        let mut ticks = 0;
+        let top = loop {
+            let out = s.shape(&input, DT);
+            ticks += 1;
+            assert!(ticks < 10_000, "reaches the retract height");
+            assert_eq!((out.setpoint_m.x, out.setpoint_m.y), (0.01, 0.02));
+            if out.action == SafetyAction::QuickStop {
+                break out.setpoint_m;
+            }
+        };
+        assert!((top.z - 0.05).abs() < 1e-9, "{top:?}");
+        for _ in 0..100 {
+            let out = s.shape(&input, DT);
+            assert_eq!(out.action, SafetyAction::QuickStop, "held there");
+            assert_eq!(out.setpoint_m, top);
+        }
+        // Above the retract height already: nothing to retract, a quick stop at once.
+        let mut s = SafetyShaper::new(config(), Vector3::new(0.0, 0.0, 0.08));
+        let mut input = ok_input(Vector3::new(0.0, 0.0, 0.08), 0.0);
+        input.events.estop = true;
+        assert_eq!(s.shape(&input, DT).action, SafetyAction::QuickStop);
+    }
+
+    #[test]
+    fn a_retract_on_a_silent_force_sensor_goes_all_the_way_up() {
         let mut s = shaper();
         let mut input = ok_input(Vector3::zeros(), 16.0);
-        input.force_setpoint_n = 30.0;
+        input.wrench_fresh = false;
+        let mut top = 0.0;
+        for _ in 0..5000 {
+            let out = s.shape(&input, DT);
+            assert_ne!(out.action, SafetyAction::QuickStop, "{out:?}");
+            top = out.setpoint_m.z;
+        }
+        assert!(s.latched().contains(FaultBits::FEEDBACK_STALE));
+        assert!((top - 0.05).abs() < 1e-9, "{top}");
+        // Without the joints too, there is no control: quick stop.
+        input.joints_fresh = false;
+        for _ in 0..20 {
+            s.shape(&input, DT);
+        }
+        assert_eq!(s.shape(&input, DT).action, SafetyAction::QuickStop);
+    }
+
+    #[test]
+    fn a_stalled_tick_counts_for_the_time_it_took() {
+        let mut s = shaper();
+        let mut input = stale_input(Vector3::zeros());
+        s.shape(&input, DT);
+        // One tick, 25 ms after the one before: beyond the 20 ms without valid control.
+        input.elapsed_ns = 25_000_000;
         let out = s.shape(&input, DT);
-        assert_eq!(out.force_setpoint_n, 20.0);
-        assert!(out.limited.force);
-        assert_eq!(s.clamp_force_target(30.0), 20.0);
-        assert_eq!(s.clamp_force_target(2.0), 8.0);
+        assert_eq!(out.action, SafetyAction::QuickStop);
+        assert!(out.faults.contains(FaultBits::CONTROL_TIMEOUT));
     }
 
     #[test]
@@ -904,7 +999,6 @@ mod tests {
             sp = out.setpoint_m;
         }
         assert!((sp.z - 0.05).abs() < 1e-12);
-        assert_eq!(s.shape(&ok_input(sp, 10.0), DT).force_setpoint_n, 0.0);
     }
 
     #[test]
@@ -950,7 +1044,7 @@ mod tests {
     }
 
     #[test]
-    fn ramps_force_down_and_retracts_after_five_missing_feedback_ticks() {
+    fn retracts_after_five_missing_feedback_ticks() {
         let mut s = shaper();
         s.shape(&ok_input(Vector3::zeros(), 16.0), DT);
         for _ in 0..4 {
@@ -962,7 +1056,6 @@ mod tests {
         let out = s.shape(&stale_input(Vector3::zeros()), DT);
         assert_eq!(out.staleness, Staleness::Retract);
         assert_eq!(out.action, SafetyAction::Retract);
-        assert!(out.force_setpoint_n < 16.0);
         assert!(out.velocity_m_s.z > 0.0);
         assert!(s.latched().contains(FaultBits::FEEDBACK_STALE));
     }
@@ -998,21 +1091,21 @@ mod tests {
     }
 
     #[test]
-    fn quick_stops_within_one_tick_of_estop() {
+    fn an_estop_ends_the_move_within_one_tick() {
         let mut s = shaper();
-        let before = s.shape(&ok_input(Vector3::new(0.0, 0.0, -0.000_5), 16.0), DT);
-        let mut input = ok_input(Vector3::new(0.0, 0.0, -0.001), 16.0);
+        let before = s.shape(&ok_input(Vector3::new(0.000_5, 0.0, -0.000_5), 16.0), DT);
+        let mut input = ok_input(Vector3::new(0.001, 0.0, -0.001), 16.0);
         input.events.estop = true;
         let out = s.shape(&input, DT);
-        assert_eq!(out.action, SafetyAction::QuickStop);
+        assert_eq!(out.action, SafetyAction::Retract);
         assert!(out.faults.contains(FaultBits::ESTOP));
-        assert_eq!(
-            out.setpoint_m, before.setpoint_m,
-            "frozen on the EStop tick"
-        );
-        // Latched: a normal tick after it still quick-stops.
+        // On the EStop tick the set-point brakes out of the move (within the acceleration
+        // limit) and turns upwards.
+        assert!(out.velocity_m_s.x < before.velocity_m_s.x, "{out:?}");
+        assert!(out.velocity_m_s.z > before.velocity_m_s.z, "{out:?}");
+        // Latched: a normal tick after it still retracts.
         let out = s.shape(&ok_input(Vector3::zeros(), 16.0), DT);
-        assert_eq!(out.action, SafetyAction::QuickStop);
+        assert_eq!(out.action, SafetyAction::Retract);
     }
 
     #[test]
@@ -1047,12 +1140,12 @@ mod tests {
     fn quick_stop_outranks_force_trip() {
         let mut s = shaper();
         let mut input = ok_input(Vector3::zeros(), 30.0);
-        input.events.estop = true;
+        input.events.heartbeat_lost = true;
         let out = s.shape(&input, DT);
         assert_eq!(out.action, SafetyAction::QuickStop);
         assert!(
             out.faults
-                .contains(FaultBits::ESTOP | FaultBits::FORCE_TRIP)
+                .contains(FaultBits::HEARTBEAT_LOST | FaultBits::FORCE_TRIP)
         );
     }
 
@@ -1238,7 +1331,17 @@ mod tests {
             assert!(names.insert(name), "two bits are named {name}");
             all |= bit;
         }
-        assert!(FaultBits::QUICK_STOP.contains(FaultBits::ESTOP));
+        assert!(FaultBits::RETRACT_THEN_STOP.contains(FaultBits::ESTOP));
+        let classes = [
+            FaultBits::QUICK_STOP,
+            FaultBits::RETRACT_THEN_STOP,
+            FaultBits::RETRACT,
+        ];
+        for (i, a) in classes.iter().enumerate() {
+            for b in &classes[i + 1..] {
+                assert!(!a.intersects(*b), "one reaction per fault");
+            }
+        }
     }
 
     #[test]
@@ -1246,10 +1349,10 @@ mod tests {
         let cfg = StalenessConfig::new(3, 5, 20.0, DT);
         let mut m = StalenessMonitor::default();
         for _ in 0..4 {
-            m.tick(&cfg, false, false, DT);
+            m.tick(&cfg, false, false, 1_000_000);
         }
-        assert_eq!(m.tick(&cfg, true, true, DT), Staleness::Fresh);
+        assert_eq!(m.tick(&cfg, true, true, 1_000_000), Staleness::Fresh);
         assert_eq!(m.missing_feedback_ticks(), 0);
-        assert_eq!(m.tick(&cfg, false, false, DT), Staleness::Fresh);
+        assert_eq!(m.tick(&cfg, false, false, 1_000_000), Staleness::Fresh);
     }
 }

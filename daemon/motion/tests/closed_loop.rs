@@ -38,7 +38,7 @@ fn safety_config() -> SafetyConfig {
         ),
         ForceLimits::new(8.0, 20.0, 25.0),
         StalenessConfig::new(3, 5, 20.0, DT),
-        RetractParams::new(0.04, RETRACT_HEIGHT_M, 5.0, 100.0),
+        RetractParams::new(0.04, RETRACT_HEIGHT_M, 5.0),
         100.0,
     )
 }
@@ -127,10 +127,11 @@ impl Sim {
         let out = self.law.step(&input, DT);
         let shaped = self.shaper.shape(
             &ShaperInput {
-                feedback_valid: true,
+                joints_fresh: true,
+                wrench_fresh: true,
                 measured_force_n: measured_force,
                 setpoint_m: out.setpoint_m,
-                force_setpoint_n: out.force_setpoint_n,
+                elapsed_ns: 1_000_000,
                 events: SafetyEvents::default(),
             },
             DT,

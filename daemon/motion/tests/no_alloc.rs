@@ -71,7 +71,7 @@ fn per_tick_functions_do_not_allocate() {
         ),
         ForceLimits::new(8.0, 20.0, 25.0),
         StalenessConfig::new(3, 5, 20.0, 0.001),
-        RetractParams::new(0.04, 0.03, 5.0, 100.0),
+        RetractParams::new(0.04, 0.03, 5.0),
         100.0,
     );
     let mut law = HybridController::new(law_config);
@@ -105,10 +105,11 @@ fn per_tick_functions_do_not_allocate() {
             guided_ticks += usize::from(out.guided);
             let shaped = shaper.shape(
                 &ShaperInput {
-                    feedback_valid: i % 7 != 0,
+                    joints_fresh: i % 7 != 0,
+                    wrench_fresh: i % 5 != 0,
                     measured_force_n: input.measured_force_n,
                     setpoint_m: out.setpoint_m,
-                    force_setpoint_n: out.force_setpoint_n,
+                    elapsed_ns: 1_000_000,
                     events: SafetyEvents::default(),
                 },
                 0.001,

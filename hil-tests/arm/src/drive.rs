@@ -18,15 +18,16 @@
 //! | event | detection | reaction |
 //! |---|---|---|
 //! | SYNC lost | operational, a SYNC was seen, none for `max(loss_cycles * 0x1006, floor)` | EMCY 0x8250 (flag `SYNC_LOST`), 0x6007 reaction |
-//! | RPDO lost | operational, an RPDO was seen, none for the same time | EMCY 0x8250 (flag `RPDO_LOST`), 0x6007 reaction |
+//! | RPDO lost | operational, RPDO1's event timer (0x1400:05) set, an RPDO was seen, none for that long | EMCY 0x8250 (flag `RPDO_LOST`), 0x6007 reaction |
 //! | controller heartbeat lost | 0x1016:01 set, a heartbeat was seen (CiA 301: the consumer arms on the first one), none for its timeout | EMCY 0x8130, 0x6007 reaction |
 //! | following error | enabled, `\|set-point - actual\| > 0x6065` for longer than 0x6066 | EMCY 0x8611, Fault |
 //! | set-point jump | enabled, a target more than `max_setpoint_step_rad` from the last set-point | EMCY 0x8612, Fault (target not applied) |
 //! | RPDO of the wrong length | any time | EMCY 0x8210 once, frame ignored |
 //!
 //! 0x6007 reactions: 0 none, 1 fault (fault reaction ramp, then Fault), 2 disable voltage
-//! (Switch on disabled, joint held), 3 quick stop (quick-stop ramp to standstill, then per the
-//! quick stop option). The lost-communication flags clear when the traffic comes back; faults
+//! (Switch on disabled, joint held), 3 quick stop (quick-stop ramp at 0x6085 to standstill,
+//! then per the quick stop option 0x605A: 1-4 Switch on disabled, 5-8 stay in Quick stop active,
+//! holding the joint). The lost-communication flags clear when the traffic comes back; faults
 //! clear on a fault-reset edge (EMCY 0x0000 is sent). NMT state is not changed on a heartbeat
 //! loss (as with 0x1029 = 1).
 
@@ -101,11 +102,11 @@ pub struct DriveParams {
     pub max_setpoint_step_rad: f64,
     /// Producer heartbeat time at reset (0x1017 before the start-up writes it), ms; 0: none.
     pub heartbeat_ms: u16,
-    /// SYNC / RPDO watchdog in cycles of 0x1006.
+    /// SYNC watchdog in cycles of 0x1006 (the RPDO's is its event timer, 0x1400:05).
     pub comm_loss_cycles: u32,
-    /// Lower bound of the SYNC / RPDO watchdog, us (a VM-stall margin for HIL runs; 0: none).
+    /// Lower bound of the SYNC watchdog, us (a VM-stall margin for HIL runs; 0: none).
     pub comm_timeout_floor_us: u64,
-    /// What the drive does at the end of a quick stop (0x605A = 2 or 6).
+    /// What the drive does at the end of a quick stop at reset (0x605A = 2 or 6 until written).
     pub quick_stop_option: QuickStopOption,
 }
 
@@ -378,6 +379,7 @@ impl FakeDrive {
                 od.following_error_timeout_ms = app.following_error_timeout_ms;
                 od.target_position = app.target_position;
                 od.quick_stop_decel = app.quick_stop_decel;
+                od.quick_stop_option = app.quick_stop_option;
                 od.error_code = app.error_code;
                 self.od = od;
                 self.boot(now_us, out);
@@ -495,6 +497,14 @@ impl FakeDrive {
             });
             self.faults.0 &= !DriveFaults::HEARTBEAT_LOST;
         }
+        if c & changed::QUICK_STOP_OPTION != 0 {
+            self.cia
+                .set_quick_stop_option(if self.od.quick_stop_option >= 5 {
+                    QuickStopOption::StayInQuickStop
+                } else {
+                    QuickStopOption::ThenSwitchOnDisabled
+                });
+        }
         if c & changed::CONTROLWORD != 0 {
             self.apply_controlword(self.od.controlword, out);
         }
@@ -587,7 +597,14 @@ impl FakeDrive {
                 self.faults.0 |= DriveFaults::SYNC_LOST;
                 self.connection_lost(emcy_codes::RPDO_TIMEOUT, out);
             }
-            if overdue(self.last_rpdo_us) && self.faults.0 & DriveFaults::RPDO_LOST == 0 {
+        }
+        // RPDO1's deadline, exactly as written to its event timer (0: not monitored).
+        let deadline_us = u64::from(self.od.rpdo_comm[0].event_timer_ms) * 1000;
+        if self.nmt.pdo_allowed() && deadline_us > 0 {
+            let overdue = self
+                .last_rpdo_us
+                .is_some_and(|l| now_us.saturating_sub(l) > deadline_us);
+            if overdue && self.faults.0 & DriveFaults::RPDO_LOST == 0 {
                 self.faults.0 |= DriveFaults::RPDO_LOST;
                 self.connection_lost(emcy_codes::RPDO_TIMEOUT, out);
             }

@@ -10,13 +10,13 @@
 //! | 0x1008 | 0 | str | ro | device name (segmented upload) |
 //! | 0x1016 | 0 / 1 | u8 / u32 | ro / rw | consumer heartbeat: 1 entry, `node << 16 \| ms` |
 //! | 0x1017 | 0 | u16 | rw | producer heartbeat time, ms |
-//! | 0x1400-3, 0x1800-3 | 0 / 1 / 2 | u8 / u32 / u8 | ro / rw / rw | PDO communication: COB-ID (bit 31 = disabled), transmission type |
+//! | 0x1400-3, 0x1800-3 | 0 / 1 / 2 / 5 | u8 / u32 / u8 / u16 | ro / rw / rw / rw | PDO communication: COB-ID (bit 31 = disabled), transmission type, event timer (ms; RPDO: deadline monitoring, 0 = off) |
 //! | 0x1600-3, 0x1A00-3 | 0 / 1-8 | u8 / u32 | rw | PDO mapping: count, entries `index << 16 \| sub << 8 \| bits` |
 //! | 0x603F | 0 | u16 | ro | last error code |
 //! | 0x6007 | 0 | i16 | rw | abort connection option code, 0..=3 |
 //! | 0x6040 | 0 | u16 | rw | controlword (RPDO-mappable) |
 //! | 0x6041 | 0 | u16 | ro | statusword (TPDO-mappable) |
-//! | 0x605A | 0 | i16 | ro | quick stop option code (2 or 6, fixed by the fake's parameters) |
+//! | 0x605A | 0 | i16 | rw | quick stop option code: 1-4 end in Switch on disabled, 5-8 stay in Quick stop active (holding); 0 (coast) is refused |
 //! | 0x6060 | 0 | i8 | rw | modes of operation: only 8 (CSP) is accepted |
 //! | 0x6061 | 0 | i8 | ro | modes of operation display (TPDO-mappable) |
 //! | 0x6064 | 0 | i32 | ro | position actual value, counts (TPDO-mappable) |
@@ -56,6 +56,9 @@ pub struct PdoComm {
     pub cob_id: u32,
     /// Transmission type: 0-240 synchronous (TPDO: every n-th SYNC), 254/255 event driven.
     pub transmission_type: u8,
+    /// Event timer (sub-index 5), ms. For an RPDO, CiA 301's deadline monitoring: the drive
+    /// signals an RPDO timeout when none arrived for this long after the first; 0: off.
+    pub event_timer_ms: u16,
 }
 
 impl PdoComm {
@@ -121,6 +124,8 @@ pub mod changed {
     pub const TARGET: u32 = 1 << 3;
     /// 0x1006 cycle period.
     pub const CYCLE: u32 = 1 << 4;
+    /// 0x605A quick stop option code.
+    pub const QUICK_STOP_OPTION: u32 = 1 << 5;
 }
 
 /// The stored objects of one drive. The drive logic owns the live values (statusword, position)
@@ -190,10 +195,12 @@ impl DriveObjects {
         let disabled = |id: u16| PdoComm {
             cob_id: PDO_DISABLED | u32::from(id),
             transmission_type: 1,
+            event_timer_ms: 0,
         };
         let enabled = |id: u16| PdoComm {
             cob_id: u32::from(id),
             transmission_type: 1,
+            event_timer_ms: 0,
         };
         let rpdo_comm = PdoNum::ALL.map(|p| {
             let id = cob::rpdo(p, node);
@@ -306,6 +313,10 @@ fn write_comm(c: &mut PdoComm, sub: u8, data: &[u8]) -> Result<(), AbortCode> {
             c.transmission_type = t;
             Ok(())
         }
+        5 => {
+            c.event_timer_ms = u16_of(data)?;
+            Ok(())
+        }
         _ => Err(AbortCode::NoSuchSubIndex),
     }
 }
@@ -355,9 +366,10 @@ fn write_map(
 
 fn read_comm(c: &PdoComm, sub: u8, buf: &mut [u8]) -> Result<usize, AbortCode> {
     match sub {
-        0 => put(buf, &[2]),
+        0 => put(buf, &[5]),
         1 => put(buf, &c.cob_id.to_le_bytes()),
         2 => put(buf, &[c.transmission_type]),
+        5 => put(buf, &c.event_timer_ms.to_le_bytes()),
         _ => Err(AbortCode::NoSuchSubIndex),
     }
 }
@@ -514,6 +526,15 @@ impl ObjectDictionary for DriveObjects {
                 self.mode = v;
                 self.mode_display = v;
             }
+            0x605A => {
+                let v = exact::<2>(data).map(i16::from_le_bytes)?;
+                // 0 (disable the drive function: the joint coasts) is not simulated.
+                if !(1..=8).contains(&v) {
+                    return Err(AbortCode::InvalidValue);
+                }
+                self.quick_stop_option = v;
+                self.changed |= changed::QUICK_STOP_OPTION;
+            }
             0x6065 => self.following_error_window = u32_of(data)?,
             0x6066 => self.following_error_timeout_ms = u16_of(data)?,
             0x607A => {
@@ -527,8 +548,9 @@ impl ObjectDictionary for DriveObjects {
                 }
                 self.quick_stop_decel = v;
             }
-            0x1000 | 0x1001 | 0x1008 | 0x603F | 0x6041 | 0x605A | 0x6061 | 0x6064 | 0x606C
-            | 0x6502 => return Err(AbortCode::ReadOnly),
+            0x1000 | 0x1001 | 0x1008 | 0x603F | 0x6041 | 0x6061 | 0x6064 | 0x606C | 0x6502 => {
+                return Err(AbortCode::ReadOnly);
+            }
             _ => return Err(AbortCode::NoSuchObject),
         }
         Ok(())

@@ -191,6 +191,8 @@ fn drive_configs() -> Vec<DriveConfig> {
             }),
             following_error: None,
             abort_connection: AbortConnectionOption::QuickStop,
+            rpdo_timeout_ms: None,
+            quick_stop_decel_counts_s2: None,
             disable_unused_pdos: true,
             sdo_timeout_us: 500_000,
         })

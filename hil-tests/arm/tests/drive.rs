@@ -46,6 +46,8 @@ fn drive_config() -> DriveConfig {
         }),
         following_error: None,
         abort_connection: AbortConnectionOption::QuickStop,
+        rpdo_timeout_ms: Some(3),
+        quick_stop_decel_counts_s2: None,
         disable_unused_pdos: true,
         sdo_timeout_us: 20_000,
     }
@@ -191,6 +193,9 @@ fn the_controllers_startup_plan_is_accepted_and_starts_the_node() {
     assert!(!od.rpdo_comm[1].enabled() && !od.tpdo_comm[3].enabled());
     assert_eq!(od.tpdo_map[0].active(), &[0x6041_0010, 0x6064_0020]);
     assert_eq!(b.drive.comm_timeout_us(), Some(3000));
+    // The RPDO deadline and the quick stop reaction are the controller's, not the factory's.
+    assert_eq!(od.rpdo_comm[0].event_timer_ms, 3);
+    assert_eq!(od.quick_stop_option, 6);
 }
 
 #[test]
@@ -308,7 +313,8 @@ fn the_drive_quick_stops_to_standstill_when_sync_stops() {
         b.wait(1000);
     }
     assert_eq!(b.drive.velocity_rad_s(), 0.0);
-    assert_eq!(b.drive.state(), DriveState::SwitchOnDisabled);
+    // 0x605A = 6, as the controller's start-up writes it: stopped, then held there.
+    assert_eq!(b.drive.state(), DriveState::QuickStopActive);
     // Without new set-points a CSP drive settles on the last one (v * tau ahead) before the
     // watchdog fires; the quick stop then brakes what is left.
     let travel = b.drive.position_rad() - p0;
@@ -344,7 +350,8 @@ fn a_quick_stop_controlword_ramps_down_at_the_quick_stop_deceleration() {
         (travel - v0 * v0 / (2.0 * decel)).abs() < 1e-3,
         "travel {travel}"
     );
-    assert_eq!(b.drive.state(), DriveState::SwitchOnDisabled);
+    // 0x605A = 6, as the controller's start-up writes it: stopped, then held there.
+    assert_eq!(b.drive.state(), DriveState::QuickStopActive);
 }
 
 #[test]
@@ -385,7 +392,8 @@ fn losing_the_controllers_heartbeat_quick_stops_the_drive() {
     for _ in 0..10 {
         b.wait(1000);
     }
-    assert_eq!(b.drive.state(), DriveState::SwitchOnDisabled);
+    // 0x605A = 6, as the controller's start-up writes it: stopped, then held there.
+    assert_eq!(b.drive.state(), DriveState::QuickStopActive);
     b.send(&hb);
     assert!(!b.drive.faults().contains(DriveFaults::HEARTBEAT_LOST));
 }

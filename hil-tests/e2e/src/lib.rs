@@ -188,6 +188,18 @@ impl Rig {
         child.wait().unwrap();
     }
 
+    /// Sends `signal` (SIGSTOP, SIGCONT, ...) to a started process.
+    pub fn signal(&self, name: &str, signal: i32) {
+        let (_, child) = self
+            .children
+            .iter()
+            .find(|(n, _)| n == name)
+            .unwrap_or_else(|| panic!("no process {name}"));
+        // SAFETY: kill(2) on our own child's pid.
+        let rc = unsafe { libc::kill(child.id() as i32, signal) };
+        assert_eq!(rc, 0, "signal {signal} to {name}");
+    }
+
     /// Sends SIGTERM to a started process and returns its exit code.
     pub fn terminate(&mut self, name: &str, timeout: Duration) -> Option<i32> {
         let index = self

@@ -78,7 +78,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let mut params = ArmParams::from_config(&cfg)?;
     for d in &mut params.drives {
-        // The drives' SYNC/RPDO watchdog gets the rig's VM-stall margin, as the heartbeat does.
+        // The drives' SYNC watchdog gets the rig's VM-stall margin, as the heartbeat does (their
+        // RPDO deadline is the controller's: arm.rpdo_timeout_ms, written to 0x1400:05).
         d.comm_timeout_floor_us = u64::from(cfg.arm.heartbeat_timeout_ms) * 1000;
     }
     if let Some(n) = args.ft_noise_n {
