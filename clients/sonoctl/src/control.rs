@@ -87,15 +87,15 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
         Command::Estop => {
             // Always sent, whatever the state: stopping is always allowed.
             send_estop(link)?;
-            wait_for(
-                link,
-                &states,
-                Duration::from_secs(2),
-                "the quick stop",
-                |s| mode(s) == ControlMode::EStopped,
-            )?;
-            println!("EStopped: latched until `sonoctl clear-fault`");
-            // A quick stop halts the arm where it is: in contact, it keeps pressing.
+            wait_for(link, &states, Duration::from_secs(2), "the EStop", |s| {
+                mode(s) == ControlMode::EStopped
+            })?;
+            println!(
+                "EStopped: the probe retracts along its axis, then the drives hold it; latched \
+                 until `sonoctl clear-fault`"
+            );
+            // Drives that no longer follow hold the arm where it is: in contact, it may keep
+            // pressing.
             if let Ok(state) = link.latest_state(&states, STATE_TIMEOUT)
                 && let Some(warning) = pressing_warning(link, &state)
             {
@@ -684,7 +684,8 @@ fn status(
 }
 
 /// What to say when the probe presses on the subject while the controller does not control the
-/// force (after an EStop or a fault the arm halts where it is; disabled drives hold it there):
+/// force (after a fault whose drives do not follow the arm halts where it is, and disabled or
+/// quick-stopped drives hold it there):
 /// how to take it off. `None` while enabled or out of contact.
 pub fn pressing_warning(link: &Link, state: &RobotState) -> Option<String> {
     let contact = link.config.control.phases.contact_force_n;

@@ -590,13 +590,10 @@ mod tests {
             .position(|w| (w.index, w.sub) == (0x1400, 5))
             .unwrap();
         assert_eq!(w[timer].value, SdoValue::U16(15));
-        let enabled = w
-            .iter()
-            .rposition(|w| (w.index, w.sub) == (0x1400, 1) && w.value == SdoValue::U32(0x201))
-            .unwrap();
-        assert!(
-            timer > enabled,
-            "written after the mapping, while the PDO is valid"
+        assert_eq!(
+            (w[timer + 1].index, w[timer + 1].value),
+            (0x1400, SdoValue::U32(0x201)),
+            "then the PDO is enabled"
         );
         assert!(w.contains(&SdoWrite {
             index: 0x1016,

@@ -708,14 +708,24 @@ impl Controller {
         // after a fault that quick-stopped the drives: their statuswords may still say enabled
         // (a frozen feed does), and they must not be walked back into following unasked.
         let quick_stopped = self.controller_faults & QUICK_STOP_FAULTS != 0;
+        // An EStop's retract still on its way (the drives follow it): cleared, it goes on up,
+        // and the drives are disabled at the top; an EStop never ends in an enabled arm.
+        let estopped = self.shaper.latched().contains(FaultBits::ESTOP);
+        let all_enabled = self
+            .masters
+            .iter()
+            .all(|m| m.state() == Some(DriveState::OperationEnabled));
+        let estop_retracting = estopped
+            && !quick_stopped
+            && self.lifecycle == Lifecycle::Running
+            && self.enable_requested
+            && all_enabled;
         let in_use = !quick_stopped
+            && !estopped
             && self.lifecycle == Lifecycle::Running
             && self.enable_requested
             && !matches!(self.law.phase(), Phase::Idle)
-            && self
-                .masters
-                .iter()
-                .all(|m| m.state() == Some(DriveState::OperationEnabled));
+            && all_enabled;
         self.shaper.clear_faults();
         self.controller_faults &= faults::STARTUP_FAILED;
         // A node still out of Operational, or still silent, stays a fault (its heartbeat
@@ -735,7 +745,11 @@ impl Controller {
                 }
             }
         }
-        if in_use {
+        if estop_retracting {
+            self.disable_after_retract = true;
+            self.pending_law = Some(LawCommand::Retract);
+            self.target = None;
+        } else if in_use {
             // Cleared, still enabled, held where it is (a retract on its way goes on): the
             // operator retracts or sends a target (the old one is not resumed).
             if !self.leaving() {

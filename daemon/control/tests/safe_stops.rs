@@ -196,6 +196,25 @@ fn fault_table_controller_stall_holds() {
 }
 
 #[test]
+fn clearing_an_estop_during_its_retract_finishes_the_retract_then_disables() {
+    let mut b = pressing_16();
+    b.estop();
+    b.run_for(0.05);
+    b.command(CommandKind::ClearFault);
+    let s = b.run_until("disabled at the top", 10.0, |s| {
+        s.mode == ControlMode::Disabled as u32
+    });
+    assert_eq!(s.fault_bits, 0);
+    assert!(
+        b.arm.tip_region_m()[2] > RETRACT_HEIGHT_M - 0.002,
+        "{:?}",
+        b.arm.tip_region_m()
+    );
+    // And stays so: nothing re-enables the drives unasked.
+    assert_eq!(b.run_for(0.5).mode, ControlMode::Disabled as u32);
+}
+
+#[test]
 fn partial_feedback_a_30_n_reading_with_one_joint_frame_dropped_trips() {
     let mut b = pressing_16();
     // Joint 4's frames stop (dropped on the bus); at the same time the sensor reads 30 N.
