@@ -218,3 +218,11 @@ pub const CAN_BUS: Topic<CanWireFrame> = Topic::polled(
         max_nodes: 32,
     },
 );
+/// The shared-memory CAN buses of a bus plan (`[arm] interfaces`), by index: bus 0 is
+/// [`CAN_BUS`], the others `can1`, `can2`, `can3`, with its QoS.
+pub const CAN_BUSES: [Topic<CanWireFrame>; 4] = [
+    CAN_BUS,
+    Topic::polled("can1", CAN_BUS.qos),
+    Topic::polled("can2", CAN_BUS.qos),
+    Topic::polled("can3", CAN_BUS.qos),
+];

@@ -119,6 +119,36 @@ pub fn explain(config: &Config) -> Vec<KeyExplanation> {
     };
     let mut out = Vec::new();
     walk("", &top, &mut out);
+    // Computed, not set: each bus's load per cycle, after the [arm] keys it follows from.
+    let at = out
+        .iter()
+        .rposition(|k| k.key.starts_with("arm."))
+        .map_or(out.len(), |i| i + 1);
+    let loads = config.bus_traffic();
+    for (i, (name, traffic)) in config.arm.interfaces.iter().zip(loads).enumerate().rev() {
+        out.insert(
+            at,
+            KeyExplanation {
+                key: format!("arm.bus_load.{name}"),
+                value: serde_json::json!(format!(
+                    "{:.1} % ({:.0} bits per cycle)",
+                    traffic.load() * 100.0,
+                    traffic.bits_per_cycle()
+                )),
+                meaning: format!(
+                    "computed: the cycle's worst-case load of bus {i} ({} drives{}, SYNC and \
+                     heartbeats) at arm.bitrate_bps, worst-case bit stuffing; at most {:.0} %",
+                    traffic.drives,
+                    if traffic.ft_sensor {
+                        ", the F/T sensor"
+                    } else {
+                        ""
+                    },
+                    sono_canopen::bus_load::MAX_LOAD * 100.0
+                ),
+            },
+        );
+    }
     out
 }
 

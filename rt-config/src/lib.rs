@@ -19,7 +19,7 @@ pub mod rt;
 pub use error::{ConfigError, Problem};
 pub use explain::{KeyExplanation, explain, section_docs};
 pub use schema::*;
-pub use validate::{ARM_JOINTS, CONTROLLER_NODE_ID, MAX_JOINT_SPEED_RAD_S};
+pub use validate::{ARM_JOINTS, CONTROLLER_NODE_ID, MAX_BUSES, MAX_JOINT_SPEED_RAD_S};
 
 use std::path::Path;
 
@@ -59,6 +59,42 @@ impl Config {
             force_n: [self.safety.force_min_n, self.safety.force_max_n],
             max_speed_m_s: self.safety.max_speed_m_s,
         }
+    }
+
+    /// The cyclic traffic of each bus of `arm.interfaces` (bus plan indices as validated).
+    pub fn bus_traffic(&self) -> Vec<sono_canopen::bus_load::BusTraffic> {
+        let arm = &self.arm;
+        (0..arm.interfaces.len())
+            .map(|bus| sono_canopen::bus_load::BusTraffic {
+                bitrate_bps: arm.bitrate_bps,
+                cycle_s: 1.0 / self.control.rate_hz,
+                drives: arm
+                    .drive_buses
+                    .iter()
+                    .filter(|b| usize::from(**b) == bus)
+                    .count() as u32,
+                ft_sensor: usize::from(arm.ft_sensor_bus) == bus,
+                velocity_every_syncs: u32::from(arm.velocity_every_syncs),
+                heartbeat_s: f64::from(arm.heartbeat_producer_ms) * 1e-3,
+                controller_heartbeat_s: f64::from(arm.heartbeat_producer_ms) * 1e-3,
+            })
+            .collect()
+    }
+
+    /// Each bus's worst-case load per cycle, as a fraction of its bit rate.
+    pub fn bus_loads(&self) -> Vec<f64> {
+        self.bus_traffic().iter().map(|t| t.load()).collect()
+    }
+
+    /// The bus (index into `arm.interfaces`) each node is on: the drives, then the sensor.
+    pub fn node_buses(&self) -> Vec<(u8, usize)> {
+        let arm = &self.arm;
+        arm.drive_node_ids
+            .iter()
+            .zip(&arm.drive_buses)
+            .map(|(node, bus)| (*node, usize::from(*bus)))
+            .chain([(arm.ft_sensor_node_id, usize::from(arm.ft_sensor_bus))])
+            .collect()
     }
 
     /// The validated IPC namespace.

@@ -195,8 +195,20 @@ pub enum BusKind {
 pub struct Arm {
     /// `shm` (HIL world) or `socketcan`.
     pub bus: BusKind,
-    /// SocketCAN interface name, for `bus = "socketcan"`.
-    pub interface: Option<String>,
+    /// The CAN buses, one name each (1..=4): SocketCAN interface names for `bus = "socketcan"`,
+    /// labels of the simulated buses for `shm`. The cycle is split over them by
+    /// `drive_buses` and `ft_sensor_bus`; SYNC and the controller's heartbeat go on every one.
+    pub interfaces: Vec<String>,
+    /// Bit rate of every bus, bit/s (classic CAN: at most 1000000). `config check` refuses a
+    /// plan whose cycle takes more than 80 % of a bus at worst-case bit stuffing.
+    pub bitrate_bps: u32,
+    /// Which bus (index into `interfaces`) each drive is on, base to wrist.
+    pub drive_buses: Vec<u8>,
+    /// Which bus (index into `interfaces`) the force/torque sensor is on.
+    pub ft_sensor_bus: u8,
+    /// Each drive sends its velocity (TPDO2) every this many SYNCs (TPDO transmission type,
+    /// 1..=240); the controller needs it for the published state only.
+    pub velocity_every_syncs: u8,
     /// CANopen node id of each joint's drive, base to wrist, 1..=126 (127 is the controller's own).
     pub drive_node_ids: Vec<u8>,
     /// CANopen node id of the force/torque sensor, 1..=126.

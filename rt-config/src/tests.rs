@@ -162,9 +162,27 @@ fn cross_section_rules_are_checked() {
             "must not exceed control.xy.max_speed_m_s 0.05",
         ),
         (
-            with("bus = \"shm\"", "bus = \"socketcan\""),
-            "arm.interface",
-            "must name the SocketCAN interface",
+            with(
+                "drive_buses = [0, 0, 1, 1, 2, 2]",
+                "drive_buses = [0, 0, 1, 1, 2, 4]",
+            ),
+            "arm.drive_buses",
+            "a bus index below 4",
+        ),
+        (
+            with("ft_sensor_bus = 3 ", "ft_sensor_bus = 7 "),
+            "arm.ft_sensor_bus",
+            "a bus index below 4",
+        ),
+        (
+            with("velocity_every_syncs = 10", "velocity_every_syncs = 0"),
+            "arm.velocity_every_syncs",
+            "within 1..=240",
+        ),
+        (
+            with("bitrate_bps = 1000000", "bitrate_bps = 2000000"),
+            "arm.bitrate_bps",
+            "classic CAN",
         ),
         (
             with("heartbeat_timeout_ms = 300", "heartbeat_timeout_ms = 15"),
@@ -387,4 +405,32 @@ fn a_quick_stop_delay_that_would_never_come_is_refused() {
         "stale_quick_stop_ms = 1000.0",
     );
     assert!(Config::from_toml("sono.toml", &ok).is_ok());
+}
+
+#[test]
+fn the_old_one_bus_plan_is_refused_with_its_load() {
+    // Every drive and the sensor on one bus, velocities every SYNC: 21 frames a millisecond.
+    let one = with(
+        "interfaces = [\"j12\", \"j34\", \"j56\", \"ft\"]",
+        "interfaces = [\"can0\"]",
+    )
+    .replacen(
+        "drive_buses = [0, 0, 1, 1, 2, 2]",
+        "drive_buses = [0, 0, 0, 0, 0, 0]",
+        1,
+    )
+    .replacen("ft_sensor_bus = 3 ", "ft_sensor_bus = 0 ", 1)
+    .replacen("velocity_every_syncs = 10", "velocity_every_syncs = 1", 1);
+    let err = error_text(&one);
+    assert!(
+        err.contains("arm.interfaces") && err.contains("\"can0\"") && err.contains("takes 233 %"),
+        "{err}"
+    );
+    // Three drives a bus is within the limit, barely: the shipped plan keeps two.
+    let c = Config::from_toml("sono.toml", SHIPPED).unwrap();
+    let loads = c.bus_loads();
+    assert_eq!(loads.len(), 4);
+    assert!(loads.iter().all(|l| *l < 0.6), "{loads:?}");
+    assert_eq!(c.node_buses()[5], (6, 2));
+    assert_eq!(c.node_buses()[6], (16, 3));
 }

@@ -297,13 +297,7 @@ fn check_control(k: &mut Checker, c: &Config) {
 
 fn check_arm(k: &mut Checker, c: &Config) {
     let arm = &c.arm;
-    if arm.bus == BusKind::Socketcan && arm.interface.as_deref().is_none_or(str::is_empty) {
-        k.fail(
-            "arm.interface",
-            "(missing)",
-            "must name the SocketCAN interface (e.g. \"can0\") when arm.bus = \"socketcan\"",
-        );
-    }
+    check_bus_plan(k, c);
     let mut ids = arm.drive_node_ids.clone();
     ids.push(arm.ft_sensor_node_id);
     if arm.drive_node_ids.len() != ARM_JOINTS {
@@ -415,6 +409,100 @@ fn check_arm(k: &mut Checker, c: &Config) {
                 c.control.rate_hz
             ),
         );
+    }
+}
+
+/// Most CAN buses one controller drives.
+pub const MAX_BUSES: usize = 4;
+const _: () = assert!(MAX_BUSES == sono_ipc_types::topics::CAN_BUSES.len());
+
+/// The buses: names, the node of each drive and of the sensor on one of them, and each bus's
+/// worst-case load per cycle within [`sono_canopen::bus_load::MAX_LOAD`].
+fn check_bus_plan(k: &mut Checker, c: &Config) {
+    let arm = &c.arm;
+    let n = arm.interfaces.len();
+    if n == 0 || n > MAX_BUSES {
+        k.fail(
+            "arm.interfaces",
+            format!("{:?}", arm.interfaces),
+            format!("must name 1..={MAX_BUSES} buses"),
+        );
+        return;
+    }
+    let name_ok = |s: &String| {
+        (1..=15).contains(&s.len())
+            && s.chars()
+                .all(|ch| ch.is_ascii_alphanumeric() || matches!(ch, '_' | '-' | '.'))
+    };
+    if !arm.interfaces.iter().all(name_ok) {
+        k.fail(
+            "arm.interfaces",
+            format!("{:?}", arm.interfaces),
+            "each must be an interface name of 1..=15 letters, digits, '_', '-' or '.' (e.g. \"can0\")",
+        );
+    }
+    let mut unique = arm.interfaces.clone();
+    unique.sort_unstable();
+    unique.dedup();
+    if unique.len() != n {
+        k.fail(
+            "arm.interfaces",
+            format!("{:?}", arm.interfaces),
+            "must not name a bus twice",
+        );
+    }
+    if !(10_000..=1_000_000).contains(&arm.bitrate_bps) {
+        k.fail(
+            "arm.bitrate_bps",
+            arm.bitrate_bps,
+            "must be within 10000..=1000000 (classic CAN)",
+        );
+        return;
+    }
+    if arm.drive_buses.len() != ARM_JOINTS || arm.drive_buses.iter().any(|b| usize::from(*b) >= n) {
+        k.fail(
+            "arm.drive_buses",
+            format!("{:?}", arm.drive_buses),
+            format!(
+                "must give each of the {ARM_JOINTS} drives a bus index below {n} (the number of \
+                 arm.interfaces)"
+            ),
+        );
+        return;
+    }
+    if usize::from(arm.ft_sensor_bus) >= n {
+        k.fail(
+            "arm.ft_sensor_bus",
+            arm.ft_sensor_bus,
+            format!("must be a bus index below {n} (the number of arm.interfaces)"),
+        );
+        return;
+    }
+    if !(1..=240).contains(&arm.velocity_every_syncs) {
+        k.fail(
+            "arm.velocity_every_syncs",
+            arm.velocity_every_syncs,
+            "must be within 1..=240 (a synchronous TPDO transmission type)",
+        );
+        return;
+    }
+    for (bus, load) in c.bus_loads().iter().enumerate() {
+        if load.is_nan() || *load > sono_canopen::bus_load::MAX_LOAD {
+            k.fail(
+                "arm.interfaces",
+                format!("{:?}", arm.interfaces[bus]),
+                format!(
+                    "takes {:.0} % of its {} bit/s per {} ms cycle at worst-case bit stuffing, \
+                     above the {:.0} % a CANopen bus may carry: move drives or the F/T sensor to \
+                     another bus (arm.drive_buses, arm.ft_sensor_bus), send velocities less \
+                     often (arm.velocity_every_syncs) or slow the cycle",
+                    load * 100.0,
+                    arm.bitrate_bps,
+                    1000.0 / c.control.rate_hz,
+                    sono_canopen::bus_load::MAX_LOAD * 100.0
+                ),
+            );
+        }
     }
 }
 

@@ -7,6 +7,7 @@
 //!   with endpoints that see every frame of every other endpoint. Polls are RT-safe after open;
 //!   sends too, except for one small allocation per frame inside iceoryx2 0.10 (see [`ShmBus`]).
 //! - [`SocketCanBus`]: a Linux SocketCAN raw socket (real hardware or vcan), 11-bit frames only.
+//! - [`Router`]: several buses (a bus plan) behind one [`CanBus`], each frame on its node's bus.
 //! - [`MemoryHub`] / [`MemoryBus`]: an in-process bus for unit tests and in-process simulation
 //!   (uses a mutex; not for the real-time loop).
 //! - [`conformance`]: the one test suite every implementation passes (STYLE.md #6).
@@ -22,12 +23,14 @@ use core::time::Duration;
 pub mod conformance;
 mod error;
 mod memory;
+mod router;
 pub mod shm;
 mod socket;
 mod stats;
 
 pub use error::{BusError, ControllerReport};
 pub use memory::{DEFAULT_CAPACITY, MemoryBus, MemoryHub};
+pub use router::{Route, RouteTable, Router};
 pub use shm::{RX_QUEUE_FRAMES, ShmBus, TRACKED_SENDERS};
 pub use socket::{SocketCanBus, SocketCanOpenError};
 pub use sono_canopen::CanFrame;
@@ -44,6 +47,14 @@ pub trait CanBus: Send {
     fn send(&mut self, frame: &CanFrame) -> Result<(), BusError>;
     /// The next received frame, waiting up to `timeout` (Duration::ZERO = poll, never blocks).
     fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<CanFrame>, BusError>;
+    /// As [`CanBus::recv_timeout`], with the index of the bus the frame came on (a
+    /// [`Router`]'s; `None` for a single bus): a device on several buses hears each on its own.
+    fn recv_from(
+        &mut self,
+        timeout: Duration,
+    ) -> Result<Option<(CanFrame, Option<usize>)>, BusError> {
+        Ok(self.recv_timeout(timeout)?.map(|f| (f, None)))
+    }
 }
 
 impl<B: CanBus + ?Sized> CanBus for Box<B> {
@@ -54,6 +65,13 @@ impl<B: CanBus + ?Sized> CanBus for Box<B> {
     fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<CanFrame>, BusError> {
         (**self).recv_timeout(timeout)
     }
+
+    fn recv_from(
+        &mut self,
+        timeout: Duration,
+    ) -> Result<Option<(CanFrame, Option<usize>)>, BusError> {
+        (**self).recv_from(timeout)
+    }
 }
 
 impl<B: CanBus + ?Sized> CanBus for &mut B {
@@ -63,5 +81,12 @@ impl<B: CanBus + ?Sized> CanBus for &mut B {
 
     fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<CanFrame>, BusError> {
         (**self).recv_timeout(timeout)
+    }
+
+    fn recv_from(
+        &mut self,
+        timeout: Duration,
+    ) -> Result<Option<(CanFrame, Option<usize>)>, BusError> {
+        (**self).recv_from(timeout)
     }
 }

@@ -170,9 +170,16 @@ impl ShmBus {
     /// Opens an endpoint on `ipc`'s namespace. Not RT-safe (creates ports, maps memory): call
     /// it at start-up. The node must stay open while the endpoint is used.
     pub fn open(ipc: &Ipc) -> Result<Self, IpcError> {
+        Self::open_bus(ipc, 0)
+    }
+
+    /// Opens an endpoint on bus `index` of the namespace ([`topics::CAN_BUSES`]; an index
+    /// beyond them is the last). Not RT-safe.
+    pub fn open_bus(ipc: &Ipc, index: usize) -> Result<Self, IpcError> {
+        let topic = topics::CAN_BUSES[index.min(topics::CAN_BUSES.len() - 1)];
         // Subscriber first: a frame published by another endpoint from now on reaches it.
-        let subscriber = ipc.subscriber(topics::CAN_BUS)?;
-        let publisher = ipc.publisher(topics::CAN_BUS)?;
+        let subscriber = ipc.subscriber(topic)?;
+        let publisher = ipc.publisher(topic)?;
         Ok(Self {
             publisher,
             subscriber,
@@ -188,8 +195,17 @@ impl ShmBus {
     /// Opens a node named `node_name` in the settings' namespace (cleaning dead nodes first)
     /// and an endpoint on it, which owns the node. Not RT-safe.
     pub fn connect(settings: &IpcSettings, node_name: &str) -> Result<Self, IpcError> {
+        Self::connect_bus(settings, node_name, 0)
+    }
+
+    /// As [`ShmBus::connect`], on bus `index` of the namespace. Not RT-safe.
+    pub fn connect_bus(
+        settings: &IpcSettings,
+        node_name: &str,
+        index: usize,
+    ) -> Result<Self, IpcError> {
         let ipc = Ipc::open(settings, node_name)?;
-        let mut bus = Self::open(&ipc)?;
+        let mut bus = Self::open_bus(&ipc, index)?;
         bus.ipc = Some(ipc);
         Ok(bus)
     }
@@ -329,6 +345,20 @@ impl CanBus for ShmBus {
             }
         }
     }
+}
+
+/// Opens an endpoint on each of the namespace's first `buses` shared-memory buses and routes
+/// between them by `table` (a bus plan). Not RT-safe.
+pub fn open_plan(
+    ipc: &Ipc,
+    buses: usize,
+    table: crate::RouteTable,
+) -> Result<crate::Router, IpcError> {
+    let mut endpoints: Vec<Box<dyn CanBus>> = Vec::with_capacity(buses);
+    for i in 0..buses {
+        endpoints.push(Box::new(ShmBus::open_bus(ipc, i)?));
+    }
+    Ok(crate::Router::new(endpoints, table))
 }
 
 #[cfg(test)]

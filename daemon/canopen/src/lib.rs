@@ -23,6 +23,7 @@
 //! Nothing here panics on any received frame, and nothing on the cyclic path allocates: buffers
 //! are fixed arrays sized by const generics. Functions meant for the 1 kHz loop say "RT-safe".
 
+pub mod bus_load;
 pub mod cia402;
 pub mod emcy;
 pub mod error;

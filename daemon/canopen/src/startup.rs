@@ -8,7 +8,8 @@
 //! 3. For RPDO1 (0x1400/0x1600), TPDO1 (0x1800/0x1A00) and TPDO2 (0x1801/0x1A01), as CiA 301
 //!    requires: disable (comm :01 = 0x8000_0000 | COB-ID), clear the mapping (map :00 = 0), write
 //!    the entries of [`crate::pdo::mapping`] (map :01..), set the count (map :00 = n), set the
-//!    transmission type (comm :02 = 1, synchronous every SYNC), enable (comm :01 = COB-ID).
+//!    transmission type (comm :02 = 1, synchronous every SYNC; TPDO2, the velocity, every
+//!    [`DriveConfig::velocity_every_syncs`]-th), enable (comm :01 = COB-ID).
 //!    RPDO1 also gets its event timer (comm :05, u16 ms, before it is enabled) when
 //!    [`DriveConfig::rpdo_timeout_ms`] is set: CiA 301's deadline monitoring of a received PDO, so that a drive whose set-points
 //!    stop (a stalled or dead controller, a cut bus) signals EMCY 0x8250 and takes its 0x6007
@@ -176,6 +177,8 @@ pub struct DriveConfig {
     pub rpdo_timeout_ms: Option<u16>,
     /// Quick stop deceleration written to 0x6085, counts/s^2; `None` leaves the drive's own.
     pub quick_stop_decel_counts_s2: Option<u32>,
+    /// TPDO2 (velocity) every this many SYNCs (its transmission type, 1..=240).
+    pub velocity_every_syncs: u8,
     /// Whether to disable RPDO2-4 and TPDO3-4.
     pub disable_unused_pdos: bool,
     /// SDO response timeout, µs.
@@ -237,6 +240,9 @@ impl DriveConfig {
         if self.rpdo_timeout_ms == Some(0) {
             return zero("rpdo_timeout_ms");
         }
+        if !(1..=240).contains(&self.velocity_every_syncs) {
+            return zero("velocity_every_syncs");
+        }
         if self.quick_stop_decel_counts_s2 == Some(0) {
             return zero("quick_stop_decel_counts_s2");
         }
@@ -269,6 +275,7 @@ impl DriveConfig {
             0x1600,
             u32::from(cob::rpdo(PdoNum::Pdo1, node)),
             &mapping::RPDO1,
+            1,
             self.rpdo_timeout_ms,
         );
         p.pdo(
@@ -276,6 +283,7 @@ impl DriveConfig {
             0x1A00,
             u32::from(cob::tpdo(PdoNum::Pdo1, node)),
             &mapping::TPDO1,
+            1,
             None,
         );
         p.pdo(
@@ -283,6 +291,7 @@ impl DriveConfig {
             0x1A01,
             u32::from(cob::tpdo(PdoNum::Pdo2, node)),
             &mapping::TPDO2,
+            self.velocity_every_syncs.max(1),
             None,
         );
         if self.disable_unused_pdos {
@@ -351,6 +360,7 @@ impl StartupPlan {
         map: u16,
         cob_id: u32,
         entries: &[u32],
+        transmission_type: u8,
         event_timer_ms: Option<u16>,
     ) {
         self.push(comm, 1, SdoValue::U32(PDO_DISABLED | cob_id));
@@ -359,7 +369,7 @@ impl StartupPlan {
             self.push(map, i as u8 + 1, SdoValue::U32(*e));
         }
         self.push(map, 0, SdoValue::U8(entries.len() as u8));
-        self.push(comm, 2, SdoValue::U8(1));
+        self.push(comm, 2, SdoValue::U8(transmission_type));
         if let Some(ms) = event_timer_ms {
             self.push(comm, 5, SdoValue::U16(ms));
         }
@@ -555,6 +565,7 @@ mod tests {
             abort_connection: AbortConnectionOption::QuickStop,
             rpdo_timeout_ms: Some(15),
             quick_stop_decel_counts_s2: Some(500_000),
+            velocity_every_syncs: 10,
             disable_unused_pdos: true,
             sdo_timeout_us: 50_000,
         }
@@ -611,6 +622,11 @@ mod tests {
             value: SdoValue::U16(10)
         }));
         assert_eq!(w.len(), 1 + 7 + 1 + 7 + 6 + 5 + 4 + 2 + 2);
+        assert!(w.contains(&SdoWrite {
+            index: 0x1801,
+            sub: 2,
+            value: SdoValue::U8(10)
+        }));
         let without = DriveConfig {
             following_error: None,
             rpdo_timeout_ms: None,

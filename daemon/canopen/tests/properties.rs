@@ -186,6 +186,7 @@ proptest! {
             abort_connection: AbortConnectionOption::QuickStop,
             rpdo_timeout_ms: None,
             quick_stop_decel_counts_s2: None,
+            velocity_every_syncs: 1,
             disable_unused_pdos: false,
             sdo_timeout_us: 5000,
         };

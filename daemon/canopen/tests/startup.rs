@@ -25,6 +25,7 @@ fn cfg() -> DriveConfig {
         abort_connection: AbortConnectionOption::QuickStop,
         rpdo_timeout_ms: None,
         quick_stop_decel_counts_s2: None,
+        velocity_every_syncs: 1,
         disable_unused_pdos: true,
         sdo_timeout_us: 20_000,
     }

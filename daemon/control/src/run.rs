@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
 use anyhow::Context;
-use sono_canbus::CanBus;
+use sono_canbus::{CanBus, RouteTable, Router};
 use sono_ipc::{Ipc, IpcSettings, now_ns};
 use sono_ipc_types::topics;
 use sono_rt_config::rt::{RtPolicy, setup_current_thread};
@@ -82,7 +82,8 @@ pub fn run(config: &Config, options: &Options) -> anyhow::Result<()> {
     };
     let rt = config.control.realtime.clone();
     let bus_kind = config.arm.bus;
-    let interface = config.arm.interface.clone();
+    let interfaces = config.arm.interfaces.clone();
+    let node_buses = config.node_buses();
     let loop_events = events.clone();
     let loop_shared = shared.clone();
     let stack = rt.prefault_stack_bytes + (1 << 20);
@@ -97,7 +98,8 @@ pub fn run(config: &Config, options: &Options) -> anyhow::Result<()> {
                 settings,
                 ipc_settings,
                 bus_kind,
-                interface,
+                &interfaces,
+                &node_buses,
                 &rt,
                 policy,
                 loop_events,
@@ -119,19 +121,26 @@ impl Drop for MarkFinished<'_> {
     }
 }
 
-fn open_bus(ipc: &Ipc, kind: BusKind, interface: Option<&str>) -> anyhow::Result<Box<dyn CanBus>> {
+/// The bus plan's buses behind one router: each node's frames on its bus, SYNC and the
+/// controller's heartbeat on every one.
+fn open_bus(
+    ipc: &Ipc,
+    kind: BusKind,
+    interfaces: &[String],
+    node_buses: &[(u8, usize)],
+) -> anyhow::Result<Router> {
+    let table = RouteTable::new(node_buses);
     Ok(match kind {
-        BusKind::Shm => Box::new(
-            sono_canbus::ShmBus::open(ipc)
-                .map_err(|e| anyhow::anyhow!("shared-memory CAN bus: {e}"))?,
-        ),
+        BusKind::Shm => sono_canbus::shm::open_plan(ipc, interfaces.len(), table)
+            .map_err(|e| anyhow::anyhow!("shared-memory CAN buses {interfaces:?}: {e}"))?,
         BusKind::Socketcan => {
-            let iface =
-                interface.context("arm.interface is required for arm.bus = \"socketcan\"")?;
-            Box::new(
-                sono_canbus::SocketCanBus::open(iface)
-                    .map_err(|e| anyhow::anyhow!("SocketCAN interface {iface:?}: {e}"))?,
-            )
+            let mut buses: Vec<Box<dyn CanBus>> = Vec::with_capacity(interfaces.len());
+            for iface in interfaces {
+                buses.push(Box::new(sono_canbus::SocketCanBus::open(iface).map_err(
+                    |e| anyhow::anyhow!("SocketCAN interface {iface:?}: {e}"),
+                )?));
+            }
+            Router::new(buses, table)
         }
     })
 }
@@ -141,7 +150,8 @@ fn rt_loop(
     settings: Settings,
     ipc_settings: IpcSettings,
     bus_kind: BusKind,
-    interface: Option<String>,
+    interfaces: &[String],
+    node_buses: &[(u8, usize)],
     rt: &sono_rt_config::Realtime,
     policy: Option<RtPolicy>,
     events: EventSink,
@@ -157,7 +167,7 @@ fn rt_loop(
     let targets = ipc.subscriber(topics::TARGET)?;
     let commands = ipc.subscriber(topics::COMMAND)?;
     let estops = ipc.subscriber(topics::ESTOP)?;
-    let mut bus = open_bus(&ipc, bus_kind, interface.as_deref())?;
+    let mut bus = open_bus(&ipc, bus_kind, interfaces, node_buses)?;
     let period_ns = settings.period_ns;
     let mut controller = Controller::new(settings, events.clone());
     let mut timer = LoopTimer::new(period_ns);

@@ -133,6 +133,7 @@ impl Settings {
             rpdo_timeout_ms: Some(c.arm.rpdo_timeout_ms),
             // Validated within 0.1..=1000 rad/s^2, so the conversion cannot fail at the counts
             // the config allows; a failure would leave the drive's own (not none).
+            velocity_every_syncs: c.arm.velocity_every_syncs,
             quick_stop_decel_counts_s2: scale
                 .to_counts_per_s(c.arm.quick_stop_decel_rad_s2)
                 .ok()

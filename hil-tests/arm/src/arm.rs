@@ -85,6 +85,8 @@ pub struct ArmParams {
     pub ft_mount: UnitQuaternion<f64>,
     /// Seed of the fault-injection RNG (frame drops).
     pub fault_seed: u64,
+    /// The bus (index into `[arm] interfaces`) of each node: the drives, then the sensor.
+    pub node_buses: [usize; JOINTS + 1],
 }
 
 fn six<T: Copy>(key: &'static str, v: &[T]) -> Result<[T; JOINTS], BuildError> {
@@ -141,6 +143,14 @@ impl ArmParams {
             friction_coeff: 0.1,
             ft_mount: sono_motion::sensor_axes::mounting(k.ft_sensor_rpy_deg),
             fault_seed: 1,
+            node_buses: core::array::from_fn(|slot| {
+                let bus = if slot < JOINTS {
+                    cfg.arm.drive_buses.get(slot).copied()
+                } else {
+                    Some(cfg.arm.ft_sensor_bus)
+                };
+                usize::from(bus.unwrap_or(0))
+            }),
         })
     }
 }
@@ -371,24 +381,45 @@ impl<C: Contact> FakeArm<C> {
         self.update_world(now_us);
     }
 
-    /// Takes in one received frame at `now_us`. RT-safe while the outbox has room (it is
-    /// emptied by [`drain_outbox`](Self::drain_outbox) or [`step`](Self::step)).
+    /// Takes in one received frame at `now_us`, every node hearing it (one bus). RT-safe while
+    /// the outbox has room (it is emptied by [`drain_outbox`](Self::drain_outbox) or
+    /// [`step`](Self::step)).
     pub fn on_frame(&mut self, frame: &CanFrame, now_us: u64) {
+        self.on_frame_from(frame, None, now_us);
+    }
+
+    /// As [`FakeArm::on_frame`], for a frame that came on bus `bus` of a bus plan: only the
+    /// nodes on that bus ([`ArmParams::node_buses`]) hear it (`None`: every node). A SYNC
+    /// counts as the cycle's once, on the lowest bus that carries a node.
+    pub fn on_frame_from(&mut self, frame: &CanFrame, bus: Option<usize>, now_us: u64) {
         self.apply_switches();
+        let hears =
+            |slot: usize, params: &ArmParams| bus.is_none_or(|b| params.node_buses[slot] == b);
+        let first_bus = self.params.node_buses.iter().copied().min().unwrap_or(0);
         let is_sync = frame.kind() == CobKind::Sync;
-        if is_sync {
+        if is_sync && bus.is_none_or(|b| b == first_bus) {
             self.syncs += 1;
             self.release_delayed(false);
         }
         let mut scratch = core::mem::take(&mut self.scratch);
         for j in 0..JOINTS {
-            self.drives[j].on_frame(frame, now_us, &mut scratch);
-            self.emit(j, &mut scratch);
+            if hears(j, &self.params) {
+                self.drives[j].on_frame(frame, now_us, &mut scratch);
+                self.emit(j, &mut scratch);
+            }
         }
         self.update_world(now_us);
-        self.ft.on_frame(frame, now_us, &mut scratch);
-        self.emit(SENSOR_SLOT, &mut scratch);
+        if hears(SENSOR_SLOT, &self.params) {
+            self.ft.on_frame(frame, now_us, &mut scratch);
+            self.emit(SENSOR_SLOT, &mut scratch);
+        }
         self.scratch = scratch;
+    }
+
+    /// Whether a SYNC that came on `bus` is the cycle's (the lowest bus carrying a node; any
+    /// SYNC of a single bus, `None`).
+    pub fn is_cycle_bus(&self, bus: Option<usize>) -> bool {
+        bus.is_none_or(|b| self.params.node_buses.iter().copied().min().unwrap_or(0) == b)
     }
 
     /// Advances time to `now_us` without a frame: boot-up, heartbeats, watchdogs, dynamics.
@@ -425,11 +456,12 @@ impl<C: Contact> FakeArm<C> {
     ) -> Result<StepReport, BusError> {
         let mut report = StepReport::default();
         while report.received < MAX_FRAMES_PER_STEP {
-            match bus.recv_timeout(Duration::ZERO) {
-                Ok(Some(frame)) => {
+            match bus.recv_from(Duration::ZERO) {
+                Ok(Some((frame, on))) => {
                     report.received += 1;
-                    report.syncs += usize::from(frame.kind() == CobKind::Sync);
-                    self.on_frame(&frame, now_us);
+                    report.syncs +=
+                        usize::from(frame.kind() == CobKind::Sync && self.is_cycle_bus(on));
+                    self.on_frame_from(&frame, on, now_us);
                 }
                 Ok(None) => break,
                 Err(e) if e.is_report() => report.bus_reports += 1,

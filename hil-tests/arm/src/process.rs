@@ -66,7 +66,7 @@ pub fn run<C: Contact, B: CanBus + ?Sized>(
     let mut seq = 0u64;
     while !ipc.shutdown_requested() && !stop() {
         // Block for the first frame; the step takes the rest of what is waiting.
-        let first = match bus.recv_timeout(WAIT) {
+        let first = match bus.recv_from(WAIT) {
             Ok(f) => f,
             Err(e) if e.is_report() => {
                 report.bus_reports += 1;
@@ -76,10 +76,10 @@ pub fn run<C: Contact, B: CanBus + ?Sized>(
         };
         let now = now_us();
         let mut syncs = 0;
-        if let Some(f) = first {
+        if let Some((f, on)) = first {
             report.received += 1;
-            syncs += usize::from(f.kind() == sono_canopen::CobKind::Sync);
-            arm.on_frame(&f, now);
+            syncs += usize::from(f.kind() == sono_canopen::CobKind::Sync && arm.is_cycle_bus(on));
+            arm.on_frame_from(&f, on, now);
         }
         let step = arm.step(now, bus)?;
         syncs += step.syncs;

@@ -193,6 +193,7 @@ fn drive_configs() -> Vec<DriveConfig> {
             abort_connection: AbortConnectionOption::QuickStop,
             rpdo_timeout_ms: None,
             quick_stop_decel_counts_s2: None,
+            velocity_every_syncs: 1,
             disable_unused_pdos: true,
             sdo_timeout_us: 500_000,
         })

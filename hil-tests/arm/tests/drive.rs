@@ -48,6 +48,7 @@ fn drive_config() -> DriveConfig {
         abort_connection: AbortConnectionOption::QuickStop,
         rpdo_timeout_ms: Some(3),
         quick_stop_decel_counts_s2: None,
+        velocity_every_syncs: 1,
         disable_unused_pdos: true,
         sdo_timeout_us: 20_000,
     }

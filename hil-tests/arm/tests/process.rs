@@ -6,7 +6,7 @@ use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use sono_canbus::{CanBus, ShmBus};
+use sono_canbus::{CanBus, RouteTable};
 use sono_canopen::CanFrame;
 use sono_canopen::frame::CobKind;
 use sono_canopen::heartbeat::Heartbeat;
@@ -62,7 +62,7 @@ impl Drop for Rig {
 }
 
 /// Sends a SYNC every millisecond and collects frames until `done` or the deadline.
-fn run_until(bus: &mut ShmBus, secs: u64, mut done: impl FnMut(&[CanFrame]) -> bool) -> bool {
+fn run_until(bus: &mut impl CanBus, secs: u64, mut done: impl FnMut(&[CanFrame]) -> bool) -> bool {
     let deadline = Instant::now() + Duration::from_secs(secs);
     let mut seen = Vec::new();
     while Instant::now() < deadline {
@@ -98,8 +98,16 @@ fn sigterm(child: &Child) {
 #[test]
 fn the_process_runs_the_arm_obeys_inject_and_stops_cleanly_on_sigterm() {
     let rig = Rig::new();
-    let mut bus = ShmBus::connect(&rig.settings, "test-controller").unwrap();
-    let world = bus.ipc().unwrap().subscriber(WORLD_TOPIC).unwrap();
+    // The controller's side of the shipped bus plan: every bus, each node on its own.
+    let ipc = Ipc::open(&rig.settings, "test-controller").unwrap();
+    let cfg = sono_rt_config::Config::load(CONFIG).unwrap();
+    let mut bus = sono_canbus::shm::open_plan(
+        &ipc,
+        cfg.arm.interfaces.len(),
+        RouteTable::new(&cfg.node_buses()),
+    )
+    .unwrap();
+    let world = ipc.subscriber(WORLD_TOPIC).unwrap();
     let mut child = KillOnDrop(rig.command().stderr(Stdio::piped()).spawn().unwrap());
     let mut err = BufReader::new(child.0.stderr.take().unwrap());
     let mut banner = String::new();

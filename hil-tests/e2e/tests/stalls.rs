@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use sono_canbus::{CanBus, ShmBus};
+use sono_canbus::{CanBus, RouteTable};
 use sono_canopen::cia402::DriveState;
 use sono_fake_arm::ipc::{WORLD_TOPIC, WorldState};
 use sono_hil_e2e::{Rig, summary};
@@ -43,13 +43,20 @@ impl World {
         );
         let rpdo_timeouts = Arc::new(Mutex::new(Vec::new()));
         let settings = rig.ipc_settings();
+        let cfg = sono_rt_config::Config::load(&rig.config).unwrap();
         let thread = {
             let (max_force_n, last, stop) = (max_force_n.clone(), last.clone(), stop.clone());
             let rpdo_timeouts = rpdo_timeouts.clone();
             std::thread::spawn(move || {
                 let ipc = Ipc::open(&settings, "e2e-world").unwrap();
                 let world = ipc.subscriber(WORLD_TOPIC).unwrap();
-                let mut bus = ShmBus::open(&ipc).unwrap();
+                // Every bus of the plan: the drives are on three of them.
+                let mut bus = sono_canbus::shm::open_plan(
+                    &ipc,
+                    cfg.arm.interfaces.len(),
+                    RouteTable::new(&cfg.node_buses()),
+                )
+                .unwrap();
                 while !stop.load(Ordering::Relaxed) {
                     while let Ok(Some(f)) = bus.recv_timeout(Duration::ZERO) {
                         // EMCY (0x081-0x0FF) with error code 0x8250.

@@ -12,7 +12,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use sono_canbus::ShmBus;
+use sono_canbus::RouteTable;
 use sono_fake_arm::ipc::WORLD_TOPIC;
 use sono_fake_arm::{ArmParams, FakeArm, FlatSpring};
 use sono_ipc::{Ipc, IpcSettings, now_ns};
@@ -90,7 +90,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let spring = phantom_spring(&phantom);
     let mut arm = FakeArm::new(params, spring);
     let ipc = Ipc::open(&settings, "sono-hil-world").context("opening the IPC node")?;
-    let mut bus = ShmBus::open(&ipc).context("opening the shared-memory CAN bus")?;
+    let mut bus = sono_canbus::shm::open_plan(
+        &ipc,
+        cfg.arm.interfaces.len(),
+        RouteTable::new(&cfg.node_buses()),
+    )
+    .context("opening the shared-memory CAN buses")?;
     eprintln!(
         "sono-hil world: phantom {} ({} gel layers, contact stiffness {:.0} N/m), namespace {}",
         phantom.name, phantom.gel_layers, spring.stiffness_n_m, settings.namespace

@@ -2,6 +2,7 @@
 //!
 //! ```text
 //! sono-can dump --namespace rig                 # every frame on the shared-memory bus of `rig`
+//! sono-can dump --namespace rig --bus 3         # ... on its fourth bus (the F/T sensor's)
 //! sono-can dump --iface vcan0 --count 10        # the same for a SocketCAN interface
 //! sono-can send --namespace rig 080# 601#4000100000000000
 //! sono-can echo --namespace rig                 # sends every frame it receives back
@@ -80,6 +81,10 @@ struct BusArgs {
     /// iceoryx2 root directory for the namespace (default /tmp/iceoryx2/).
     #[arg(long, requires = "namespace")]
     root_dir: Option<String>,
+    /// Which shared-memory bus of the namespace's bus plan (the index into `[arm] interfaces`;
+    /// 0 is `<ns>/can`, then `can1`, `can2`, `can3`).
+    #[arg(long, default_value_t = 0, requires = "namespace", value_parser = clap::value_parser!(u8).range(0..4))]
+    bus: u8,
     /// SocketCAN interface instead (e.g. vcan0).
     #[arg(long)]
     iface: Option<String>,
@@ -155,15 +160,18 @@ fn open(args: &BusArgs, role: &str) -> anyhow::Result<Opened> {
         root_dir: args.root_dir.clone(),
     };
     let node = format!("sono-can-{role}-{}", std::process::id());
-    let bus = ShmBus::connect(&settings, &node).with_context(|| format!("namespace {ns}"))?;
+    let index = usize::from(args.bus);
+    let bus =
+        ShmBus::connect_bus(&settings, &node, index).with_context(|| format!("namespace {ns}"))?;
     let cleaned = bus.ipc().map_or(0, |ipc| ipc.cleanup_report().removed);
+    let topic = sono_ipc_types::topics::CAN_BUSES[index].name;
     let banner = format!(
-        "{ns}/can (sender_id {:#x}, dead nodes cleaned: {cleaned})",
+        "{ns}/{topic} (sender_id {:#x}, dead nodes cleaned: {cleaned})",
         bus.sender_id()
     );
     Ok(Opened {
         bus: AnyBus::Shm(Box::new(bus)),
-        name: format!("{ns}/can"),
+        name: format!("{ns}/{topic}"),
         banner,
         linger: Duration::from_millis(args.linger_ms),
     })

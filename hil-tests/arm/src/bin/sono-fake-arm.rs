@@ -18,7 +18,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand, ValueEnum};
-use sono_canbus::ShmBus;
+use sono_canbus::RouteTable;
 use sono_canopen::NodeId;
 use sono_fake_arm::ipc::{FAULT_TOPIC, FaultCommand, FaultKind};
 use sono_fake_arm::{ArmParams, FakeArm, FlatSpring, NodeMask};
@@ -208,7 +208,12 @@ fn run(cli: &Cli, cfg: &Config, settings: &IpcSettings) -> anyhow::Result<()> {
     }
     let mut arm = FakeArm::new(params, FlatSpring::default());
     let ipc = Ipc::open(settings, "sono-fake-arm").context("opening the IPC node")?;
-    let mut bus = ShmBus::open(&ipc).context("opening the shared-memory CAN bus")?;
+    let mut bus = sono_canbus::shm::open_plan(
+        &ipc,
+        cfg.arm.interfaces.len(),
+        RouteTable::new(&cfg.node_buses()),
+    )
+    .context("opening the shared-memory CAN buses")?;
     let ids: Vec<NodeId> = cfg
         .arm
         .drive_node_ids

@@ -1,0 +1,261 @@
+//! Several CAN buses as one: a [`Router`] sends each frame on the bus of the node it is for
+//! (or from), broadcasts on every bus, and receives from all of them in turn. The controller
+//! and the fake arm code against one [`CanBus`] whatever the bus plan (`[arm] interfaces`).
+
+use core::time::Duration;
+use std::time::Instant;
+
+use crate::{BusError, CanBus, CanFrame};
+
+/// Where a frame goes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Route {
+    /// Every bus: NMT for all nodes, SYNC, TIME, the controller's own heartbeat.
+    All,
+    /// The bus of this node (an index into the router's buses).
+    Bus(usize),
+    /// A node on no configured bus: dropped (and counted by the caller as a send failure).
+    Nowhere,
+}
+
+/// Node id to bus index, for CANopen's predefined connection set. Pure.
+#[derive(Debug, Clone)]
+pub struct RouteTable {
+    bus_of: [Option<u8>; 128],
+}
+
+impl RouteTable {
+    /// A table from `(node id, bus index)` pairs; later pairs win.
+    pub fn new(nodes: &[(u8, usize)]) -> Self {
+        let mut bus_of = [None; 128];
+        for (node, bus) in nodes {
+            if let (Some(slot), Ok(bus)) = (bus_of.get_mut(usize::from(*node)), u8::try_from(*bus))
+            {
+                *slot = Some(bus);
+            }
+        }
+        Self { bus_of }
+    }
+
+    /// The bus of `node` (1..=127), if any.
+    pub fn bus_of(&self, node: u8) -> Option<usize> {
+        self.bus_of
+            .get(usize::from(node))
+            .copied()
+            .flatten()
+            .map(usize::from)
+    }
+
+    /// Where `frame` goes. A node's PDOs, SDOs, EMCY and heartbeat go on its bus; an NMT
+    /// command goes on its target's bus (or every bus for node 0); SYNC (0x080), TIME (0x100)
+    /// and heartbeats of nodes on no bus (the controller's own) go on every bus.
+    pub fn route(&self, frame: &CanFrame) -> Route {
+        let id = frame.id();
+        let node = match id {
+            0x000 => match frame.data().get(1) {
+                Some(0) | None => return Route::All,
+                Some(n) => *n,
+            },
+            0x080 | 0x100 => return Route::All,
+            _ => (id & 0x7F) as u8,
+        };
+        match self.bus_of(node) {
+            Some(bus) => Route::Bus(bus),
+            // Heartbeats (and EMCY) of a node not on any bus are this endpoint's own: it is on
+            // every bus.
+            None if (0x700..=0x77F).contains(&id) || (0x081..=0x0FF).contains(&id) => Route::All,
+            None => Route::Nowhere,
+        }
+    }
+}
+
+/// Several buses behind one [`CanBus`]. Allocation-free after [`Router::new`].
+pub struct Router {
+    buses: Vec<Box<dyn CanBus>>,
+    table: RouteTable,
+    /// The bus the next receive starts with (round robin, so no bus starves another).
+    next: usize,
+}
+
+impl core::fmt::Debug for Router {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Router")
+            .field("buses", &self.buses.len())
+            .finish()
+    }
+}
+
+impl Router {
+    /// Routes over `buses` (index = bus index of `table`). Not RT-safe (allocates once).
+    pub fn new(buses: Vec<Box<dyn CanBus>>, table: RouteTable) -> Self {
+        Self {
+            buses,
+            table,
+            next: 0,
+        }
+    }
+
+    /// The buses, in index order.
+    pub fn buses(&self) -> &[Box<dyn CanBus>] {
+        &self.buses
+    }
+
+    /// The buses, in index order, mutably (for their own statistics).
+    pub fn buses_mut(&mut self) -> &mut [Box<dyn CanBus>] {
+        &mut self.buses
+    }
+
+    fn poll(&mut self) -> Result<Option<(CanFrame, usize)>, BusError> {
+        let n = self.buses.len();
+        for k in 0..n {
+            let i = (self.next + k) % n;
+            if let Some(frame) = self.buses[i].recv_timeout(Duration::ZERO)? {
+                self.next = (i + 1) % n;
+                return Ok(Some((frame, i)));
+            }
+        }
+        Ok(None)
+    }
+}
+
+impl CanBus for Router {
+    /// Sends on the frame's bus, or on every bus (the first error is returned after trying
+    /// them all). RT-safe as the buses are.
+    fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
+        match self.table.route(frame) {
+            Route::Bus(i) => match self.buses.get_mut(i) {
+                Some(bus) => bus.send(frame),
+                None => Err(BusError::Undelivered),
+            },
+            Route::All => {
+                let mut first = Ok(());
+                for bus in &mut self.buses {
+                    if let Err(e) = bus.send(frame)
+                        && first.is_ok()
+                    {
+                        first = Err(e);
+                    }
+                }
+                first
+            }
+            Route::Nowhere => Err(BusError::Undelivered),
+        }
+    }
+
+    /// The next frame of any bus, in turn; errors as the bus gave them. With `Duration::ZERO`
+    /// one RT-safe pass over the buses.
+    fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<CanFrame>, BusError> {
+        Ok(self.recv_from(timeout)?.map(|(f, _)| f))
+    }
+
+    fn recv_from(
+        &mut self,
+        timeout: Duration,
+    ) -> Result<Option<(CanFrame, Option<usize>)>, BusError> {
+        if let Some((frame, bus)) = self.poll()? {
+            return Ok(Some((frame, Some(bus))));
+        }
+        if timeout.is_zero() {
+            return Ok(None);
+        }
+        let start = Instant::now();
+        loop {
+            if let Some((frame, bus)) = self.poll()? {
+                return Ok(Some((frame, Some(bus))));
+            }
+            let waited = start.elapsed();
+            if waited >= timeout {
+                return Ok(None);
+            }
+            std::thread::sleep(Duration::from_micros(50).min(timeout - waited));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::MemoryHub;
+
+    fn frame(id: u16, data: &[u8]) -> CanFrame {
+        CanFrame::new(u32::from(id), data).unwrap()
+    }
+
+    fn table() -> RouteTable {
+        RouteTable::new(&[(1, 0), (2, 0), (3, 1), (16, 2)])
+    }
+
+    #[test]
+    fn node_traffic_goes_on_the_nodes_bus_and_broadcasts_on_every_bus() {
+        let t = table();
+        assert_eq!(
+            t.route(&frame(0x203, &[0; 6])),
+            Route::Bus(1),
+            "RPDO1 of node 3"
+        );
+        assert_eq!(
+            t.route(&frame(0x190, &[0; 8])),
+            Route::Bus(2),
+            "the sensor's TPDO1"
+        );
+        assert_eq!(
+            t.route(&frame(0x601, &[0; 8])),
+            Route::Bus(0),
+            "SDO request to node 1"
+        );
+        assert_eq!(
+            t.route(&frame(0x583, &[0; 8])),
+            Route::Bus(1),
+            "SDO answer of node 3"
+        );
+        assert_eq!(
+            t.route(&frame(0x000, &[0x01, 3])),
+            Route::Bus(1),
+            "NMT start node 3"
+        );
+        assert_eq!(
+            t.route(&frame(0x000, &[0x01, 0])),
+            Route::All,
+            "NMT start all"
+        );
+        assert_eq!(t.route(&frame(0x080, &[])), Route::All, "SYNC");
+        assert_eq!(
+            t.route(&frame(0x77F, &[5])),
+            Route::All,
+            "the controller's heartbeat"
+        );
+        assert_eq!(
+            t.route(&frame(0x205, &[0; 6])),
+            Route::Nowhere,
+            "node 5 is on no bus"
+        );
+    }
+
+    #[test]
+    fn a_router_sends_each_frame_where_it_belongs_and_receives_from_every_bus() {
+        let hubs: Vec<MemoryHub> = (0..3).map(|_| MemoryHub::new()).collect();
+        let mut far: Vec<_> = hubs.iter().map(MemoryHub::endpoint).collect();
+        let buses: Vec<Box<dyn CanBus>> = hubs
+            .iter()
+            .map(|h| Box::new(h.endpoint()) as Box<dyn CanBus>)
+            .collect();
+        let mut r = Router::new(buses, table());
+        r.send(&frame(0x203, &[1; 6])).unwrap();
+        r.send(&frame(0x080, &[])).unwrap();
+        let got = |b: &mut crate::MemoryBus| {
+            std::iter::from_fn(|| b.recv_timeout(Duration::ZERO).unwrap())
+                .map(|f| f.id())
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(got(&mut far[0]), [0x080]);
+        assert_eq!(got(&mut far[1]), [0x203, 0x080]);
+        assert_eq!(got(&mut far[2]), [0x080]);
+        far[2].send(&frame(0x190, &[0; 8])).unwrap();
+        far[0].send(&frame(0x181, &[0; 6])).unwrap();
+        let mut ids: Vec<_> = std::iter::from_fn(|| r.recv_timeout(Duration::ZERO).unwrap())
+            .map(|f| f.id())
+            .collect();
+        ids.sort_unstable();
+        assert_eq!(ids, [0x181, 0x190]);
+    }
+}
