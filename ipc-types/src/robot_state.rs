@@ -210,6 +210,10 @@ pub struct RobotState {
     pub held: u32,
     /// Reserved, zero (keeps `loop_stats` 8-byte aligned without implicit padding).
     pub reserved: u32,
+    /// Measured load of each CAN bus of the plan (`[arm] interfaces`, in order; 0 past the
+    /// last), per mille of its bit rate, over the last second: the worst-case bits of every
+    /// frame the controller sent or received there.
+    pub bus_load_permille: [u16; 4],
     /// Loop timing.
     pub loop_stats: LoopStats,
 }
@@ -250,6 +254,7 @@ impl RobotState {
             sensor_tare_failures: 0,
             held: 0,
             reserved: 0,
+            bus_load_permille: [0; 4],
             loop_stats: LoopStats::default(),
         }
     }

@@ -380,6 +380,7 @@ fn plain_data_messages_have_no_padding() {
             + 2 * 8 * MAX_JOINTS
             + 4 * REJECT_REASONS
             + 5 * 4
+            + 4 * 2
             + size_of::<LoopStats>()
     );
     assert_eq!(size_of::<ProbeTarget>(), 24 + 4 * 8 + 4 * 8 + 8);

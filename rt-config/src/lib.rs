@@ -33,13 +33,42 @@ impl Config {
         Self::from_toml(&file, &text)
     }
 
+    /// As [`Config::load`], but a bus plan above the load limit is taken (every other check
+    /// still applies), with the loads `config check` would refuse returned as warnings. Only
+    /// to show in the HIL what an overloaded bus does (`--force-overloaded-bus`); never for an
+    /// arm.
+    pub fn load_with_overloaded_buses(
+        path: impl AsRef<Path>,
+    ) -> Result<(Self, Vec<String>), ConfigError> {
+        let path = path.as_ref();
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ConfigError::single(&file, Problem::unreadable(e.to_string())))?;
+        let config = Self::parse(&file, &text, false)?;
+        let refused = match validate::check(&config) {
+            Ok(()) => Vec::new(),
+            Err(problems) => problems
+                .iter()
+                .map(|p| {
+                    let value = p.value.as_deref().unwrap_or("");
+                    format!("{} = {value} {}", p.key, p.message)
+                })
+                .collect(),
+        };
+        Ok((config, refused))
+    }
+
     /// Parses and validates deployment-file text; `file` names it in errors.
     pub fn from_toml(file: &str, text: &str) -> Result<Self, ConfigError> {
+        Self::parse(file, text, true)
+    }
+
+    fn parse(file: &str, text: &str, bus_load: bool) -> Result<Self, ConfigError> {
         let deserializer = toml::Deserializer::parse(text)
             .map_err(|e| ConfigError::single(file, Problem::syntax(&e, text)))?;
         let config: Config = serde_path_to_error::deserialize(deserializer)
             .map_err(|e| ConfigError::single(file, Problem::schema(&e, text)))?;
-        validate::check(&config).map_err(|mut problems| {
+        validate::check_with(&config, bus_load).map_err(|mut problems| {
             for problem in &mut problems {
                 problem.line = error::line_of_key(text, &problem.key);
             }

@@ -8,6 +8,8 @@ use crate::schema::*;
 #[derive(Default)]
 struct Checker {
     problems: Vec<Problem>,
+    /// Whether the bus plan's load is checked (off only to run an overloaded plan in the HIL).
+    bus_load: bool,
 }
 
 impl Checker {
@@ -74,7 +76,15 @@ const MAX_STALE_QUICK_STOP_MS: f64 = 1000.0;
 
 /// Runs every check.
 pub(crate) fn check(c: &Config) -> Result<(), Vec<Problem>> {
-    let mut k = Checker::default();
+    check_with(c, true)
+}
+
+/// Every check; the bus plan's load check only with `bus_load`.
+pub(crate) fn check_with(c: &Config, bus_load: bool) -> Result<(), Vec<Problem>> {
+    let mut k = Checker {
+        bus_load,
+        ..Checker::default()
+    };
     if let Err(e) = sono_ipc_types::Namespace::new(&c.ipc.namespace) {
         k.fail(
             "ipc.namespace",
@@ -487,7 +497,7 @@ fn check_bus_plan(k: &mut Checker, c: &Config) {
         return;
     }
     for (bus, load) in c.bus_loads().iter().enumerate() {
-        if load.is_nan() || *load > sono_canopen::bus_load::MAX_LOAD {
+        if k.bus_load && (load.is_nan() || *load > sono_canopen::bus_load::MAX_LOAD) {
             k.fail(
                 "arm.interfaces",
                 format!("{:?}", arm.interfaces[bus]),

@@ -737,6 +737,9 @@ fn status_json(link: &Link, s: &RobotState) -> serde_json::Value {
             "suggested_rpy_deg": suggested,
         },
         "joint_pos_rad": &s.joint_pos_rad[..s.joint_count.min(8) as usize],
+        "bus_load": link.config.arm.interfaces.iter().zip(s.bus_load_permille)
+            .map(|(name, permille)| serde_json::json!({ "interface": name, "load": f64::from(permille) / 1000.0 }))
+            .collect::<Vec<_>>(),
         "loop": {
             "ticks": l.ticks, "late_ticks": l.late_ticks, "longest_late_run": l.longest_late_run,
             "worst_period_us": l.worst_period_ns as f64 / 1e3,
@@ -790,5 +793,17 @@ fn status_text(link: &Link, s: &RobotState) -> String {
         l.compute.p50_ns as f64 / 1e3,
         l.compute.p99_ns as f64 / 1e3,
         l.compute.max_ns as f64 / 1e3,
-    )
+    ) + &format!("\n  buses  {}", bus_loads_text(link, s))
+}
+
+/// Each bus of the plan with its measured load, e.g. `can0 55.3 %, can1 55.3 %`.
+fn bus_loads_text(link: &Link, s: &RobotState) -> String {
+    link.config
+        .arm
+        .interfaces
+        .iter()
+        .zip(s.bus_load_permille)
+        .map(|(name, permille)| format!("{name} {:.1} %", f64::from(permille) / 10.0))
+        .collect::<Vec<_>>()
+        .join(", ")
 }

@@ -27,6 +27,7 @@ mod router;
 pub mod shm;
 mod socket;
 mod stats;
+pub mod wire;
 
 pub use error::{BusError, ControllerReport};
 pub use memory::{DEFAULT_CAPACITY, MemoryBus, MemoryHub};

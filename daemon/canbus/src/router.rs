@@ -6,6 +6,7 @@ use core::time::Duration;
 use std::time::Instant;
 
 use crate::{BusError, CanBus, CanFrame};
+use sono_canopen::bus_load::frame_bits_worst;
 
 /// Where a frame goes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -72,6 +73,8 @@ impl RouteTable {
 /// Several buses behind one [`CanBus`]. Allocation-free after [`Router::new`].
 pub struct Router {
     buses: Vec<Box<dyn CanBus>>,
+    /// Worst-case bits of every frame sent or received, per bus: the measured load.
+    bits: Vec<u64>,
     table: RouteTable,
     /// The bus the next receive starts with (round robin, so no bus starves another).
     next: usize,
@@ -89,10 +92,17 @@ impl Router {
     /// Routes over `buses` (index = bus index of `table`). Not RT-safe (allocates once).
     pub fn new(buses: Vec<Box<dyn CanBus>>, table: RouteTable) -> Self {
         Self {
+            bits: vec![0; buses.len()],
             buses,
             table,
             next: 0,
         }
+    }
+
+    /// Worst-case bits of the frames sent and received on each bus so far (this endpoint's
+    /// view of the bus's traffic: all of it, for the bus master). RT-safe.
+    pub fn bits(&self) -> &[u64] {
+        &self.bits
     }
 
     /// The buses, in index order.
@@ -111,6 +121,7 @@ impl Router {
             let i = (self.next + k) % n;
             if let Some(frame) = self.buses[i].recv_timeout(Duration::ZERO)? {
                 self.next = (i + 1) % n;
+                self.bits[i] += u64::from(frame_bits_worst(frame.dlc()));
                 return Ok(Some((frame, i)));
             }
         }
@@ -124,16 +135,20 @@ impl CanBus for Router {
     fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
         match self.table.route(frame) {
             Route::Bus(i) => match self.buses.get_mut(i) {
-                Some(bus) => bus.send(frame),
+                Some(bus) => {
+                    bus.send(frame)?;
+                    self.bits[i] += u64::from(frame_bits_worst(frame.dlc()));
+                    Ok(())
+                }
                 None => Err(BusError::Undelivered),
             },
             Route::All => {
                 let mut first = Ok(());
-                for bus in &mut self.buses {
-                    if let Err(e) = bus.send(frame)
-                        && first.is_ok()
-                    {
-                        first = Err(e);
+                for (bus, bits) in self.buses.iter_mut().zip(&mut self.bits) {
+                    match bus.send(frame) {
+                        Ok(()) => *bits += u64::from(frame_bits_worst(frame.dlc())),
+                        Err(e) if first.is_ok() => first = Err(e),
+                        Err(_) => {}
                     }
                 }
                 first

@@ -5,10 +5,18 @@
 //! other one sends. Each [`CanWireFrame`] carries the sender's `sender_id`; an endpoint skips its
 //! own frames, like a CAN controller that does not receive what it transmits.
 //!
+//! A bus plan has up to four such buses per namespace ([`topics::CAN_BUSES`]: `can`, `can1`,
+//! `can2`, `can3`). An endpoint opened with [`ShmBus::open_timed`] (what the controller, the
+//! fake arm and the HIL world use) runs the [`crate::wire`] model: each frame is delivered when
+//! a classic CAN wire at the configured bit rate would have carried it, after arbitration by
+//! identifier and whatever queued before it, and its own sends fill a transmit queue of
+//! [`TX_QUEUE_FRAMES`] (then `TxFull`). An untimed endpoint ([`ShmBus::open`], tools and the
+//! bus's own tests) gets frames as soon as they are published.
+//!
 //! What it guarantees, and how it differs from a real bus:
-//! - Per-sender order is kept. There is no global order *across* senders: iceoryx2 keeps one
-//!   queue per publisher-subscriber pair and drains them connection by connection, where a real
-//!   bus serialises all frames by arbitration.
+//! - Per-sender order is kept. Untimed, there is no global order *across* senders: iceoryx2
+//!   keeps one queue per publisher-subscriber pair and drains them connection by connection,
+//!   where a real bus serialises all frames by arbitration (the timed model does).
 //! - Each pair's queue holds [`RX_QUEUE_FRAMES`] unread frames. On overflow iceoryx2 ("safe
 //!   overflow") drops the *oldest* unread frame; the receiver sees the gap in the sender's
 //!   `header.seq` and reports [`BusError::Overrun`] with the number lost, then returns the frame
@@ -38,7 +46,14 @@ use std::time::Instant;
 use sono_ipc::{Ipc, IpcError, IpcSettings, PublishError, Publisher, Subscriber, now_ns};
 use sono_ipc_types::{CanWireFrame, Header, topics};
 
+use crate::wire::Wire;
 use crate::{BusError, BusStats, CanBus, CanFrame};
+
+/// Frames a timed endpoint's wire model holds, waiting or carried (every endpoint's).
+pub const WIRE_FRAMES: usize = 1024;
+
+/// A timed endpoint's transmit queue (a CAN controller's; SocketCAN's `txqueuelen`).
+pub const TX_QUEUE_FRAMES: usize = 32;
 
 /// Unread frames each endpoint can hold per sender before the oldest is dropped.
 pub const RX_QUEUE_FRAMES: usize = topics::CAN_BUS.qos.subscriber_max_buffer_size;
@@ -140,9 +155,11 @@ pub struct ShmBus {
     sender_id: u64,
     next_seq: u64,
     senders: SenderTable,
-    /// What revealed an overrun (a valid frame, or a malformed one's `Invalid`); handed out by
-    /// the next receive.
-    pending: Option<Result<CanFrame, BusError>>,
+    /// What revealed an overrun (a valid frame with its sender and stamp, or a malformed one's
+    /// `Invalid`); handed out by the next receive.
+    pending: Option<Result<(CanFrame, u64, u64), BusError>>,
+    /// The wire model of a timed bus (`None`: frames arrive as soon as they are published).
+    wire: Option<Wire>,
     stats: BusStats,
     ipc: Option<Ipc>,
 }
@@ -173,6 +190,15 @@ impl ShmBus {
         Self::open_bus(ipc, 0)
     }
 
+    /// As [`ShmBus::open_bus`], timed as a classic CAN wire at `bitrate_bps` (see
+    /// [`crate::wire`]): each frame arrives when the wire has carried it, after arbitration and
+    /// whatever queued before it. Not RT-safe.
+    pub fn open_timed(ipc: &Ipc, index: usize, bitrate_bps: u32) -> Result<Self, IpcError> {
+        let mut bus = Self::open_bus(ipc, index)?;
+        bus.wire = Some(Wire::new(bitrate_bps, WIRE_FRAMES, TX_QUEUE_FRAMES));
+        Ok(bus)
+    }
+
     /// Opens an endpoint on bus `index` of the namespace ([`topics::CAN_BUSES`]; an index
     /// beyond them is the last). Not RT-safe.
     pub fn open_bus(ipc: &Ipc, index: usize) -> Result<Self, IpcError> {
@@ -187,6 +213,7 @@ impl ShmBus {
             next_seq: 0,
             senders: SenderTable::new(),
             pending: None,
+            wire: None,
             stats: BusStats::default(),
             ipc: None,
         })
@@ -234,8 +261,31 @@ impl ShmBus {
         })
     }
 
-    /// One pass over the subscriber: the next valid frame of another endpoint, if any.
+    /// The next frame of another endpoint: at once, or (timed) once the wire has carried it.
     fn poll(&mut self) -> Result<Option<CanFrame>, BusError> {
+        if self.wire.is_none() {
+            return Ok(self.poll_raw()?.map(|(frame, _, _)| frame));
+        }
+        // Everything published so far joins the wire's queue; errors are reported at once.
+        while let Some((frame, sender, stamp)) = self.poll_raw()? {
+            if let Some(wire) = &mut self.wire
+                && wire.offer(frame, sender, stamp, false).is_err()
+            {
+                self.stats.lost += 1;
+                self.stats.overruns += 1;
+                return Err(BusError::Overrun { lost: 1 });
+            }
+        }
+        let now = now_ns();
+        Ok(self.wire.as_mut().and_then(|wire| {
+            wire.advance(now);
+            wire.deliver(now)
+        }))
+    }
+
+    /// One pass over the subscriber: the next valid frame of another endpoint, if any, with
+    /// its sender and send stamp.
+    fn poll_raw(&mut self) -> Result<Option<(CanFrame, u64, u64)>, BusError> {
         match self.pending.take() {
             Some(Ok(frame)) => {
                 self.stats.received += 1;
@@ -280,14 +330,15 @@ impl ShmBus {
                 self.stats.invalid += 1;
                 return Err(BusError::Invalid);
             };
+            let meta = (frame, wire.sender_id, wire.header.stamp_ns);
             if lost > 0 {
-                self.pending = Some(Ok(frame));
+                self.pending = Some(Ok(meta));
                 self.stats.lost += lost;
                 self.stats.overruns += 1;
                 return Err(BusError::Overrun { lost });
             }
             self.stats.received += 1;
-            return Ok(Some(frame));
+            return Ok(Some(meta));
         }
     }
 }
@@ -296,8 +347,18 @@ impl CanBus for ShmBus {
     /// Publishes the frame to every other endpoint. RT-safe but for one small heap allocation
     /// inside iceoryx2 0.10's loan (see the module docs); no lock, no system call.
     fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
+        let now = now_ns();
+        if let Some(model) = &mut self.wire {
+            // A timed bus: the frame takes its place in this endpoint's transmit queue, which
+            // is full when the wire cannot carry what this endpoint sends.
+            model.advance(now);
+            if model.offer(*frame, self.sender_id, now, true).is_err() {
+                self.stats.send_failed += 1;
+                return Err(BusError::TxFull);
+            }
+        }
         let wire = CanWireFrame {
-            header: Header::new(self.next_seq, now_ns()),
+            header: Header::new(self.next_seq, now),
             sender_id: self.sender_id,
             can_id: u32::from(frame.id()),
             dlc: frame.dlc(),
@@ -349,14 +410,20 @@ impl CanBus for ShmBus {
 
 /// Opens an endpoint on each of the namespace's first `buses` shared-memory buses and routes
 /// between them by `table` (a bus plan). Not RT-safe.
+/// `bitrate_bps`: timed as a CAN wire at that rate (`None`: untimed, for observers).
 pub fn open_plan(
     ipc: &Ipc,
     buses: usize,
     table: crate::RouteTable,
+    bitrate_bps: Option<u32>,
 ) -> Result<crate::Router, IpcError> {
     let mut endpoints: Vec<Box<dyn CanBus>> = Vec::with_capacity(buses);
     for i in 0..buses {
-        endpoints.push(Box::new(ShmBus::open_bus(ipc, i)?));
+        let bus = match bitrate_bps {
+            Some(rate) => ShmBus::open_timed(ipc, i, rate)?,
+            None => ShmBus::open_bus(ipc, i)?,
+        };
+        endpoints.push(Box::new(bus));
     }
     Ok(crate::Router::new(endpoints, table))
 }

@@ -20,11 +20,25 @@ struct Cli {
     /// Override the config's `ipc.root_dir`.
     #[arg(long)]
     ipc_root_dir: Option<String>,
+    /// Run a bus plan that `config check` refuses for its load (warned about, every other
+    /// check still applies): only to show on the simulated rig what an overloaded bus does.
+    #[arg(long)]
+    force_overloaded_bus: bool,
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
-    let config = match sono_rt_config::Config::load(&cli.config) {
+    let loaded = if cli.force_overloaded_bus {
+        sono_rt_config::Config::load_with_overloaded_buses(&cli.config).map(|(config, refused)| {
+            for r in refused {
+                eprintln!("sono-control: --force-overloaded-bus: running although {r}");
+            }
+            config
+        })
+    } else {
+        sono_rt_config::Config::load(&cli.config)
+    };
+    let config = match loaded {
         Ok(config) => config,
         Err(e) => {
             eprintln!("{e}");

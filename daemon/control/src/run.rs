@@ -84,6 +84,7 @@ pub fn run(config: &Config, options: &Options) -> anyhow::Result<()> {
     let bus_kind = config.arm.bus;
     let interfaces = config.arm.interfaces.clone();
     let node_buses = config.node_buses();
+    let bitrate_bps = config.arm.bitrate_bps;
     let loop_events = events.clone();
     let loop_shared = shared.clone();
     let stack = rt.prefault_stack_bytes + (1 << 20);
@@ -100,6 +101,7 @@ pub fn run(config: &Config, options: &Options) -> anyhow::Result<()> {
                 bus_kind,
                 &interfaces,
                 &node_buses,
+                bitrate_bps,
                 &rt,
                 policy,
                 loop_events,
@@ -128,11 +130,14 @@ fn open_bus(
     kind: BusKind,
     interfaces: &[String],
     node_buses: &[(u8, usize)],
+    bitrate_bps: u32,
 ) -> anyhow::Result<Router> {
     let table = RouteTable::new(node_buses);
     Ok(match kind {
-        BusKind::Shm => sono_canbus::shm::open_plan(ipc, interfaces.len(), table)
-            .map_err(|e| anyhow::anyhow!("shared-memory CAN buses {interfaces:?}: {e}"))?,
+        BusKind::Shm => {
+            sono_canbus::shm::open_plan(ipc, interfaces.len(), table, Some(bitrate_bps))
+                .map_err(|e| anyhow::anyhow!("shared-memory CAN buses {interfaces:?}: {e}"))?
+        }
         BusKind::Socketcan => {
             let mut buses: Vec<Box<dyn CanBus>> = Vec::with_capacity(interfaces.len());
             for iface in interfaces {
@@ -152,6 +157,7 @@ fn rt_loop(
     bus_kind: BusKind,
     interfaces: &[String],
     node_buses: &[(u8, usize)],
+    bitrate_bps: u32,
     rt: &sono_rt_config::Realtime,
     policy: Option<RtPolicy>,
     events: EventSink,
@@ -167,7 +173,8 @@ fn rt_loop(
     let targets = ipc.subscriber(topics::TARGET)?;
     let commands = ipc.subscriber(topics::COMMAND)?;
     let estops = ipc.subscriber(topics::ESTOP)?;
-    let mut bus = open_bus(&ipc, bus_kind, interfaces, node_buses)?;
+    let mut bus = open_bus(&ipc, bus_kind, interfaces, node_buses, bitrate_bps)?;
+    let mut bus_load = BusLoad::new(now_ns(), bitrate_bps);
     let period_ns = settings.period_ns;
     let mut controller = Controller::new(settings, events.clone());
     let mut timer = LoopTimer::new(period_ns);
@@ -212,8 +219,12 @@ fn rt_loop(
                 controller.on_bus_error(&e);
             }
         }
+        if seq.is_multiple_of(1000) {
+            bus_load.measure(woke, bus.bits());
+        }
         let state = controller.state_mut();
         state.loop_stats = timer.stats();
+        state.bus_load_permille = bus_load.permille;
         let _ = state_pub.publish(state);
         ring.push(state);
         let fault_now = state.fault_bits != 0;
@@ -250,6 +261,43 @@ fn rt_loop(
         }
     }
     Ok(())
+}
+
+/// Each bus's measured load over the last interval, per mille of its bit rate. RT-safe.
+struct BusLoad {
+    since_ns: u64,
+    bits: [u64; 4],
+    bitrate_bps: u32,
+    permille: [u16; 4],
+}
+
+impl BusLoad {
+    fn new(now_ns: u64, bitrate_bps: u32) -> Self {
+        Self {
+            since_ns: now_ns,
+            bits: [0; 4],
+            bitrate_bps,
+            permille: [0; 4],
+        }
+    }
+
+    /// Closes the interval at `now_ns` with the buses' bit counters so far.
+    fn measure(&mut self, now_ns: u64, bits: &[u64]) {
+        let seconds = now_ns.saturating_sub(self.since_ns) as f64 * 1e-9;
+        for (i, total) in bits.iter().enumerate().take(4) {
+            let carried = total.saturating_sub(self.bits[i]) as f64;
+            let capacity = f64::from(self.bitrate_bps) * seconds;
+            self.permille[i] = if capacity > 0.0 {
+                (1000.0 * carried / capacity)
+                    .round()
+                    .min(f64::from(u16::MAX)) as u16
+            } else {
+                0
+            };
+            self.bits[i] = *total;
+        }
+        self.since_ns = now_ns;
+    }
 }
 
 /// Sleeps until `deadline_ns` on CLOCK_MONOTONIC (absolute, so the loop never drifts). RT-safe.

@@ -105,6 +105,7 @@ fn the_process_runs_the_arm_obeys_inject_and_stops_cleanly_on_sigterm() {
         &ipc,
         cfg.arm.interfaces.len(),
         RouteTable::new(&cfg.node_buses()),
+        None,
     )
     .unwrap();
     let world = ipc.subscriber(WORLD_TOPIC).unwrap();

@@ -55,6 +55,7 @@ impl World {
                     &ipc,
                     cfg.arm.interfaces.len(),
                     RouteTable::new(&cfg.node_buses()),
+                    None,
                 )
                 .unwrap();
                 while !stop.load(Ordering::Relaxed) {

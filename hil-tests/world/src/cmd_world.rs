@@ -94,6 +94,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &ipc,
         cfg.arm.interfaces.len(),
         RouteTable::new(&cfg.node_buses()),
+        Some(cfg.arm.bitrate_bps),
     )
     .context("opening the shared-memory CAN buses")?;
     eprintln!(

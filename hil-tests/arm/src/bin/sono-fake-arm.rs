@@ -41,8 +41,8 @@ struct Cli {
     /// iceoryx2 root directory (default: [ipc] root_dir of the config, else iceoryx2's).
     #[arg(long, global = true)]
     root_dir: Option<String>,
-    /// Lower bound of the drives' SYNC/RPDO watchdog, ms (default: [arm]
-    /// heartbeat_timeout_ms, the rig's VM-stall margin; 0: exactly 3 x 0x1006).
+    /// Lower bound of the drives' SYNC watchdog, ms (default: [arm] heartbeat_timeout_ms, the
+    /// rig's VM-stall margin; 0: exactly 3 x 0x1006). Their RPDO deadline is the controller's.
     #[arg(long)]
     comm_timeout_floor_ms: Option<u64>,
     /// Force noise of the F/T sensor, N (standard deviation).
@@ -56,6 +56,10 @@ struct Cli {
     /// otherwise than the controller's config says.
     #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
     ft_mount_rpy_deg: Option<Vec<f64>>,
+    /// Take a bus plan that `config check` refuses for its load (as `sono-control
+    /// --force-overloaded-bus`): the simulated wire then shows what it does.
+    #[arg(long, global = true)]
+    force_overloaded_bus: bool,
     #[command(subcommand)]
     command: Option<Command>,
 }
@@ -122,7 +126,16 @@ fn settings(cli: &Cli, cfg: &Config) -> anyhow::Result<IpcSettings> {
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    let cfg = Config::load(&cli.config).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let cfg = if cli.force_overloaded_bus {
+        let (cfg, refused) =
+            Config::load_with_overloaded_buses(&cli.config).map_err(|e| anyhow::anyhow!("{e}"))?;
+        for r in refused {
+            eprintln!("sono-fake-arm: --force-overloaded-bus: running although {r}");
+        }
+        cfg
+    } else {
+        Config::load(&cli.config).map_err(|e| anyhow::anyhow!("{e}"))?
+    };
     let settings = settings(&cli, &cfg)?;
     match &cli.command {
         Some(Command::Inject {
@@ -212,6 +225,7 @@ fn run(cli: &Cli, cfg: &Config, settings: &IpcSettings) -> anyhow::Result<()> {
         &ipc,
         cfg.arm.interfaces.len(),
         RouteTable::new(&cfg.node_buses()),
+        Some(cfg.arm.bitrate_bps),
     )
     .context("opening the shared-memory CAN buses")?;
     let ids: Vec<NodeId> = cfg
