@@ -129,7 +129,7 @@ pub fn explain(config: &Config) -> Vec<KeyExplanation> {
         out.insert(
             at,
             KeyExplanation {
-                key: format!("arm.bus_load.{name}"),
+                key: format!("arm.bus_load_{name}"),
                 value: serde_json::json!(format!(
                     "{:.1} % ({:.0} bits per cycle)",
                     traffic.load() * 100.0,
@@ -191,6 +191,20 @@ mod tests {
             assert!(at("control.ik.max_step_rad") < at("arm.bus"));
             assert!(at("planner.seed") < at("planner.kernel.fit"));
         }
+        // Each bus's computed load, right after the [arm] keys it follows from.
+        let keys = explain(&shipped("sono.toml"));
+        let names: Vec<_> = keys.iter().map(|k| k.key.as_str()).collect();
+        let at = |key: &str| names.iter().position(|n| *n == key).expect(key);
+        assert_eq!(
+            at("arm.bus_load_j12"),
+            at("arm.quick_stop_decel_rad_s2") + 1
+        );
+        assert_eq!(at("arm.bus_load_ft"), at("arm.bus_load_j12") + 3);
+        let value = keys[at("arm.bus_load_ft")].value.to_string();
+        assert!(
+            value.contains("33.8 %") && value.contains("338 bits"),
+            "{value}"
+        );
     }
 
     #[test]

@@ -45,6 +45,9 @@ enum Cmd {
         /// Prefix each frame with its CLOCK_MONOTONIC receive time in seconds.
         #[arg(long, short = 't')]
         timestamp: bool,
+        /// The bus's bit rate, for the measured load printed at the end (`[arm] bitrate_bps`).
+        #[arg(long, default_value_t = 1_000_000)]
+        bitrate_bps: u32,
     },
     /// Sends frames given as cansend's `ID#DATA` (hex, 3-digit 11-bit id), in order.
     Send {
@@ -292,18 +295,31 @@ fn run(cmd: Cmd, out: &mut impl Write) -> anyhow::Result<bool> {
             count,
             timeout_s,
             timestamp,
+            bitrate_bps,
         } => {
             let mut opened = open(&bus, "dump")?;
             writeln!(out, "# sono-can dump on {}", opened.banner)?;
             out.flush()?;
             let name = opened.name.clone();
+            let started = Instant::now();
+            let mut bits = 0u64;
             let ok = receive_loop(&mut opened, count, timeout_s, out, |_, frame, out| {
+                bits += u64::from(sono_canopen::bus_load::frame_bits_worst(frame.dlc()));
                 let stamp = timestamp.then(|| sono_ipc::now_ns() as f64 * 1e-9);
                 writeln!(out, "{}", candump_line(&name, frame, stamp))?;
                 out.flush()?;
                 Ok(())
             })?;
             print_stats(&opened);
+            // What this endpoint heard is every other endpoint's traffic: the bus's load.
+            let seconds = started.elapsed().as_secs_f64();
+            if seconds > 0.0 {
+                eprintln!(
+                    "# {name}: measured load {:.1} % of {bitrate_bps} bit/s over {seconds:.1} s \
+                     (worst-case bit stuffing, {bits} bits)",
+                    100.0 * bits as f64 / (f64::from(bitrate_bps) * seconds)
+                );
+            }
             Ok(ok)
         }
         Cmd::Send {
