@@ -119,7 +119,14 @@ impl Router {
         let n = self.buses.len();
         for k in 0..n {
             let i = (self.next + k) % n;
-            if let Some(frame) = self.buses[i].recv_timeout(Duration::ZERO)? {
+            // A failing bus is reported, and the next poll starts past it: it never keeps the
+            // others from being read.
+            let received = self.buses[i]
+                .recv_timeout(Duration::ZERO)
+                .inspect_err(|_| {
+                    self.next = (i + 1) % n;
+                })?;
+            if let Some(frame) = received {
                 self.next = (i + 1) % n;
                 self.bits[i] += u64::from(frame_bits_worst(frame.dlc()));
                 return Ok(Some((frame, i)));
@@ -272,5 +279,43 @@ mod tests {
             .collect();
         ids.sort_unstable();
         assert_eq!(ids, [0x181, 0x190]);
+    }
+
+    /// A bus that is gone (an unplugged adapter).
+    struct Gone;
+
+    impl CanBus for Gone {
+        fn send(&mut self, _: &CanFrame) -> Result<(), BusError> {
+            Err(BusError::Closed)
+        }
+
+        fn recv_timeout(&mut self, _: Duration) -> Result<Option<CanFrame>, BusError> {
+            Err(BusError::Closed)
+        }
+    }
+
+    #[test]
+    fn a_failing_bus_never_keeps_the_others_from_being_read() {
+        let hub = MemoryHub::new();
+        let mut far = hub.endpoint();
+        let buses: Vec<Box<dyn CanBus>> = vec![Box::new(Gone), Box::new(hub.endpoint())];
+        let mut r = Router::new(buses, RouteTable::new(&[(1, 0), (2, 1)]));
+        far.send(&frame(0x182, &[0; 6])).unwrap();
+        far.send(&frame(0x282, &[0; 4])).unwrap();
+        // As the controller's loop reads: until an error that is not a report, once a tick.
+        let mut got = Vec::new();
+        for _tick in 0..4 {
+            loop {
+                match r.recv_timeout(Duration::ZERO) {
+                    Ok(Some(f)) => got.push(f.id()),
+                    Ok(None) => break,
+                    Err(e) => {
+                        assert_eq!(e, BusError::Closed);
+                        break;
+                    }
+                }
+            }
+        }
+        assert_eq!(got, [0x182, 0x282]);
     }
 }

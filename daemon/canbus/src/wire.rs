@@ -13,11 +13,22 @@
 use crate::CanFrame;
 use sono_canopen::bus_load::frame_bits_worst;
 
+/// The node whose CAN controller transmits a frame of CANopen's predefined connection set: a
+/// device's TPDOs, EMCY, SDO answers and heartbeat name it (`id & 0x7F`); the master's frames
+/// (NMT, SYNC, TIME, RPDOs, SDO requests) are the master's own, 0. One endpoint may host
+/// several devices (the fake arm: every drive of a bus), each with its own transmit queue.
+fn transmitter(id: u16) -> u8 {
+    let node = (id & 0x7F) as u8;
+    let device = matches!(id >> 7, 0x1 | 0x3 | 0x5 | 0x7 | 0x9 | 0xB | 0xE);
+    if device && node != 0 { node } else { 0 }
+}
+
 /// A frame waiting for the wire.
 #[derive(Debug, Clone, Copy)]
 struct Queued {
     frame: CanFrame,
-    sender: u64,
+    /// The transmit queue it waits in: the endpoint and the node sending it.
+    sender: (u64, u8),
     stamp_ns: u64,
     own: bool,
 }
@@ -49,7 +60,7 @@ pub struct Wire {
     own_capacity: usize,
     capacity: usize,
     busy_ns: u64,
-    senders: Vec<u64>,
+    senders: Vec<(u64, u8)>,
 }
 
 impl Wire {
@@ -100,8 +111,8 @@ impl Wire {
         }
         self.own_queued += usize::from(own);
         self.queued.push(Queued {
+            sender: (sender, transmitter(frame.id())),
             frame,
-            sender,
             stamp_ns,
             own,
         });
@@ -282,5 +293,27 @@ mod tests {
             assert_eq!(got, 2, "both TPDOs within the cycle at {ms} ms");
             assert_eq!(w.queued(), 0);
         }
+    }
+
+    #[test]
+    fn each_device_of_one_endpoint_has_its_own_transmit_queue() {
+        assert_eq!(transmitter(0x182), 2);
+        assert_eq!(transmitter(0x281), 1);
+        assert_eq!(transmitter(0x702), 2);
+        assert_eq!(transmitter(0x581), 1);
+        assert_eq!(transmitter(0x201), 0, "an RPDO is the master's");
+        assert_eq!(transmitter(0x601), 0, "an SDO request is the master's");
+        assert_eq!(transmitter(0x080), 0);
+        let mut w = wire();
+        // One endpoint (the fake arm) hosts drives 1 and 2: drive 2's TPDO1 does not wait
+        // behind drive 1's velocity.
+        w.offer(frame(0x709, 1), 9, 0, false).unwrap();
+        w.offer(frame(0x281, 4), 7, 1_000, false).unwrap();
+        w.offer(frame(0x182, 6), 7, 2_000, false).unwrap();
+        w.advance(u64::MAX / 2);
+        let order: Vec<u16> = std::iter::from_fn(|| w.deliver(u64::MAX))
+            .map(|f| f.id())
+            .collect();
+        assert_eq!(order, [0x709, 0x182, 0x281]);
     }
 }

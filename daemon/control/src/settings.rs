@@ -32,6 +32,11 @@ pub enum SettingsError {
     /// A node id out of range (validated in the config already; kept for defence in depth).
     #[error("node id {0} is not within 1..=127")]
     NodeId(u8),
+    /// The quick stop deceleration does not fit the drives' 0x6085 (u32 counts/s^2).
+    #[error(
+        "arm.quick_stop_decel_rad_s2 = {0} is more counts/s^2 than 0x6085 holds at arm.counts_per_rev"
+    )]
+    QuickStopDecel(f64),
     /// The encoder resolution is impossible.
     #[error("arm.counts_per_rev = {0} cannot be used: {1}")]
     Scale(u32, String),
@@ -120,6 +125,14 @@ impl Settings {
                 .map_or(1, |counts| counts.max(1).unsigned_abs()),
             timeout_ms: c.arm.following_error_ms,
         };
+        // 0x6085 is a u32 of counts/s^2: a fine encoder behind a large gear can take a
+        // deceleration beyond it, which must be refused, never left at the factory ramp.
+        let counts_per_rad = f64::from(c.arm.counts_per_rev) / core::f64::consts::TAU;
+        let decel = (c.arm.quick_stop_decel_rad_s2 * counts_per_rad).round();
+        if !(1.0..=f64::from(u32::MAX)).contains(&decel) {
+            return Err(SettingsError::QuickStopDecel(c.arm.quick_stop_decel_rad_s2));
+        }
+        let quick_stop_decel = decel as u32;
         let drive_configs = drives.map(|drive| DriveConfig {
             node: drive,
             cycle_period_us: (period_s * 1e6).round() as u32,
@@ -131,13 +144,8 @@ impl Settings {
             following_error: Some(following_error),
             abort_connection: AbortConnectionOption::QuickStop,
             rpdo_timeout_ms: Some(c.arm.rpdo_timeout_ms),
-            // Validated within 0.1..=1000 rad/s^2, so the conversion cannot fail at the counts
-            // the config allows; a failure would leave the drive's own (not none).
             velocity_every_syncs: c.arm.velocity_every_syncs,
-            quick_stop_decel_counts_s2: scale
-                .to_counts_per_s(c.arm.quick_stop_decel_rad_s2)
-                .ok()
-                .map(|counts| counts.max(1).unsigned_abs()),
+            quick_stop_decel_counts_s2: Some(quick_stop_decel),
             disable_unused_pdos: true,
             sdo_timeout_us: u64::from(c.arm.sdo_timeout_ms) * 1000,
         });

@@ -215,6 +215,35 @@ fn clearing_an_estop_during_its_retract_finishes_the_retract_then_disables() {
 }
 
 #[test]
+fn an_estop_while_the_drives_are_still_enabling_stops_them_and_moves_nothing() {
+    let mut b = Bench::new();
+    b.run_until("drives configured", 10.0, |s| {
+        s.mode == ControlMode::Disabled as u32
+    });
+    let tip = b.arm.tip_region_m();
+    b.command(CommandKind::Enable);
+    b.tick();
+    b.estop();
+    let s = b.run_for(1.0);
+    assert_eq!(s.mode, ControlMode::EStopped as u32);
+    assert!(
+        drive_states(&b)
+            .iter()
+            .all(|d| *d != DriveState::OperationEnabled),
+        "{:?}",
+        drive_states(&b)
+    );
+    assert!(tip_moved(b.arm.tip_region_m(), tip) < 0.0005, "moved");
+    b.command(CommandKind::ClearFault);
+    let s = b.run_for(0.2);
+    assert_eq!(
+        s.mode,
+        ControlMode::Disabled as u32,
+        "not enabled by the clear"
+    );
+}
+
+#[test]
 fn partial_feedback_a_30_n_reading_with_one_joint_frame_dropped_trips() {
     let mut b = pressing_16();
     // Joint 4's frames stop (dropped on the bus); at the same time the sensor reads 30 N.
