@@ -13,6 +13,21 @@ struct Checker {
 }
 
 impl Checker {
+    /// A time in ms within `min..=1000` and at least two control periods at `rate_hz`.
+    fn ms_of_ticks(&mut self, key: &str, ms: u16, min: u16, rate_hz: f64) {
+        let two_ticks_ms = 2000.0 / rate_hz;
+        if !(f64::from(ms) >= two_ticks_ms && (min..=1000).contains(&ms)) {
+            self.fail(
+                key,
+                ms,
+                format!(
+                    "must be within {min}..=1000 and at least two control periods \
+                     ({two_ticks_ms} ms at control.rate_hz = {rate_hz})"
+                ),
+            );
+        }
+    }
+
     fn fail(&mut self, key: &str, value: impl core::fmt::Display, message: impl Into<String>) {
         self.problems.push(Problem {
             key: key.to_owned(),
@@ -388,38 +403,26 @@ fn check_arm(k: &mut Checker, c: &Config) {
             ),
         );
     }
-    // At least two ticks: one late reading is not a joint that does not follow.
-    let two_ticks_ms = 2000.0 / c.control.rate_hz;
-    let rpdo_ms = f64::from(arm.rpdo_timeout_ms);
-    if !(rpdo_ms >= two_ticks_ms && rpdo_ms <= 1000.0) {
-        k.fail(
-            "arm.rpdo_timeout_ms",
-            arm.rpdo_timeout_ms,
-            format!(
-                "must be within 1..=1000 and at least two control periods ({two_ticks_ms} ms at \
-                 control.rate_hz = {})",
-                c.control.rate_hz
-            ),
-        );
-    }
+    // At least two ticks: one late set-point is not a silent controller.
+    k.ms_of_ticks(
+        "arm.rpdo_timeout_ms",
+        arm.rpdo_timeout_ms,
+        1,
+        c.control.rate_hz,
+    );
     k.range(
         "arm.quick_stop_decel_rad_s2",
         arm.quick_stop_decel_rad_s2,
         0.1,
         1000.0,
     );
-    let ms = f64::from(arm.following_error_ms);
-    if !(ms >= two_ticks_ms && (2.0..=1000.0).contains(&ms)) {
-        k.fail(
-            "arm.following_error_ms",
-            arm.following_error_ms,
-            format!(
-                "must be within 2..=1000 and at least two control periods ({two_ticks_ms} ms at \
-                 control.rate_hz = {})",
-                c.control.rate_hz
-            ),
-        );
-    }
+    // At least two ticks: one late reading is not a joint that does not follow.
+    k.ms_of_ticks(
+        "arm.following_error_ms",
+        arm.following_error_ms,
+        2,
+        c.control.rate_hz,
+    );
 }
 
 /// Most CAN buses one controller drives.

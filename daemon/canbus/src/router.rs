@@ -105,16 +105,6 @@ impl Router {
         &self.bits
     }
 
-    /// The buses, in index order.
-    pub fn buses(&self) -> &[Box<dyn CanBus>] {
-        &self.buses
-    }
-
-    /// The buses, in index order, mutably (for their own statistics).
-    pub fn buses_mut(&mut self) -> &mut [Box<dyn CanBus>] {
-        &mut self.buses
-    }
-
     fn poll(&mut self) -> Result<Option<(CanFrame, usize)>, BusError> {
         let n = self.buses.len();
         for k in 0..n {

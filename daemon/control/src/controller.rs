@@ -143,9 +143,6 @@ pub struct Controller {
     last_tick_ns: Option<u64>,
     /// The joint steps commanded at the last tick (for the joint acceleration limit), rad.
     last_dq: JointVector,
-    /// The latched EStop may retract: every drive was following (Operation enabled, enabled
-    /// on request) when it came. Otherwise (the drives still enabling, say) it quick-stops.
-    estop_may_retract: bool,
     /// The drives were sent a quick stop at the last tick (statuswords lag it by a tick or two).
     quick_stopping: bool,
     watching: bool,
@@ -243,7 +240,6 @@ impl Controller {
             lifecycle_ticks: 0,
             last_tick_ns: None,
             last_dq: JointVector::zeros(),
-            estop_may_retract: false,
             quick_stopping: false,
             watching: false,
             startup_attempts: [0; JOINTS],
@@ -934,18 +930,11 @@ impl Controller {
             // The law found no contact to guide (checked on this tick's reading): say so.
             self.reject(RejectReason::OtherInvalid);
         }
-        if self.estop {
-            // Retracting needs drives that follow now: an EStop while they are still being
-            // enabled must not finish enabling them and move the arm.
-            self.estop_may_retract = self.enable_requested
-                && self
-                    .masters
-                    .iter()
-                    .all(|m| m.state() == Some(DriveState::OperationEnabled));
-            if !self.estop_may_retract {
-                self.enable_requested = false;
-            }
-        }
+        let drives_following = self.enable_requested
+            && self
+                .masters
+                .iter()
+                .all(|m| m.state() == Some(DriveState::OperationEnabled));
         let shaped = self.shaper.shape(
             &ShaperInput {
                 joints_fresh: joints_fresh || self.lifecycle == Lifecycle::Starting,
@@ -963,6 +952,7 @@ impl Controller {
                 },
                 setpoint_m: law_out.setpoint_m,
                 elapsed_ns,
+                drives_following,
                 events: SafetyEvents {
                     estop: core::mem::take(&mut self.estop),
                     heartbeat_lost: core::mem::take(&mut self.heartbeat_lost),
@@ -972,14 +962,10 @@ impl Controller {
             self.s.period_s,
         );
         self.check_following();
-        let estop_stops =
-            self.shaper.latched().contains(FaultBits::ESTOP) && !self.estop_may_retract;
         let quick_stop = shaped.action == SafetyAction::QuickStop
-            || estop_stops
             || self.controller_faults & QUICK_STOP_FAULTS != 0;
         self.quick_stopping = quick_stop;
         match shaped.action {
-            _ if estop_stops => self.law.stop(),
             SafetyAction::Retract => self.pending_law = Some(LawCommand::Retract),
             SafetyAction::QuickStop => self.law.stop(),
             SafetyAction::Pass | SafetyAction::Hold => {}

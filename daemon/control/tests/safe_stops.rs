@@ -30,13 +30,7 @@ fn pressing_16_with(edit: impl FnOnce(&mut Config)) -> Bench {
         d.comm_timeout_floor_us = floor_us;
     }
     b.arm = FakeArm::new(params, FlatSpring::default());
-    b.run_until("drives configured", 10.0, |s| {
-        s.mode == ControlMode::Disabled as u32
-    });
-    b.command(CommandKind::Enable);
-    b.run_until("enabled", 5.0, |s| s.mode == ControlMode::Enabled as u32);
-    b.settle_at(0.075, 0.075, 16.0);
-    b
+    b.press_at(16.0)
 }
 
 /// Ticks until the fake arm's probe tip has moved less than 20 um in 200 ms; returns the last
@@ -364,13 +358,8 @@ fn stall_of_the_arm_under_the_design_policy_quick_stops_and_latches() {
                 c.safety.stall_limit_ms = 5.0;
             },
             [0.0; 3],
-        );
-        b.run_until("drives configured", 10.0, |s| {
-            s.mode == ControlMode::Disabled as u32
-        });
-        b.command(CommandKind::Enable);
-        b.run_until("enabled", 5.0, |s| s.mode == ControlMode::Enabled as u32);
-        b.settle_at(0.075, 0.075, 16.0);
+        )
+        .press_at(16.0);
         b.max_force_n = 0.0;
         let tip = b.arm.tip_region_m();
         b.stall_arm(seconds);

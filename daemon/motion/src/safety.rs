@@ -408,6 +408,10 @@ pub struct ShaperInput {
     /// Measured time since the previous tick, ns: the staleness timer runs on it, so a stalled
     /// loop's ticks count for what they took. 0 counts as the nominal period.
     pub elapsed_ns: u64,
+    /// Every drive follows set-points now (enabled on request, in Operation enabled). An EStop
+    /// retracts only if they did when it came; else (still enabling, say) it quick-stops, so
+    /// that it never finishes enabling them to move the arm.
+    pub drives_following: bool,
     /// Events seen this tick.
     pub events: SafetyEvents,
 }
@@ -476,6 +480,8 @@ pub struct SafetyShaper {
     /// that counts as valid control) never reaches the quick-stop time of no valid control;
     /// the debt does, and latches `CONTROL_TIMEOUT` as a persistent failure would.
     ik_debt_ticks: u32,
+    /// The latched EStop came while the drives followed: it retracts before it stops.
+    estop_retracts: bool,
 }
 
 impl SafetyShaper {
@@ -492,6 +498,7 @@ impl SafetyShaper {
             pending: FaultBits::NONE,
             monitor: StalenessMonitor::default(),
             ik_debt_ticks: 0,
+            estop_retracts: false,
             rejects: RejectCounters::default(),
         }
     }
@@ -524,6 +531,7 @@ impl SafetyShaper {
         self.monitor.reset();
         self.last_velocity_m_s = Vector3::zeros();
         self.ik_debt_ticks = 0;
+        self.estop_retracts = false;
     }
 
     /// The loop could not carry out the last shaped set-point (`fault` is `IK_FAILURE` or
@@ -619,6 +627,9 @@ impl SafetyShaper {
         let mut active = core::mem::take(&mut self.pending);
 
         let ev = input.events;
+        if ev.estop && !self.latched.contains(FaultBits::ESTOP) {
+            self.estop_retracts = input.drives_following;
+        }
         if ev.estop {
             self.latched.insert(FaultBits::ESTOP);
         }
@@ -685,7 +696,7 @@ impl SafetyShaper {
         let action = if self.latched.intersects(FaultBits::QUICK_STOP) {
             SafetyAction::QuickStop
         } else if self.latched.intersects(FaultBits::RETRACT_THEN_STOP) {
-            if self.retracted() {
+            if self.retracted() || !self.estop_retracts {
                 SafetyAction::QuickStop
             } else {
                 SafetyAction::Retract
@@ -829,6 +840,7 @@ mod tests {
             measured_force_n: force,
             setpoint_m: setpoint,
             elapsed_ns: 1_000_000,
+            drives_following: true,
             events: SafetyEvents::default(),
         }
     }
@@ -914,6 +926,19 @@ mod tests {
             assert_eq!(out.action, SafetyAction::QuickStop, "held there");
             assert_eq!(out.setpoint_m, top);
         }
+        // The drives not following when it came (still enabling): a quick stop at once.
+        let mut s = SafetyShaper::new(config(), Vector3::new(0.01, 0.02, -0.01));
+        let mut input = ok_input(Vector3::new(0.05, 0.02, -0.02), 16.0);
+        input.events.estop = true;
+        input.drives_following = false;
+        assert_eq!(s.shape(&input, DT).action, SafetyAction::QuickStop);
+        input.events.estop = false;
+        input.drives_following = true;
+        assert_eq!(
+            s.shape(&input, DT).action,
+            SafetyAction::QuickStop,
+            "for good"
+        );
         // Above the retract height already: nothing to retract, a quick stop at once.
         let mut s = SafetyShaper::new(config(), Vector3::new(0.0, 0.0, 0.08));
         let mut input = ok_input(Vector3::new(0.0, 0.0, 0.08), 0.0);

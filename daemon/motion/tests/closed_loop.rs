@@ -132,6 +132,7 @@ impl Sim {
                 measured_force_n: measured_force,
                 setpoint_m: out.setpoint_m,
                 elapsed_ns: 1_000_000,
+                drives_following: true,
                 events: SafetyEvents::default(),
             },
             DT,

@@ -110,6 +110,7 @@ fn per_tick_functions_do_not_allocate() {
                     measured_force_n: input.measured_force_n,
                     setpoint_m: out.setpoint_m,
                     elapsed_ns: 1_000_000,
+                    drives_following: true,
                     events: SafetyEvents::default(),
                 },
                 0.001,

@@ -51,6 +51,23 @@ pub fn now_us() -> u64 {
     sono_ipc::now_ns() / 1000
 }
 
+/// The deployment's bus plan on the shared-memory buses of `ipc`'s namespace: one endpoint per
+/// `[arm] interfaces` entry behind a router, each node on its bus. `timed`: each bus a CAN
+/// wire at `arm.bitrate_bps` (what the arm and the controller see); untimed for an observer
+/// that must see every frame at once. Not RT-safe.
+pub fn open_buses(
+    ipc: &Ipc,
+    cfg: &sono_rt_config::Config,
+    timed: bool,
+) -> Result<sono_canbus::Router, IpcError> {
+    sono_canbus::shm::open_plan(
+        ipc,
+        cfg.arm.interfaces.len(),
+        sono_canbus::RouteTable::new(&cfg.node_buses()),
+        timed.then_some(cfg.arm.bitrate_bps),
+    )
+}
+
 /// Runs `arm` on `bus` until a termination signal or `stop()`. Opens the fault subscriber and
 /// the world publisher on `ipc` first (not RT-safe); the loop itself does not allocate.
 pub fn run<C: Contact, B: CanBus + ?Sized>(

@@ -6,7 +6,7 @@ use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use sono_canbus::{CanBus, RouteTable};
+use sono_canbus::CanBus;
 use sono_canopen::CanFrame;
 use sono_canopen::frame::CobKind;
 use sono_canopen::heartbeat::Heartbeat;
@@ -101,13 +101,7 @@ fn the_process_runs_the_arm_obeys_inject_and_stops_cleanly_on_sigterm() {
     // The controller's side of the shipped bus plan: every bus, each node on its own.
     let ipc = Ipc::open(&rig.settings, "test-controller").unwrap();
     let cfg = sono_rt_config::Config::load(CONFIG).unwrap();
-    let mut bus = sono_canbus::shm::open_plan(
-        &ipc,
-        cfg.arm.interfaces.len(),
-        RouteTable::new(&cfg.node_buses()),
-        None,
-    )
-    .unwrap();
+    let mut bus = sono_fake_arm::process::open_buses(&ipc, &cfg, false).unwrap();
     let world = ipc.subscriber(WORLD_TOPIC).unwrap();
     let mut child = KillOnDrop(rig.command().stderr(Stdio::piped()).spawn().unwrap());
     let mut err = BufReader::new(child.0.stderr.take().unwrap());

@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use sono_canbus::{CanBus, RouteTable};
+use sono_canbus::CanBus;
 use sono_canopen::cia402::DriveState;
 use sono_fake_arm::ipc::{WORLD_TOPIC, WorldState};
 use sono_hil_e2e::{Rig, summary};
@@ -51,13 +51,7 @@ impl World {
                 let ipc = Ipc::open(&settings, "e2e-world").unwrap();
                 let world = ipc.subscriber(WORLD_TOPIC).unwrap();
                 // Every bus of the plan: the drives are on three of them.
-                let mut bus = sono_canbus::shm::open_plan(
-                    &ipc,
-                    cfg.arm.interfaces.len(),
-                    RouteTable::new(&cfg.node_buses()),
-                    None,
-                )
-                .unwrap();
+                let mut bus = sono_fake_arm::process::open_buses(&ipc, &cfg, false).unwrap();
                 while !stop.load(Ordering::Relaxed) {
                     while let Ok(Some(f)) = bus.recv_timeout(Duration::ZERO) {
                         // EMCY (0x081-0x0FF) with error code 0x8250.

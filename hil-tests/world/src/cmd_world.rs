@@ -12,7 +12,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use sono_canbus::RouteTable;
 use sono_fake_arm::ipc::WORLD_TOPIC;
 use sono_fake_arm::{ArmParams, FakeArm, FlatSpring};
 use sono_ipc::{Ipc, IpcSettings, now_ns};
@@ -90,13 +89,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let spring = phantom_spring(&phantom);
     let mut arm = FakeArm::new(params, spring);
     let ipc = Ipc::open(&settings, "sono-hil-world").context("opening the IPC node")?;
-    let mut bus = sono_canbus::shm::open_plan(
-        &ipc,
-        cfg.arm.interfaces.len(),
-        RouteTable::new(&cfg.node_buses()),
-        Some(cfg.arm.bitrate_bps),
-    )
-    .context("opening the shared-memory CAN buses")?;
+    let mut bus = sono_fake_arm::process::open_buses(&ipc, &cfg, true)
+        .context("opening the shared-memory CAN buses")?;
     eprintln!(
         "sono-hil world: phantom {} ({} gel layers, contact stiffness {:.0} N/m), namespace {}",
         phantom.name, phantom.gel_layers, spring.stiffness_n_m, settings.namespace

@@ -286,13 +286,18 @@ impl Bench {
 
     /// Starts, enables and presses 14 N at the centre of the region.
     pub fn press(self) -> Self {
+        self.press_at(14.0)
+    }
+
+    /// Starts, enables and presses `force_n` at the centre of the region.
+    pub fn press_at(self, force_n: f64) -> Self {
         let mut b = self;
         b.run_until("drives configured", 10.0, |s| {
             s.mode == ControlMode::Disabled as u32
         });
         b.command(CommandKind::Enable);
         b.run_until("enabled", 5.0, |s| s.mode == ControlMode::Enabled as u32);
-        b.settle_at(0.075, 0.075, 14.0);
+        b.settle_at(0.075, 0.075, force_n);
         b
     }
 

@@ -18,7 +18,6 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand, ValueEnum};
-use sono_canbus::RouteTable;
 use sono_canopen::NodeId;
 use sono_fake_arm::ipc::{FAULT_TOPIC, FaultCommand, FaultKind};
 use sono_fake_arm::{ArmParams, FakeArm, FlatSpring, NodeMask};
@@ -221,13 +220,8 @@ fn run(cli: &Cli, cfg: &Config, settings: &IpcSettings) -> anyhow::Result<()> {
     }
     let mut arm = FakeArm::new(params, FlatSpring::default());
     let ipc = Ipc::open(settings, "sono-fake-arm").context("opening the IPC node")?;
-    let mut bus = sono_canbus::shm::open_plan(
-        &ipc,
-        cfg.arm.interfaces.len(),
-        RouteTable::new(&cfg.node_buses()),
-        Some(cfg.arm.bitrate_bps),
-    )
-    .context("opening the shared-memory CAN buses")?;
+    let mut bus = sono_fake_arm::process::open_buses(&ipc, cfg, true)
+        .context("opening the shared-memory CAN buses")?;
     let ids: Vec<NodeId> = cfg
         .arm
         .drive_node_ids
