@@ -100,12 +100,15 @@ impl UsFrame {
     }
 }
 
+/// Buses one shared-memory CAN service carries (a bus plan's `[arm] interfaces`, at most).
+pub const CAN_BUSES: usize = 4;
+
 /// One classic CAN frame on the shared-memory bus.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
 #[type_name("sono::CanWireFrame")]
 pub struct CanWireFrame {
-    /// Version, per-sender sequence number, send stamp.
+    /// Version, the sender's sequence number on this frame's bus, send stamp.
     pub header: Header,
     /// Identifier of the sending bus endpoint, so an endpoint can skip its own frames like a
     /// CAN controller does.
@@ -114,8 +117,10 @@ pub struct CanWireFrame {
     pub can_id: u32,
     /// Data length 0..=8.
     pub dlc: u8,
+    /// The bus of the plan the frame is on, `0..CAN_BUSES`.
+    pub bus: u8,
     /// Reserved, zero.
-    pub reserved: [u8; 3],
+    pub reserved: [u8; 2],
     /// Data bytes; only the first `dlc` are meaningful.
     pub data: [u8; 8],
 }
@@ -146,6 +151,68 @@ impl CanWireFrame {
                 max: 8.0,
             });
         }
+        if usize::from(self.bus) >= CAN_BUSES {
+            return Err(ValidationError::OutOfRange {
+                field: "bus",
+                value: f64::from(self.bus),
+                min: 0.0,
+                max: (CAN_BUSES - 1) as f64,
+            });
+        }
         Ok(())
+    }
+}
+
+/// Frames one endpoint of the shared-memory bus sends in one sample at most.
+pub const CAN_BATCH_FRAMES: usize = 32;
+
+/// The frames one endpoint of the shared-memory bus sent in one cycle (or at once), on every bus
+/// of the plan, in send order: one shared-memory sample instead of one per frame. Each frame keeps its own header
+/// (its sender's per-frame sequence number, its send stamp), so a receiver judges loss and
+/// timing per frame whatever the batching.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("sono::CanWireBatch")]
+pub struct CanWireBatch {
+    /// Version, the sender's batch number, publish stamp.
+    pub header: Header,
+    /// Frames in use (the first `len` of `frames`).
+    pub len: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// The frames; only the first `len` are meaningful.
+    pub frames: [CanWireFrame; CAN_BATCH_FRAMES],
+}
+
+impl Message for CanWireBatch {
+    fn header(&self) -> &Header {
+        &self.header
+    }
+}
+
+impl CanWireBatch {
+    /// An empty batch stamped `header`.
+    pub const fn new(header: Header) -> Self {
+        const EMPTY: CanWireFrame = CanWireFrame {
+            header: Header::new(0, 0),
+            sender_id: 0,
+            can_id: 0,
+            dlc: 0,
+            bus: 0,
+            reserved: [0; 2],
+            data: [0; 8],
+        };
+        Self {
+            header,
+            len: 0,
+            reserved: 0,
+            frames: [EMPTY; CAN_BATCH_FRAMES],
+        }
+    }
+
+    /// The frames in use, or `None` when `len` is beyond the capacity (each frame is checked
+    /// on its own with [`CanWireFrame::validate`]).
+    pub fn frames(&self) -> Option<&[CanWireFrame]> {
+        self.frames.get(..usize::try_from(self.len).ok()?)
     }
 }

@@ -23,8 +23,8 @@ mod validate;
 pub use command::{CommandKind, ControlCommand, MIN_MOVE_SPEED_M_S, ProbeTarget, TargetLimits};
 pub use fixed_str::FixedStr;
 pub use frame::{
-    CanWireFrame, FRAME_MAX_SIDE, FRAME_PIXEL_CAPACITY, FRAME_STATE_MAX_GAP_NS, FrameSource,
-    UsFrame,
+    CAN_BATCH_FRAMES, CAN_BUSES, CanWireBatch, CanWireFrame, FRAME_MAX_SIDE, FRAME_PIXEL_CAPACITY,
+    FRAME_STATE_MAX_GAP_NS, FrameSource, UsFrame,
 };
 pub use header::{Header, WIRE_VERSION};
 pub use quality::{QUALITY_CLASSES, QualityMethod, QualityScore};
@@ -74,6 +74,8 @@ unsafe impl PlainData for ScanCommand {}
 unsafe impl PlainData for ScanStatus {}
 // SAFETY: as above.
 unsafe impl PlainData for CanWireFrame {}
+// SAFETY: as above.
+unsafe impl PlainData for CanWireBatch {}
 
 /// A `u32` code on the wire that maps to a Rust enum; decoding an unknown code is an error, never UB.
 pub trait WireEnum: Sized + Copy {

@@ -144,8 +144,14 @@ pub struct LoopStats {
     pub longest_late_run: u64,
     /// Wake-up latency: actual wake-up minus the absolute deadline.
     pub wake_latency: Percentiles,
-    /// Compute time per tick: wake-up to set-points written.
+    /// Compute time per tick: the whole of the tick's work, from wake-up (SYNC sent) to the
+    /// state handed to the client bridge.
     pub compute: Percentiles,
+    /// Calls the loop thread made into the system heap since its first tick (its small blocks
+    /// come from a lock-free pool): 0 on a healthy controller.
+    pub heap_allocations: u64,
+    /// States the client bridge had no room for (it fell behind): not published.
+    pub states_dropped: u64,
 }
 
 /// The controller's state, published every tick.

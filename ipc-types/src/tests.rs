@@ -331,7 +331,8 @@ fn rejects_can_frames_with_extended_ids_or_long_data() {
         sender_id: 1,
         can_id: 0x181,
         dlc: 6,
-        reserved: [0; 3],
+        bus: 0,
+        reserved: [0; 2],
         data: [0; 8],
     };
     assert_eq!(good.validate(), Ok(()));
@@ -344,6 +345,36 @@ fn rejects_can_frames_with_extended_ids_or_long_data() {
         .is_err()
     );
     assert!(CanWireFrame { dlc: 9, ..good }.validate().is_err());
+    assert!(
+        CanWireFrame {
+            bus: CAN_BUSES as u8 - 1,
+            ..good
+        }
+        .validate()
+        .is_ok()
+    );
+    assert!(
+        CanWireFrame {
+            bus: CAN_BUSES as u8,
+            ..good
+        }
+        .validate()
+        .is_err()
+    );
+}
+
+#[test]
+fn a_batch_hands_out_only_the_frames_in_use_and_none_past_its_capacity() {
+    let mut batch = CanWireBatch::new(header());
+    assert_eq!(batch.frames().map(<[_]>::len), Some(0));
+    batch.len = 3;
+    assert_eq!(batch.frames().map(<[_]>::len), Some(3));
+    batch.len = CAN_BATCH_FRAMES as u32;
+    assert_eq!(batch.frames().map(<[_]>::len), Some(CAN_BATCH_FRAMES));
+    batch.len = CAN_BATCH_FRAMES as u32 + 1;
+    assert_eq!(batch.frames(), None);
+    batch.len = u32::MAX;
+    assert_eq!(batch.frames(), None);
 }
 
 #[test]
@@ -370,7 +401,7 @@ fn plain_data_messages_have_no_padding() {
     use core::mem::size_of;
     // Sum of field sizes == struct size means no implicit padding anywhere.
     assert_eq!(size_of::<Header>(), 4 + 4 + 8 + 8);
-    assert_eq!(size_of::<LoopStats>(), 6 * 8 + 2 * 24);
+    assert_eq!(size_of::<LoopStats>(), 8 * 8 + 2 * 24);
     assert_eq!(
         size_of::<RobotState>(),
         24 + 6 * 4
@@ -400,4 +431,8 @@ fn plain_data_messages_have_no_padding() {
         24 + 8 + 16 + 8 + 48 + (4 + 128) + 4
     );
     assert_eq!(size_of::<CanWireFrame>(), 24 + 8 + 4 + 1 + 3 + 8);
+    assert_eq!(
+        size_of::<CanWireBatch>(),
+        24 + 4 + 4 + CAN_BATCH_FRAMES * size_of::<CanWireFrame>()
+    );
 }

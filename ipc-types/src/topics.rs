@@ -6,7 +6,7 @@ use core::marker::PhantomData;
 use thiserror::Error;
 
 use crate::{
-    CanWireFrame, ControlCommand, ProbeTarget, QualityScore, RobotState, ScanCommand, ScanStatus,
+    CanWireBatch, ControlCommand, ProbeTarget, QualityScore, RobotState, ScanCommand, ScanStatus,
     UsFrame,
 };
 
@@ -205,24 +205,20 @@ pub const SCAN_STATUS: Topic<ScanStatus> = Topic::new(
 );
 /// `scan/command`: [`ScanCommand`]s for the planner.
 pub const SCAN_COMMAND: Topic<ScanCommand> = Topic::new("scan/command", SMALL);
-/// `can`: the shared-memory CAN bus; every endpoint publishes and subscribes, polling. Buffers sized for
-/// several milliseconds of a 1 kHz bus with 6 drives and a sensor.
-pub const CAN_BUS: Topic<CanWireFrame> = Topic::polled(
-    "can",
-    Qos {
-        max_publishers: 8,
-        max_subscribers: 8,
-        subscriber_max_buffer_size: 512,
-        history_size: 0,
-        max_loans: 4,
-        max_nodes: 32,
-    },
-);
-/// The shared-memory CAN buses of a bus plan (`[arm] interfaces`), by index: bus 0 is
-/// [`CAN_BUS`], the others `can1`, `can2`, `can3`, with its QoS.
-pub const CAN_BUSES: [Topic<CanWireFrame>; 4] = [
-    CAN_BUS,
-    Topic::polled("can1", CAN_BUS.qos),
-    Topic::polled("can2", CAN_BUS.qos),
-    Topic::polled("can3", CAN_BUS.qos),
-];
+/// The QoS of each direction of the shared-memory CAN buses: polled, [`CanWireBatch`]es (one
+/// per sender and cycle), buffers for a quarter of a second of a 1 kHz cycle.
+const CAN_QOS: Qos = Qos {
+    max_publishers: 8,
+    max_subscribers: 8,
+    subscriber_max_buffer_size: 256,
+    history_size: 0,
+    max_loans: 4,
+    max_nodes: 32,
+};
+/// `can/master`: the shared-memory CAN buses of a bus plan (`[arm] interfaces`, each frame
+/// naming its bus), master to devices. The bus master (the controller) publishes here;
+/// devices and observers subscribe.
+pub const CAN_FROM_MASTER: Topic<CanWireBatch> = Topic::polled("can/master", CAN_QOS);
+/// `can/devices`: the same buses, devices to master. Devices publish here; the master, the
+/// devices and observers subscribe.
+pub const CAN_FROM_DEVICES: Topic<CanWireBatch> = Topic::polled("can/devices", CAN_QOS);

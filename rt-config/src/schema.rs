@@ -90,6 +90,11 @@ pub struct Realtime {
     pub prefault_stack_bytes: usize,
     /// Timer slack of the loop thread, nanoseconds (1 = tightest).
     pub timer_slack_ns: u64,
+    /// The loop sleeps until this long before each deadline, then spins on the clock to it,
+    /// microseconds (0 = sleep to the deadline). Keeps a VM's vCPU from halting just before
+    /// the tick; costs this much CPU per period.
+    #[serde(default)]
+    pub spin_us: u64,
 }
 
 /// `[control.xy]`

@@ -200,6 +200,15 @@ fn check_control(k: &mut Checker, c: &Config) {
             "must be at least 1 (0 means the default of 50 us)",
         );
     }
+    // Half the period, in us (a rate that is not positive is refused on its own).
+    let half_period_us = 0.5e6 / ctl.rate_hz;
+    if ctl.rate_hz > 0.0 && rt.spin_us as f64 > half_period_us {
+        k.fail(
+            "control.realtime.spin_us",
+            rt.spin_us,
+            "must be at most half the period (the rest of the period is the tick's)",
+        );
+    }
     k.positive("control.xy.max_speed_m_s", ctl.xy.max_speed_m_s);
     k.positive("control.xy.max_accel_m_s2", ctl.xy.max_accel_m_s2);
     if ctl.xy.max_speed_m_s > c.safety.max_speed_m_s {
@@ -427,7 +436,7 @@ fn check_arm(k: &mut Checker, c: &Config) {
 
 /// Most CAN buses one controller drives.
 pub const MAX_BUSES: usize = 4;
-const _: () = assert!(MAX_BUSES == sono_ipc_types::topics::CAN_BUSES.len());
+const _: () = assert!(MAX_BUSES == sono_ipc_types::CAN_BUSES);
 
 /// The buses: names, the node of each drive and of the sensor on one of them, and each bus's
 /// worst-case load per cycle within [`sono_canopen::bus_load::MAX_LOAD`].

@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 use sono_canbus::{CanBus, CanFrame, ShmBus};
 use sono_ipc::{Ipc, IpcSettings, now_ns};
-use sono_ipc_types::{CanWireFrame, Header, Namespace, topics};
+use sono_ipc_types::{CanWireBatch, CanWireFrame, Header, Namespace, topics};
 
 const LATENCY_FRAMES: usize = 10_000;
 const STOP_ID: u32 = 0x7FF;
@@ -126,14 +126,19 @@ fn main() {
 
     // Baseline: the raw sono-ipc publish / receive on the same topic, same receiver.
     let ipc = Ipc::open(&settings, "bench-baseline").expect("open");
-    let publisher = ipc.publisher(topics::CAN_BUS).expect("publisher");
-    let subscriber = ipc.subscriber(topics::CAN_BUS).expect("subscriber");
-    let wire = CanWireFrame {
+    let publisher = ipc.publisher(topics::CAN_FROM_DEVICES).expect("publisher");
+    let subscriber = ipc
+        .subscriber(topics::CAN_FROM_DEVICES)
+        .expect("subscriber");
+    let mut wire = CanWireBatch::new(Header::new(0, now_ns()));
+    wire.len = 1;
+    wire.frames[0] = CanWireFrame {
         header: Header::new(0, now_ns()),
         sender_id: 1,
         can_id: 0x201,
         dlc: 4,
-        reserved: [0; 3],
+        bus: 0,
+        reserved: [0; 2],
         data: [1, 2, 3, 4, 0, 0, 0, 0],
     };
     let mut raw_send_ns = Vec::new();

@@ -2,10 +2,11 @@
 //!
 //! - [`CanBus`]: send one frame, receive the next one with a timeout. Everything that talks CAN
 //!   (the controller, the HIL drives, tools) codes against this trait only.
-//! - [`ShmBus`]: the user-space shared-memory bus over iceoryx2 (topic
-//!   [`CAN_BUS`](sono_ipc_types::topics::CAN_BUS)), for the HIL world: several processes, each
-//!   with endpoints that see every frame of every other endpoint. Polls are RT-safe after open;
-//!   sends too, except for one small allocation per frame inside iceoryx2 0.10 (see [`ShmBus`]).
+//! - [`ShmBus`]: the user-space shared-memory bus over iceoryx2, for the HIL world: one service
+//!   per direction and bus, one sample per sender and cycle (the master's frames to the
+//!   devices, the devices' frames to everyone). Polls and batched sends are RT-safe after
+//!   open; a flush too, except for one small allocation inside iceoryx2 0.10's loan (see
+//!   [`shm`]).
 //! - [`SocketCanBus`]: a Linux SocketCAN raw socket (real hardware or vcan), 11-bit frames only.
 //! - [`Router`]: several buses (a bus plan) behind one [`CanBus`], each frame on its node's bus.
 //! - [`MemoryHub`] / [`MemoryBus`]: an in-process bus for unit tests and in-process simulation
@@ -32,7 +33,7 @@ pub mod wire;
 pub use error::{BusError, ControllerReport};
 pub use memory::{DEFAULT_CAPACITY, MemoryBus, MemoryHub};
 pub use router::{Route, RouteTable, Router};
-pub use shm::{RX_QUEUE_FRAMES, ShmBus, TRACKED_SENDERS};
+pub use shm::{RX_QUEUE_BATCHES, ShmBus, Side, TRACKED_SENDERS};
 pub use socket::{SocketCanBus, SocketCanOpenError};
 pub use sono_canopen::CanFrame;
 pub use stats::BusStats;
@@ -44,8 +45,13 @@ pub use stats::BusStats;
 /// Errors are [`BusError`]s; see there which ones are reports (call again) and which are
 /// persistent.
 pub trait CanBus: Send {
-    /// Sends one frame.
+    /// Sends one frame (or, on a batching bus, queues it for the next [`CanBus::flush`]).
     fn send(&mut self, frame: &CanFrame) -> Result<(), BusError>;
+    /// Puts on the bus whatever the last sends queued (a batching shared-memory bus publishes
+    /// them as one sample); a no-op for buses that send at once (SocketCAN).
+    fn flush(&mut self) -> Result<(), BusError> {
+        Ok(())
+    }
     /// The next received frame, waiting up to `timeout` (Duration::ZERO = poll, never blocks).
     fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<CanFrame>, BusError>;
     /// As [`CanBus::recv_timeout`], with the index of the bus the frame came on (a
@@ -56,11 +62,43 @@ pub trait CanBus: Send {
     ) -> Result<Option<(CanFrame, Option<usize>)>, BusError> {
         Ok(self.recv_timeout(timeout)?.map(|f| (f, None)))
     }
+    /// Takes in what is waiting now without waiting, at most `max` frames: `each` gets every
+    /// frame (with its bus, as [`CanBus::recv_from`]) and every error in order. A persistent
+    /// error ends the drain (of that bus, on a [`Router`]). Returns the frames taken. With the
+    /// same result as polling until `None`, in fewer operations where a bus can (the
+    /// shared-memory bus looks at its queues once). RT-safe as the bus's polls are.
+    fn drain(&mut self, max: usize, each: &mut Drained<'_>) -> usize {
+        let mut n = 0;
+        while n < max {
+            match self.recv_from(Duration::ZERO) {
+                Ok(Some(frame)) => {
+                    n += 1;
+                    each(Ok(frame));
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    let persistent = !e.is_report();
+                    each(Err(e));
+                    if persistent {
+                        break;
+                    }
+                }
+            }
+        }
+        n
+    }
 }
+
+/// What [`CanBus::drain`] hands out: a frame with the index of its bus, or an error.
+pub type Drained<'a> = dyn FnMut(Result<(CanFrame, Option<usize>), BusError>) + 'a;
 
 impl<B: CanBus + ?Sized> CanBus for Box<B> {
     fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
         (**self).send(frame)
+    }
+
+    fn flush(&mut self) -> Result<(), BusError> {
+        (**self).flush()
     }
 
     fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<CanFrame>, BusError> {
@@ -72,6 +110,10 @@ impl<B: CanBus + ?Sized> CanBus for Box<B> {
         timeout: Duration,
     ) -> Result<Option<(CanFrame, Option<usize>)>, BusError> {
         (**self).recv_from(timeout)
+    }
+
+    fn drain(&mut self, max: usize, each: &mut Drained<'_>) -> usize {
+        (**self).drain(max, each)
     }
 }
 
@@ -80,6 +122,10 @@ impl<B: CanBus + ?Sized> CanBus for &mut B {
         (**self).send(frame)
     }
 
+    fn flush(&mut self) -> Result<(), BusError> {
+        (**self).flush()
+    }
+
     fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<CanFrame>, BusError> {
         (**self).recv_timeout(timeout)
     }
@@ -89,5 +135,9 @@ impl<B: CanBus + ?Sized> CanBus for &mut B {
         timeout: Duration,
     ) -> Result<Option<(CanFrame, Option<usize>)>, BusError> {
         (**self).recv_from(timeout)
+    }
+
+    fn drain(&mut self, max: usize, each: &mut Drained<'_>) -> usize {
+        (**self).drain(max, each)
     }
 }

@@ -10,10 +10,9 @@ use std::time::{Duration, Instant};
 
 use crate::{BusError, BusStats, CanBus, CanFrame};
 
-/// Receive queue depth of each endpoint by default: the shared-memory bus's subscriber buffer.
-pub const DEFAULT_CAPACITY: usize = sono_ipc_types::topics::CAN_BUS
-    .qos
-    .subscriber_max_buffer_size;
+/// Receive queue depth of each endpoint by default, in frames (about as many as the
+/// shared-memory bus holds for a sender sending a frame or two per sample).
+pub const DEFAULT_CAPACITY: usize = 512;
 
 #[derive(Debug, Default)]
 struct Queue {

@@ -5,7 +5,7 @@
 use core::time::Duration;
 use std::time::Instant;
 
-use crate::{BusError, CanBus, CanFrame};
+use crate::{BusError, CanBus, CanFrame, ShmBus};
 use sono_canopen::bus_load::frame_bits_worst;
 
 /// Where a frame goes.
@@ -72,7 +72,7 @@ impl RouteTable {
 
 /// Several buses behind one [`CanBus`]. Allocation-free after [`Router::new`].
 pub struct Router {
-    buses: Vec<Box<dyn CanBus>>,
+    buses: Buses,
     /// Worst-case bits of every frame sent or received, per bus: the measured load.
     bits: Vec<u64>,
     table: RouteTable,
@@ -80,10 +80,19 @@ pub struct Router {
     next: usize,
 }
 
+/// What carries a router's buses.
+enum Buses {
+    /// One endpoint per bus (SocketCAN interfaces, in-process buses).
+    Each(Vec<Box<dyn CanBus>>),
+    /// One shared-memory endpoint carrying every bus of the plan: a cycle's frames on all of
+    /// them travel as one sample.
+    Shared(Box<ShmBus>),
+}
+
 impl core::fmt::Debug for Router {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.debug_struct("Router")
-            .field("buses", &self.buses.len())
+            .field("buses", &self.bits.len())
             .finish()
     }
 }
@@ -93,7 +102,18 @@ impl Router {
     pub fn new(buses: Vec<Box<dyn CanBus>>, table: RouteTable) -> Self {
         Self {
             bits: vec![0; buses.len()],
-            buses,
+            buses: Buses::Each(buses),
+            table,
+            next: 0,
+        }
+    }
+
+    /// Routes over the buses of one shared-memory plan endpoint
+    /// ([`ShmBus::open_plan_endpoint`]; its bus `i` is bus `i` of `table`). Not RT-safe.
+    pub fn shared(bus: ShmBus, table: RouteTable) -> Self {
+        Self {
+            bits: vec![0; bus.buses().end],
+            buses: Buses::Shared(Box::new(bus)),
             table,
             next: 0,
         }
@@ -105,17 +125,45 @@ impl Router {
         &self.bits
     }
 
+    /// Sends on bus `i`, counting its bits.
+    fn send_on(&mut self, i: usize, frame: &CanFrame) -> Result<(), BusError> {
+        let sent = match &mut self.buses {
+            Buses::Each(buses) => match buses.get_mut(i) {
+                Some(bus) => bus.send(frame),
+                None => Err(BusError::Undelivered),
+            },
+            Buses::Shared(bus) => bus.send_on(i, frame),
+        };
+        if sent.is_ok()
+            && let Some(bits) = self.bits.get_mut(i)
+        {
+            *bits += u64::from(frame_bits_worst(frame.dlc()));
+        }
+        sent
+    }
+
     fn poll(&mut self) -> Result<Option<(CanFrame, usize)>, BusError> {
-        let n = self.buses.len();
+        let buses = match &mut self.buses {
+            Buses::Each(buses) => buses,
+            Buses::Shared(bus) => {
+                let received = bus.recv_from(Duration::ZERO)?;
+                return Ok(received.map(|(frame, i)| {
+                    let i = i.unwrap_or(0);
+                    if let Some(bits) = self.bits.get_mut(i) {
+                        *bits += u64::from(frame_bits_worst(frame.dlc()));
+                    }
+                    (frame, i)
+                }));
+            }
+        };
+        let n = buses.len();
         for k in 0..n {
             let i = (self.next + k) % n;
             // A failing bus is reported, and the next poll starts past it: it never keeps the
             // others from being read.
-            let received = self.buses[i]
-                .recv_timeout(Duration::ZERO)
-                .inspect_err(|_| {
-                    self.next = (i + 1) % n;
-                })?;
+            let received = buses[i].recv_timeout(Duration::ZERO).inspect_err(|_| {
+                self.next = (i + 1) % n;
+            })?;
             if let Some(frame) = received {
                 self.next = (i + 1) % n;
                 self.bits[i] += u64::from(frame_bits_worst(frame.dlc()));
@@ -131,26 +179,70 @@ impl CanBus for Router {
     /// them all). RT-safe as the buses are.
     fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
         match self.table.route(frame) {
-            Route::Bus(i) => match self.buses.get_mut(i) {
-                Some(bus) => {
-                    bus.send(frame)?;
-                    self.bits[i] += u64::from(frame_bits_worst(frame.dlc()));
-                    Ok(())
-                }
-                None => Err(BusError::Undelivered),
-            },
+            Route::Bus(i) => self.send_on(i, frame),
             Route::All => {
                 let mut first = Ok(());
-                for (bus, bits) in self.buses.iter_mut().zip(&mut self.bits) {
-                    match bus.send(frame) {
-                        Ok(()) => *bits += u64::from(frame_bits_worst(frame.dlc())),
-                        Err(e) if first.is_ok() => first = Err(e),
-                        Err(_) => {}
+                for i in 0..self.bits.len() {
+                    if let Err(e) = self.send_on(i, frame)
+                        && first.is_ok()
+                    {
+                        first = Err(e);
                     }
                 }
                 first
             }
             Route::Nowhere => Err(BusError::Undelivered),
+        }
+    }
+
+    /// Drains every bus in turn (starting one further each time, so no bus always comes
+    /// last), each frame with its bus's index; a bus's persistent error ends only its drain.
+    fn drain(&mut self, max: usize, each: &mut crate::Drained<'_>) -> usize {
+        let bits = &mut self.bits;
+        match &mut self.buses {
+            Buses::Shared(bus) => bus.drain(max, &mut |r| {
+                if let Ok((frame, i)) = &r
+                    && let Some(b) = bits.get_mut(i.unwrap_or(0))
+                {
+                    *b += u64::from(frame_bits_worst(frame.dlc()));
+                }
+                each(r.map(|(frame, i)| (frame, Some(i.unwrap_or(0)))));
+            }),
+            Buses::Each(buses) => {
+                let n = buses.len();
+                let mut taken = 0;
+                for k in 0..n {
+                    let i = (self.next + k) % n;
+                    let bits = &mut bits[i];
+                    taken += buses[i].drain(max - taken, &mut |r| match r {
+                        Ok((frame, _)) => {
+                            *bits += u64::from(frame_bits_worst(frame.dlc()));
+                            each(Ok((frame, Some(i))));
+                        }
+                        Err(e) => each(Err(e)),
+                    });
+                }
+                self.next = (self.next + 1) % n.max(1);
+                taken
+            }
+        }
+    }
+
+    /// Flushes every bus (the first error is returned after trying them all).
+    fn flush(&mut self) -> Result<(), BusError> {
+        match &mut self.buses {
+            Buses::Shared(bus) => bus.flush(),
+            Buses::Each(buses) => {
+                let mut first = Ok(());
+                for bus in buses {
+                    if let Err(e) = bus.flush()
+                        && first.is_ok()
+                    {
+                        first = Err(e);
+                    }
+                }
+                first
+            }
         }
     }
 

@@ -1,30 +1,45 @@
 //! The user-space shared-memory CAN bus over iceoryx2, for the HIL world.
 //!
-//! Every endpoint has one publisher and one subscriber on the namespace's
-//! [`CAN_BUS`](sono_ipc_types::topics::CAN_BUS) topic, so every endpoint receives what every
-//! other one sends. Each [`CanWireFrame`] carries the sender's `sender_id`; an endpoint skips its
-//! own frames, like a CAN controller that does not receive what it transmits.
+//! A namespace's buses (a bus plan has up to four: `can`, `can1`, `can2`, `can3`) travel on two
+//! services, one per direction, each frame naming its bus: [`topics::CAN_FROM_MASTER`] (the bus
+//! master, the controller, publishes; devices listen) and [`topics::CAN_FROM_DEVICES`] (the
+//! devices publish; everyone listens). A [`Side::Master`] endpoint publishes master-to-devices
+//! and subscribes only devices-to-master, so it never reads back its own frames; a
+//! [`Side::Device`] endpoint (the fake arm, tools, observers) publishes devices-to-master and
+//! subscribes both, so it hears every frame but its own (skipped by `sender_id`, like a CAN
+//! controller that does not receive what it transmits). An endpoint carries one bus
+//! ([`ShmBus::open_side`]: it hears that bus's frames only) or every bus of the plan
+//! ([`ShmBus::open_plan_endpoint`], behind a [`crate::Router`] from [`open_plan`]).
 //!
-//! A bus plan has up to four such buses per namespace ([`topics::CAN_BUSES`]: `can`, `can1`,
-//! `can2`, `can3`). An endpoint opened with [`ShmBus::open_timed`] (what the controller, the
-//! fake arm and the HIL world use) runs the [`crate::wire`] model: each frame is delivered when
-//! a classic CAN wire at the configured bit rate would have carried it, after arbitration by
-//! identifier and whatever queued before it, and its own sends fill a transmit queue of
-//! [`TX_QUEUE_FRAMES`] (then `TxFull`). An untimed endpoint ([`ShmBus::open`], tools and the
-//! bus's own tests) gets frames as soon as they are published.
+//! One sample carries a [`CanWireBatch`]: the frames an endpoint sent since its last
+//! [`CanBus::flush`], on all its buses (a batching endpoint, [`ShmBus::batched`]: the
+//! controller flushes once a cycle, the fake arm once per step), or a single frame (the
+//! default: each send is published at once). So the controller's cycle is one sample out and
+//! one in. Every frame keeps its own header (its sender's sequence number on its bus, its send
+//! stamp), so loss and timing are judged per frame.
+//!
+//! An endpoint opened timed ([`ShmBus::open_timed`], [`open_plan`] with a bit rate: the
+//! controller, the fake arm and the HIL world) runs the [`crate::wire`] model for each bus: each
+//! frame is delivered when a classic CAN wire at the configured bit rate would have carried it,
+//! after arbitration by identifier and whatever queued before it, and its own sends fill a
+//! transmit queue of [`TX_QUEUE_FRAMES`] per bus (then `TxFull`). An untimed endpoint gets
+//! frames as soon as they are published.
 //!
 //! What it guarantees, and how it differs from a real bus:
 //! - Per-sender order is kept. Untimed, there is no global order *across* senders: iceoryx2
 //!   keeps one queue per publisher-subscriber pair and drains them connection by connection,
 //!   where a real bus serialises all frames by arbitration (the timed model does).
-//! - Each pair's queue holds [`RX_QUEUE_FRAMES`] unread frames. On overflow iceoryx2 ("safe
-//!   overflow") drops the *oldest* unread frame; the receiver sees the gap in the sender's
-//!   `header.seq` and reports [`BusError::Overrun`] with the number lost, then returns the frame
-//!   that revealed the gap. A loss before the first frame this endpoint ever read from a sender
-//!   cannot be seen (the first frame sets the baseline).
-//! - Senders are tracked in a fixed table of [`TRACKED_SENDERS`]; beyond that the least recently
-//!   heard one is forgotten (its next frame sets a new baseline).
-//! - At most `CAN_BUS.qos.max_publishers` (8) endpoints can be open at once on one namespace.
+//! - A master endpoint does not hear another master endpoint (CANopen has one master; a tool
+//!   that plays a second one is heard by the devices only).
+//! - Each pair's queue holds [`RX_QUEUE_BATCHES`] unread samples. On overflow iceoryx2 ("safe
+//!   overflow") drops the *oldest* unread sample; the receiver sees the gap in the sender's
+//!   per-frame `header.seq` and reports [`BusError::Overrun`] with the number of frames lost,
+//!   then returns the frame that revealed the gap. A loss before the first frame this endpoint
+//!   ever read from a sender cannot be seen (the first frame sets the baseline).
+//! - Senders are tracked per bus in a fixed table of [`TRACKED_SENDERS`]; beyond that the least
+//!   recently heard one is forgotten (its next frame sets a new baseline).
+//! - At most 8 endpoints of each side can be open at once on one namespace (a plan endpoint
+//!   counts once, whatever its buses).
 //! - A receiver connects to a new sender on its next poll. Frames of a sender that closes (or
 //!   dies) before a receiver polled even once since the sender opened are lost to that receiver:
 //!   the sender's shared memory goes with it. Receivers that were connected still get everything
@@ -33,18 +48,20 @@
 //!   namespace cleans dead nodes; the others keep working meanwhile.
 //!
 //! Real-time: a poll (`recv_timeout(Duration::ZERO)`) allocates nothing, takes no lock and makes
-//! no system call in steady state. [`CanBus::send`] takes no lock and makes no system call (a
-//! loan, a copy, an atomic publish; the clock is the vDSO), but iceoryx2 0.10 heap-allocates one
-//! small `Rc` per loaned sample (freed at send): a malloc fast path, not allocation-free
-//! (`tests/rt_alloc.rs` pins it). iceoryx2 re-establishes connections inside send/receive when
-//! an endpoint joins or leaves, which maps shared memory: on topology changes, not per frame.
+//! no system call in steady state; nor does a batched [`CanBus::send`] (a copy into the batch).
+//! A publish (a flush, or an unbatched send) takes no lock and makes no system call (a loan, a
+//! copy, an atomic publish; the clock is the vDSO), but iceoryx2 0.10 heap-allocates one small
+//! `Rc` per loaned sample (freed at send): once per flush (`tests/rt_alloc.rs` pins it; the
+//! controller's loop thread serves it from its real-time pool, `sono_rt_config::rt_alloc`).
+//! iceoryx2 re-establishes connections inside send/receive when an endpoint joins or leaves,
+//! which maps shared memory: on topology changes, not per frame.
 
 use core::time::Duration;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
 use sono_ipc::{Ipc, IpcError, IpcSettings, PublishError, Publisher, Subscriber, now_ns};
-use sono_ipc_types::{CanWireFrame, Header, topics};
+use sono_ipc_types::{CAN_BATCH_FRAMES, CAN_BUSES, CanWireBatch, CanWireFrame, Header, topics};
 
 use crate::wire::Wire;
 use crate::{BusError, BusStats, CanBus, CanFrame};
@@ -55,11 +72,20 @@ pub const WIRE_FRAMES: usize = 1024;
 /// A timed endpoint's transmit queue (a CAN controller's; SocketCAN's `txqueuelen`).
 pub const TX_QUEUE_FRAMES: usize = 32;
 
-/// Unread frames each endpoint can hold per sender before the oldest is dropped.
-pub const RX_QUEUE_FRAMES: usize = topics::CAN_BUS.qos.subscriber_max_buffer_size;
+/// Unread samples (batches) each endpoint can hold per sender before the oldest is dropped.
+pub const RX_QUEUE_BATCHES: usize = topics::CAN_FROM_MASTER.qos.subscriber_max_buffer_size;
+
+/// Which direction of a bus an endpoint sends on (see the [module docs](crate::shm)).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Side {
+    /// The bus master (the controller): sends master-to-devices, hears the devices only.
+    Master,
+    /// A device, tool or observer: sends devices-to-master, hears both directions.
+    Device,
+}
 
 /// Senders whose sequence numbers an endpoint tracks to detect lost frames.
-pub const TRACKED_SENDERS: usize = 16;
+pub const TRACKED_SENDERS: usize = 32;
 
 /// How long `recv_timeout` spins before it starts sleeping in small steps.
 const SPIN_FOR: Duration = Duration::from_micros(20);
@@ -132,17 +158,19 @@ impl SenderTable {
     }
 }
 
-/// One endpoint of the shared-memory CAN bus of a namespace (see the [module docs](crate::shm) for
-/// ordering, overrun and real-time behaviour).
+/// One endpoint of the shared-memory CAN buses of a namespace: one bus ([`ShmBus::open_side`])
+/// or every bus of a plan ([`ShmBus::open_plan_endpoint`], what [`open_plan`] routes over).
+/// See the [module docs](crate::shm) for sides, batching, ordering, overrun and real-time
+/// behaviour.
 ///
 /// ```no_run
 /// use sono_canbus::{CanBus, CanFrame, ShmBus};
 /// use sono_ipc::{Ipc, IpcSettings};
 /// use sono_ipc_types::Namespace;
 /// # fn main() -> Result<(), Box<dyn std::error::Error>> {
-/// let ipc = Ipc::open(&IpcSettings::new(Namespace::new("rig")?), "controller")?;
+/// let ipc = Ipc::open(&IpcSettings::new(Namespace::new("rig")?), "tool")?;
 /// let mut bus = ShmBus::open(&ipc)?;
-/// bus.send(&CanFrame::new(0x080, &[])?)?; // SYNC
+/// bus.send(&CanFrame::new(0x701, &[0x05])?)?; // a heartbeat, as a device
 /// while let Some(frame) = bus.recv_timeout(std::time::Duration::ZERO)? {
 ///     println!("{frame:?}");
 /// }
@@ -150,33 +178,64 @@ impl SenderTable {
 /// ```
 pub struct ShmBus {
     // Ports first: fields drop in order, and an owned node must outlive its ports.
-    publisher: Publisher<CanWireFrame>,
-    subscriber: Subscriber<CanWireFrame>,
+    publisher: Publisher<CanWireBatch>,
+    /// Devices-to-master (both sides), then master-to-devices (devices only).
+    subscribers: [Option<Subscriber<CanWireBatch>>; 2],
+    side: Side,
     sender_id: u64,
-    next_seq: u64,
+    /// The buses this endpoint carries: `first_bus..first_bus + bus_count`.
+    first_bus: usize,
+    bus_count: usize,
+    /// The sequence number of the next frame sent on each bus.
+    next_seq: [u64; CAN_BUSES],
+    /// Samples published so far (the batches' own sequence numbers).
+    batches: u64,
+    /// Whether sends wait in `outgoing` for the next flush (else each is published at once).
+    batching: bool,
+    outgoing: CanWireBatch,
+    /// The sample being read: its frames from `inbox_next` on are still to be handed out.
+    inbox: CanWireBatch,
+    inbox_next: usize,
+    /// The subscriber the next receive starts with (round robin).
+    next_subscriber: usize,
     senders: SenderTable,
-    /// What revealed an overrun (a valid frame with its sender and stamp, or a malformed one's
-    /// `Invalid`); handed out by the next receive.
-    pending: Option<Result<(CanFrame, u64, u64), BusError>>,
-    /// The wire model of a timed bus (`None`: frames arrive as soon as they are published).
-    wire: Option<Wire>,
+    /// What revealed an overrun (a valid frame with its bus, sender and stamp, or a malformed
+    /// one's `Invalid`); handed out by the next receive.
+    pending: Option<Result<Heard, BusError>>,
+    /// The wire model of each bus carried, when timed (`None`: frames arrive as soon as they
+    /// are published).
+    wires: [Option<Wire>; CAN_BUSES],
+    /// The bus whose wire delivers first at the next receive (round robin).
+    next_wire: usize,
     stats: BusStats,
     ipc: Option<Ipc>,
 }
 
+/// A valid frame of another endpoint as read: the frame, its bus, its sender and send stamp.
+#[derive(Debug, Clone, Copy)]
+struct Heard {
+    frame: CanFrame,
+    bus: usize,
+    sender: u64,
+    stamp_ns: u64,
+}
+
 // SAFETY: the iceoryx2 ports inside are `!Send` only because their shared state is an `Rc`
 // (iceoryx2's `SingleThreaded` policy for `ipc::Service`). Every clone of those `Rc`s lives
-// inside this value: a loaned sample is sent (or dropped) before `send` returns and a received
-// sample is copied out and dropped before `recv_timeout` returns, so no clone escapes. Moving
-// the whole `ShmBus` to another thread therefore moves all owners of each `Rc` together, and
-// nothing touches them from two threads. The rest (port factories, the node state they share
-// with the `Ipc` through `Arc`, the owned `Ipc` itself) is `Send` already. `ShmBus` is not
-// `Sync`: `&ShmBus` must never be shared, which `CanBus`'s `&mut self` methods ensure.
+// inside this value: a loaned sample is sent (or dropped) before `send`/`flush` returns and a
+// received sample is copied out and dropped before `recv_timeout` returns, so no clone
+// escapes. Moving the whole `ShmBus` to another thread therefore moves all owners of each `Rc`
+// together, and nothing touches them from two threads. The rest (port factories, the node
+// state they share with the `Ipc` through `Arc`, the owned `Ipc` itself) is `Send` already.
+// `ShmBus` is not `Sync`: `&ShmBus` must never be shared, which `CanBus`'s `&mut self` methods
+// ensure.
 unsafe impl Send for ShmBus {}
 
 impl core::fmt::Debug for ShmBus {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.debug_struct("ShmBus")
+            .field("side", &self.side)
+            .field("buses", &(self.first_bus..self.first_bus + self.bus_count))
             .field("sender_id", &format_args!("{:#x}", self.sender_id))
             .field("stats", &self.stats)
             .finish()
@@ -184,55 +243,123 @@ impl core::fmt::Debug for ShmBus {
 }
 
 impl ShmBus {
-    /// Opens an endpoint on `ipc`'s namespace. Not RT-safe (creates ports, maps memory): call
-    /// it at start-up. The node must stay open while the endpoint is used.
+    /// Opens a device-side endpoint on bus 0 of `ipc`'s namespace. Not RT-safe (creates ports,
+    /// maps memory): call it at start-up. The node must stay open while the endpoint is used.
     pub fn open(ipc: &Ipc) -> Result<Self, IpcError> {
         Self::open_bus(ipc, 0)
     }
 
-    /// As [`ShmBus::open_bus`], timed as a classic CAN wire at `bitrate_bps` (see
+    /// As [`ShmBus::open_side`], timed as a classic CAN wire at `bitrate_bps` (see
     /// [`crate::wire`]): each frame arrives when the wire has carried it, after arbitration and
     /// whatever queued before it. Not RT-safe.
-    pub fn open_timed(ipc: &Ipc, index: usize, bitrate_bps: u32) -> Result<Self, IpcError> {
-        let mut bus = Self::open_bus(ipc, index)?;
-        bus.wire = Some(Wire::new(bitrate_bps, WIRE_FRAMES, TX_QUEUE_FRAMES));
+    pub fn open_timed(
+        ipc: &Ipc,
+        index: usize,
+        side: Side,
+        bitrate_bps: u32,
+    ) -> Result<Self, IpcError> {
+        let mut bus = Self::open_side(ipc, index, side)?;
+        bus.time(bitrate_bps);
         Ok(bus)
     }
 
-    /// Opens an endpoint on bus `index` of the namespace ([`topics::CAN_BUSES`]; an index
-    /// beyond them is the last). Not RT-safe.
+    /// A device-side endpoint on bus `index` of the namespace (0..4; an index beyond them is
+    /// the last). Not RT-safe.
     pub fn open_bus(ipc: &Ipc, index: usize) -> Result<Self, IpcError> {
-        let topic = topics::CAN_BUSES[index.min(topics::CAN_BUSES.len() - 1)];
-        // Subscriber first: a frame published by another endpoint from now on reaches it.
-        let subscriber = ipc.subscriber(topic)?;
-        let publisher = ipc.publisher(topic)?;
+        Self::open_side(ipc, index, Side::Device)
+    }
+
+    /// An endpoint of `side` on bus `index` of the namespace (0..4; an index beyond them is the
+    /// last). It hears the frames of that bus only. Not RT-safe.
+    pub fn open_side(ipc: &Ipc, index: usize, side: Side) -> Result<Self, IpcError> {
+        Self::open_range(ipc, index.min(CAN_BUSES - 1), 1, side)
+    }
+
+    /// One endpoint of `side` on the first `buses` buses of the namespace (1..=4), each frame
+    /// sent on the bus [`ShmBus::send_on`] names and received with its bus
+    /// ([`CanBus::recv_from`]): a whole bus plan in one pair of ports, so that a cycle's frames
+    /// on every bus travel as one sample. Not RT-safe.
+    pub fn open_plan_endpoint(ipc: &Ipc, buses: usize, side: Side) -> Result<Self, IpcError> {
+        Self::open_range(ipc, 0, buses.clamp(1, CAN_BUSES), side)
+    }
+
+    fn open_range(ipc: &Ipc, first: usize, count: usize, side: Side) -> Result<Self, IpcError> {
+        // Subscribers first: a frame published by another endpoint from now on reaches them.
+        let subscribers = [
+            Some(ipc.subscriber(topics::CAN_FROM_DEVICES)?),
+            match side {
+                Side::Master => None,
+                Side::Device => Some(ipc.subscriber(topics::CAN_FROM_MASTER)?),
+            },
+        ];
+        let publisher = ipc.publisher(match side {
+            Side::Master => topics::CAN_FROM_MASTER,
+            Side::Device => topics::CAN_FROM_DEVICES,
+        })?;
         Ok(Self {
             publisher,
-            subscriber,
+            subscribers,
+            side,
             sender_id: new_sender_id(),
-            next_seq: 0,
+            first_bus: first,
+            bus_count: count,
+            next_seq: [0; CAN_BUSES],
+            batches: 0,
+            batching: false,
+            outgoing: CanWireBatch::new(Header::new(0, 0)),
+            inbox: CanWireBatch::new(Header::new(0, 0)),
+            inbox_next: 0,
+            next_subscriber: 0,
             senders: SenderTable::new(),
             pending: None,
-            wire: None,
+            wires: [const { None }; CAN_BUSES],
+            next_wire: 0,
             stats: BusStats::default(),
             ipc: None,
         })
     }
 
-    /// Opens a node named `node_name` in the settings' namespace (cleaning dead nodes first)
-    /// and an endpoint on it, which owns the node. Not RT-safe.
-    pub fn connect(settings: &IpcSettings, node_name: &str) -> Result<Self, IpcError> {
-        Self::connect_bus(settings, node_name, 0)
+    /// Times every bus this endpoint carries as a CAN wire at `bitrate_bps`.
+    fn time(&mut self, bitrate_bps: u32) {
+        for wire in self.carried_wires() {
+            *wire = Some(Wire::new(bitrate_bps, WIRE_FRAMES, TX_QUEUE_FRAMES));
+        }
     }
 
-    /// As [`ShmBus::connect`], on bus `index` of the namespace. Not RT-safe.
+    fn carried_wires(&mut self) -> &mut [Option<Wire>] {
+        &mut self.wires[self.first_bus..self.first_bus + self.bus_count]
+    }
+
+    fn carries(&self, bus: usize) -> bool {
+        (self.first_bus..self.first_bus + self.bus_count).contains(&bus)
+    }
+
+    fn timed(&self) -> bool {
+        self.wires[self.first_bus].is_some()
+    }
+
+    /// This endpoint, collecting its sends until [`CanBus::flush`] publishes them as one
+    /// sample (a full batch of [`CAN_BATCH_FRAMES`] is published at once).
+    pub fn batched(mut self) -> Self {
+        self.batching = true;
+        self
+    }
+
+    /// Opens a node named `node_name` in the settings' namespace (cleaning dead nodes first)
+    /// and a device-side endpoint on bus 0, which owns the node. Not RT-safe.
+    pub fn connect(settings: &IpcSettings, node_name: &str) -> Result<Self, IpcError> {
+        Self::connect_bus(settings, node_name, 0, Side::Device)
+    }
+
+    /// As [`ShmBus::connect`], on bus `index` of the namespace, on `side`. Not RT-safe.
     pub fn connect_bus(
         settings: &IpcSettings,
         node_name: &str,
         index: usize,
+        side: Side,
     ) -> Result<Self, IpcError> {
         let ipc = Ipc::open(settings, node_name)?;
-        let mut bus = Self::open_bus(&ipc, index)?;
+        let mut bus = Self::open_side(&ipc, index, side)?;
         bus.ipc = Some(ipc);
         Ok(bus)
     }
@@ -247,49 +374,230 @@ impl ShmBus {
         self.sender_id
     }
 
+    /// The side this endpoint sends on.
+    pub fn side(&self) -> Side {
+        self.side
+    }
+
+    /// The buses this endpoint carries.
+    pub fn buses(&self) -> core::ops::Range<usize> {
+        self.first_bus..self.first_bus + self.bus_count
+    }
+
     /// What this endpoint has done so far. RT-safe.
     pub fn stats(&self) -> BusStats {
         self.stats
     }
 
-    /// Publishes a wire frame as it is, without any check: for tools and tests that play a
-    /// misbehaving peer. Not for normal use; [`CanBus::send`] fills the frame correctly.
+    /// Publishes a wire frame as it is, alone in its sample, without any check: for tools and
+    /// tests that play a misbehaving peer. Not for normal use; [`CanBus::send`] fills the frame
+    /// correctly.
     pub fn publish_raw(&mut self, wire: &CanWireFrame) -> Result<(), BusError> {
-        self.publisher.publish(wire).map_err(|e| match e {
-            PublishError::Loan => BusError::TxFull,
-            PublishError::Send => BusError::Undelivered,
-        })
+        let mut batch = CanWireBatch::new(Header::new(self.batches, now_ns()));
+        batch.frames[0] = *wire;
+        batch.len = 1;
+        self.publish_batch(&batch)
     }
 
-    /// The next frame of another endpoint: at once, or (timed) once the wire has carried it.
-    fn poll(&mut self) -> Result<Option<CanFrame>, BusError> {
-        if self.wire.is_none() {
-            return Ok(self.poll_raw()?.map(|(frame, _, _)| frame));
+    /// Publishes a whole sample as it is, without any check (a bad `len`, say): for tests that
+    /// play a misbehaving peer.
+    pub fn publish_raw_batch(&mut self, batch: &CanWireBatch) -> Result<(), BusError> {
+        self.publish_batch(batch)
+    }
+
+    fn publish_batch(&mut self, batch: &CanWireBatch) -> Result<(), BusError> {
+        let len = usize::try_from(batch.len)
+            .unwrap_or(CAN_BATCH_FRAMES)
+            .min(CAN_BATCH_FRAMES);
+        self.publisher
+            .publish_in_place(|sample| {
+                // Only the frames in use are copied; the rest of the chunk is never read.
+                sample.header = batch.header;
+                sample.len = batch.len;
+                sample.reserved = batch.reserved;
+                sample.frames[..len].copy_from_slice(&batch.frames[..len]);
+            })
+            .map_err(|e| match e {
+                PublishError::Loan => BusError::TxFull,
+                PublishError::Send => BusError::Undelivered,
+            })?;
+        self.batches += 1;
+        Ok(())
+    }
+
+    /// Publishes the frames waiting in the batch, if any.
+    fn publish_outgoing(&mut self) -> Result<(), BusError> {
+        if self.outgoing.len == 0 {
+            return Ok(());
         }
-        // Everything published so far joins the wire's queue; errors are reported at once.
-        while let Some((frame, sender, stamp)) = self.poll_raw()? {
-            if let Some(wire) = &mut self.wire
-                && wire.offer(frame, sender, stamp, false).is_err()
-            {
-                self.stats.lost += 1;
-                self.stats.overruns += 1;
-                return Err(BusError::Overrun { lost: 1 });
+        self.outgoing.header = Header::new(self.batches, now_ns());
+        let batch = self.outgoing;
+        self.outgoing.len = 0;
+        let frames = batch.frames().unwrap_or(&[]);
+        match self.publish_batch(&batch) {
+            Ok(()) => {
+                self.stats.sent += frames.len() as u64;
+                Ok(())
+            }
+            Err(e) => {
+                // The sequence numbers are given back: receivers must not count frames that
+                // never left as lost.
+                for frame in frames {
+                    let bus = usize::from(frame.bus);
+                    self.next_seq[bus] = self.next_seq[bus].saturating_sub(1);
+                }
+                self.stats.send_failed += frames.len() as u64;
+                Err(e)
             }
         }
-        let now = now_ns();
-        Ok(self.wire.as_mut().and_then(|wire| {
-            wire.advance(now);
-            wire.deliver(now)
-        }))
     }
 
-    /// One pass over the subscriber: the next valid frame of another endpoint, if any, with
-    /// its sender and send stamp.
-    fn poll_raw(&mut self) -> Result<Option<(CanFrame, u64, u64)>, BusError> {
+    /// Sends `frame` on bus `bus` of the plan (or queues it, batching): as [`CanBus::send`] on
+    /// that bus. A bus this endpoint does not carry is `Undelivered`.
+    pub fn send_on(&mut self, bus: usize, frame: &CanFrame) -> Result<(), BusError> {
+        if !self.carries(bus) {
+            self.stats.send_failed += 1;
+            return Err(BusError::Undelivered);
+        }
+        let now = now_ns();
+        if let Some(model) = &mut self.wires[bus] {
+            // A timed bus: the frame takes its place in this endpoint's transmit queue, which
+            // is full when the wire cannot carry what this endpoint sends.
+            model.advance(now);
+            if model.offer(*frame, self.sender_id, now, true).is_err() {
+                self.stats.send_failed += 1;
+                return Err(BusError::TxFull);
+            }
+        }
+        if self.outgoing.len as usize >= CAN_BATCH_FRAMES {
+            self.publish_outgoing()?;
+        }
+        let slot = self.outgoing.len as usize;
+        self.outgoing.frames[slot] = CanWireFrame {
+            header: Header::new(self.next_seq[bus], now),
+            sender_id: self.sender_id,
+            can_id: u32::from(frame.id()),
+            dlc: frame.dlc(),
+            bus: bus as u8,
+            reserved: [0; 2],
+            data: frame.padded(),
+        };
+        self.outgoing.len += 1;
+        self.next_seq[bus] += 1;
+        if self.batching {
+            Ok(())
+        } else {
+            self.publish_outgoing()
+        }
+    }
+
+    /// The next frame of another endpoint with its bus: at once, or (timed) once the wire has
+    /// carried it.
+    fn poll(&mut self) -> Result<Option<(CanFrame, usize)>, BusError> {
+        if !self.timed() {
+            return Ok(self.poll_raw()?.map(|h| (h.frame, h.bus)));
+        }
+        // Everything published so far joins its wire's queue; errors are reported at once.
+        self.offer_all(&mut |e| Err(e))?;
+        let now = now_ns();
+        Ok(self.deliver(now))
+    }
+
+    /// Everything published so far into the wires; each error goes to `on_error`, which may
+    /// end the pass with it.
+    fn offer_all(
+        &mut self,
+        on_error: &mut dyn FnMut(BusError) -> Result<(), BusError>,
+    ) -> Result<(), BusError> {
+        loop {
+            match self.poll_raw() {
+                Ok(Some(heard)) => {
+                    let offered = self.wires[heard.bus]
+                        .as_mut()
+                        .map(|wire| wire.offer(heard.frame, heard.sender, heard.stamp_ns, false));
+                    if let Some(Err(_)) = offered {
+                        self.stats.lost += 1;
+                        self.stats.overruns += 1;
+                        on_error(BusError::Overrun { lost: 1 })?;
+                    }
+                }
+                Ok(None) => return Ok(()),
+                Err(e) => on_error(e)?,
+            }
+        }
+    }
+
+    /// The next frame some wire has carried by `now`, the buses taken in turn.
+    fn deliver(&mut self, now: u64) -> Option<(CanFrame, usize)> {
+        for wire in self.carried_wires().iter_mut().flatten() {
+            wire.advance(now);
+        }
+        self.deliver_advanced(now)
+    }
+
+    /// As [`ShmBus::deliver`], the wires already advanced to `now`.
+    fn deliver_advanced(&mut self, now: u64) -> Option<(CanFrame, usize)> {
+        for k in 0..self.bus_count {
+            let bus = self.first_bus + (self.next_wire + k) % self.bus_count;
+            if let Some(wire) = &mut self.wires[bus]
+                && let Some(frame) = wire.deliver(now)
+            {
+                self.next_wire = (self.next_wire + k + 1) % self.bus_count;
+                return Some((frame, bus));
+            }
+        }
+        None
+    }
+
+    /// The next wire frame of the sample being read, or of the next sample of any subscriber.
+    fn next_wire_frame(&mut self) -> Result<Option<CanWireFrame>, BusError> {
+        loop {
+            if let Some(frames) = self.inbox.frames()
+                && let Some(frame) = frames.get(self.inbox_next)
+            {
+                self.inbox_next += 1;
+                return Ok(Some(*frame));
+            }
+            let mut received = None;
+            for k in 0..self.subscribers.len() {
+                let i = (self.next_subscriber + k) % self.subscribers.len();
+                let Some(subscriber) = &self.subscribers[i] else {
+                    continue;
+                };
+                if let Some(sample) = subscriber.receive() {
+                    // Copy out and release the chunk at once (see the `Send` impl's safety
+                    // argument): the header and the frames in use only.
+                    let len = sample.frames().map(<[_]>::len);
+                    self.inbox.header = sample.header;
+                    self.inbox.len = sample.len;
+                    if let Some(len) = len {
+                        self.inbox.frames[..len].copy_from_slice(&sample.frames[..len]);
+                    }
+                    received = Some(len);
+                    self.next_subscriber = (i + 1) % self.subscribers.len();
+                    break;
+                }
+            }
+            match received {
+                None => return Ok(None),
+                Some(Some(_)) => self.inbox_next = 0,
+                Some(None) => {
+                    // A sample that claims more frames than it can hold: none of it is read.
+                    self.inbox.len = 0;
+                    self.stats.invalid += 1;
+                    return Err(BusError::Invalid);
+                }
+            }
+        }
+    }
+
+    /// One pass over the subscribers: the next valid frame of another endpoint on a bus this
+    /// endpoint carries, if any.
+    fn poll_raw(&mut self) -> Result<Option<Heard>, BusError> {
         match self.pending.take() {
-            Some(Ok(frame)) => {
+            Some(Ok(heard)) => {
                 self.stats.received += 1;
-                return Ok(Some(frame));
+                return Ok(Some(heard));
             }
             Some(Err(e)) => {
                 self.stats.invalid += 1;
@@ -298,14 +606,17 @@ impl ShmBus {
             None => {}
         }
         loop {
-            let Some(sample) = self.subscriber.receive() else {
+            let Some(wire) = self.next_wire_frame()? else {
                 return Ok(None);
             };
-            // Copy out and release the chunk at once (see the `Send` impl's safety argument).
-            let wire: CanWireFrame = *sample;
-            drop(sample);
             if wire.sender_id == self.sender_id {
                 self.stats.own_skipped += 1;
+                continue;
+            }
+            let bus = usize::from(wire.bus);
+            // Another bus's frame (a valid bus number this endpoint does not carry) is not on
+            // this endpoint's wire at all.
+            if bus < CAN_BUSES && !self.carries(bus) {
                 continue;
             }
             let frame = wire
@@ -314,9 +625,10 @@ impl ShmBus {
                 .and_then(|()| CanFrame::from_raw(wire.can_id, wire.dlc, wire.data).ok());
             // A malformed frame under a readable header still took its place in its sender's
             // sequence: not a loss at the sender's next frame as well as an invalid one.
-            let tracked = frame.is_some() || wire.header.validate().is_ok();
+            let tracked = bus < CAN_BUSES && (frame.is_some() || wire.header.validate().is_ok());
             let lost = if tracked {
-                self.senders.track(wire.sender_id, wire.header.seq)
+                self.senders
+                    .track(sender_key(wire.sender_id, bus), wire.header.seq)
             } else {
                 0
             };
@@ -330,70 +642,70 @@ impl ShmBus {
                 self.stats.invalid += 1;
                 return Err(BusError::Invalid);
             };
-            let meta = (frame, wire.sender_id, wire.header.stamp_ns);
+            let heard = Heard {
+                frame,
+                bus,
+                sender: wire.sender_id,
+                stamp_ns: wire.header.stamp_ns,
+            };
             if lost > 0 {
-                self.pending = Some(Ok(meta));
+                self.pending = Some(Ok(heard));
                 self.stats.lost += lost;
                 self.stats.overruns += 1;
                 return Err(BusError::Overrun { lost });
             }
             self.stats.received += 1;
-            return Ok(Some(meta));
+            return Ok(Some(heard));
         }
+    }
+
+    /// The bus index to report with a received frame: a plan endpoint's bus, `None` for a
+    /// single-bus endpoint (it is one bus).
+    fn reported(&self, bus: usize) -> Option<usize> {
+        (self.bus_count > 1).then_some(bus)
     }
 }
 
+/// A sender's sequence on one bus: its key in the loss tracking table (never 0).
+fn sender_key(sender_id: u64, bus: usize) -> u64 {
+    (sender_id << 2) | bus as u64
+}
+
 impl CanBus for ShmBus {
-    /// Publishes the frame to every other endpoint. RT-safe but for one small heap allocation
-    /// inside iceoryx2 0.10's loan (see the module docs); no lock, no system call.
+    /// Adds the frame to the batch on this endpoint's first bus (published by
+    /// [`CanBus::flush`], or at once when the endpoint does not batch). RT-safe but for one
+    /// small heap allocation inside iceoryx2 0.10's loan per published sample (see the module
+    /// docs); no lock, no system call.
     fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
-        let now = now_ns();
-        if let Some(model) = &mut self.wire {
-            // A timed bus: the frame takes its place in this endpoint's transmit queue, which
-            // is full when the wire cannot carry what this endpoint sends.
-            model.advance(now);
-            if model.offer(*frame, self.sender_id, now, true).is_err() {
-                self.stats.send_failed += 1;
-                return Err(BusError::TxFull);
-            }
-        }
-        let wire = CanWireFrame {
-            header: Header::new(self.next_seq, now),
-            sender_id: self.sender_id,
-            can_id: u32::from(frame.id()),
-            dlc: frame.dlc(),
-            reserved: [0; 3],
-            data: frame.padded(),
-        };
-        match self.publish_raw(&wire) {
-            Ok(()) => {
-                self.next_seq += 1;
-                self.stats.sent += 1;
-                Ok(())
-            }
-            Err(e) => {
-                // The sequence number is not consumed: receivers must not count a frame that
-                // never left as lost.
-                self.stats.send_failed += 1;
-                Err(e)
-            }
-        }
+        self.send_on(self.first_bus, frame)
+    }
+
+    /// Publishes the frames sent since the last flush as one sample.
+    fn flush(&mut self) -> Result<(), BusError> {
+        self.publish_outgoing()
     }
 
     /// The next frame of another endpoint. With `Duration::ZERO` a single RT-safe poll; with a
     /// timeout it spins briefly, then sleeps in steps of about 50 us until the deadline (for
-    /// tools and tests; the 1 kHz loop polls).
+    /// tools and tests; the 1 kHz loop drains).
     fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<CanFrame>, BusError> {
-        if let Some(frame) = self.poll()? {
-            return Ok(Some(frame));
+        Ok(self.recv_from(timeout)?.map(|(frame, _)| frame))
+    }
+
+    fn recv_from(
+        &mut self,
+        timeout: Duration,
+    ) -> Result<Option<(CanFrame, Option<usize>)>, BusError> {
+        if let Some((frame, bus)) = self.poll()? {
+            return Ok(Some((frame, self.reported(bus))));
         }
         if timeout.is_zero() {
             return Ok(None);
         }
         let start = Instant::now();
         loop {
-            if let Some(frame) = self.poll()? {
-                return Ok(Some(frame));
+            if let Some((frame, bus)) = self.poll()? {
+                return Ok(Some((frame, self.reported(bus))));
             }
             let waited = start.elapsed();
             if waited >= timeout {
@@ -406,26 +718,61 @@ impl CanBus for ShmBus {
             }
         }
     }
+
+    /// Looks at the queues once (every sample published so far joins the wire models), then
+    /// hands out every frame the wires have carried by now.
+    fn drain(&mut self, max: usize, each: &mut crate::Drained<'_>) -> usize {
+        let mut n = 0;
+        if !self.timed() {
+            while n < max {
+                match self.poll_raw() {
+                    Ok(Some(heard)) => {
+                        n += 1;
+                        each(Ok((heard.frame, self.reported(heard.bus))));
+                    }
+                    Ok(None) => break,
+                    Err(e) => each(Err(e)),
+                }
+            }
+            return n;
+        }
+        let _ = self.offer_all(&mut |e| {
+            each(Err(e));
+            Ok(())
+        });
+        let now = now_ns();
+        for wire in self.carried_wires().iter_mut().flatten() {
+            wire.advance(now);
+        }
+        while n < max {
+            let Some((frame, bus)) = self.deliver_advanced(now) else {
+                break;
+            };
+            n += 1;
+            each(Ok((frame, self.reported(bus))));
+        }
+        n
+    }
 }
 
-/// Opens an endpoint on each of the namespace's first `buses` shared-memory buses and routes
-/// between them by `table` (a bus plan). Not RT-safe.
-/// `bitrate_bps`: timed as a CAN wire at that rate (`None`: untimed, for observers).
+/// One endpoint of `side` carrying the namespace's first `buses` shared-memory buses, routed
+/// by `table` (a bus plan): a cycle's frames on every bus travel as one sample. Not RT-safe.
+/// `bitrate_bps`: each bus timed as a CAN wire at that rate (`None`: untimed, for observers).
+/// `batched`: sends wait for [`CanBus::flush`] (one sample per flush).
 pub fn open_plan(
     ipc: &Ipc,
     buses: usize,
+    side: Side,
     table: crate::RouteTable,
     bitrate_bps: Option<u32>,
+    batched: bool,
 ) -> Result<crate::Router, IpcError> {
-    let mut endpoints: Vec<Box<dyn CanBus>> = Vec::with_capacity(buses);
-    for i in 0..buses {
-        let bus = match bitrate_bps {
-            Some(rate) => ShmBus::open_timed(ipc, i, rate)?,
-            None => ShmBus::open_bus(ipc, i)?,
-        };
-        endpoints.push(Box::new(bus));
+    let mut bus = ShmBus::open_plan_endpoint(ipc, buses, side)?;
+    if let Some(rate) = bitrate_bps {
+        bus.time(rate);
     }
-    Ok(crate::Router::new(endpoints, table))
+    bus.batching = batched;
+    Ok(crate::Router::shared(bus, table))
 }
 
 #[cfg(test)]

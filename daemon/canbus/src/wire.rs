@@ -142,6 +142,10 @@ impl Wire {
 
     /// The index of the frame that takes the wire next, if it starts by `now_ns`.
     fn next_to_send(&mut self, now_ns: u64) -> Option<usize> {
+        // Nothing starts while the wire is busy past `now_ns`, nor with nothing waiting.
+        if self.queued.is_empty() || self.free_at_ns > now_ns {
+            return None;
+        }
         // The heads of the senders' queues (the queue is in arrival order).
         self.senders.clear();
         let mut earliest = u64::MAX;

@@ -5,7 +5,7 @@
 mod common;
 
 use common::{MemoryRig, ShmRig, SocketCanRig};
-use sono_canbus::{DEFAULT_CAPACITY, MemoryHub, RX_QUEUE_FRAMES};
+use sono_canbus::{DEFAULT_CAPACITY, MemoryHub, RX_QUEUE_BATCHES};
 
 sono_canbus::conformance_suite!(
     memory,
@@ -16,7 +16,7 @@ sono_canbus::conformance_suite!(
 sono_canbus::conformance_suite!(
     shm,
     Some(ShmRig::new("conf")),
-    overrun_queue = Some(RX_QUEUE_FRAMES)
+    overrun_queue = Some(RX_QUEUE_BATCHES)
 );
 
 // The kernel drops silently on a full socket queue (no count without SO_RXQ_OVFL): no overrun case.

@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use common::ShmRig;
 use sono_canbus::conformance::{BusFactory, expect_empty, expect_frame, pattern_frame};
-use sono_canbus::{BusError, CanBus, CanFrame, ShmBus};
+use sono_canbus::{BusError, CanBus, CanFrame, ShmBus, Side};
 use sono_ipc_types::{CanWireFrame, Header, WIRE_VERSION};
 
 /// A `sono-can` child process on the rig's bus, with its stdout.
@@ -115,7 +115,8 @@ fn wire(sender_id: u64, seq: u64) -> CanWireFrame {
         sender_id,
         can_id: 0x181,
         dlc: 2,
-        reserved: [0; 3],
+        bus: 0,
+        reserved: [0; 2],
         data: [1, 2, 0, 0, 0, 0, 0, 0],
     }
 }
@@ -281,4 +282,200 @@ fn an_endpoint_opened_on_an_existing_node_works_like_one_that_owns_its_node() {
     assert_eq!(expect_frame(&mut b, "B"), pattern_frame(0x601));
     expect_empty(&mut a, "A");
     drop((a, b, ipc));
+}
+
+/// A raw reader of one direction of bus 0, counting samples (not frames).
+fn samples_on(rig: &ShmRig, from_master: bool) -> (sono_ipc::Ipc, impl FnMut() -> usize) {
+    let ipc = sono_ipc::Ipc::open(&rig.settings, "sample-counter").unwrap();
+    let topic = if from_master {
+        sono_ipc_types::topics::CAN_FROM_MASTER
+    } else {
+        sono_ipc_types::topics::CAN_FROM_DEVICES
+    };
+    let subscriber = ipc.subscriber(topic).unwrap();
+    (ipc, move || {
+        let mut n = 0;
+        while subscriber.receive().is_some() {
+            n += 1;
+        }
+        n
+    })
+}
+
+#[test]
+fn the_master_hears_the_devices_and_never_itself_and_the_devices_hear_both() {
+    let rig = ShmRig::new("sides");
+    let ipc = sono_ipc::Ipc::open(&rig.settings, "sides").unwrap();
+    let mut master = ShmBus::open_side(&ipc, 0, Side::Master).unwrap();
+    let mut second_master = ShmBus::open_side(&ipc, 0, Side::Master).unwrap();
+    let mut drive = ShmBus::open(&ipc).unwrap();
+    let mut sensor = ShmBus::open(&ipc).unwrap();
+    master.send(&pattern_frame(0x080)).unwrap();
+    assert_eq!(expect_frame(&mut drive, "drive"), pattern_frame(0x080));
+    assert_eq!(expect_frame(&mut sensor, "sensor"), pattern_frame(0x080));
+    drive.send(&pattern_frame(0x181)).unwrap();
+    assert_eq!(expect_frame(&mut master, "master"), pattern_frame(0x181));
+    assert_eq!(expect_frame(&mut sensor, "sensor"), pattern_frame(0x181));
+    expect_empty(
+        &mut master,
+        "the master after its own SYNC and a drive's frame",
+    );
+    expect_empty(&mut drive, "the drive after its own frame");
+    // A second master hears the devices, not the first master (CANopen has one).
+    assert_eq!(
+        expect_frame(&mut second_master, "second"),
+        pattern_frame(0x181)
+    );
+    expect_empty(&mut second_master, "the second master");
+    assert_eq!(
+        master.stats().own_skipped,
+        0,
+        "nothing of its own read back"
+    );
+    assert_eq!(drive.stats().own_skipped, 1);
+    drop((master, second_master, drive, sensor, ipc));
+}
+
+#[test]
+fn a_batching_endpoint_publishes_one_sample_per_flush_and_a_full_batch_at_once() {
+    let rig = ShmRig::new("batch");
+    let ipc = sono_ipc::Ipc::open(&rig.settings, "batch").unwrap();
+    let (counter_ipc, mut samples) = samples_on(&rig, true);
+    let mut master = ShmBus::open_side(&ipc, 0, Side::Master).unwrap().batched();
+    let mut drive = ShmBus::open(&ipc).unwrap();
+    let cycle: Vec<CanFrame> = (0x201..0x207).map(pattern_frame).collect();
+    for f in &cycle {
+        master.send(f).unwrap();
+    }
+    master.send(&pattern_frame(0x080)).unwrap();
+    expect_empty(&mut drive, "the drive before the flush");
+    assert_eq!(samples(), 0);
+    master.flush().unwrap();
+    master.flush().unwrap(); // nothing waiting: nothing published
+    assert_eq!(samples(), 1, "one sample for the cycle");
+    for f in cycle.iter().chain([&pattern_frame(0x080)]) {
+        assert_eq!(&expect_frame(&mut drive, "drive"), f, "in send order");
+    }
+    expect_empty(&mut drive, "the drive after the cycle");
+    // More than a batch holds: the full batch goes at once, the rest at the flush.
+    let many = sono_ipc_types::CAN_BATCH_FRAMES + 5;
+    for i in 0..many {
+        master.send(&pattern_frame(0x300 + i as u16)).unwrap();
+    }
+    assert_eq!(samples(), 1);
+    master.flush().unwrap();
+    assert_eq!(samples(), 1);
+    for i in 0..many {
+        assert_eq!(
+            expect_frame(&mut drive, "drive"),
+            pattern_frame(0x300 + i as u16)
+        );
+    }
+    assert_eq!(master.stats().sent, (cycle.len() + 1 + many) as u64);
+    drop((master, drive, samples, ipc, counter_ipc));
+}
+
+#[test]
+fn a_sample_claiming_more_frames_than_it_holds_is_invalid_and_the_next_is_read() {
+    let rig = ShmRig::new("badlen");
+    let mut rogue = rig_endpoint(&rig, "rogue");
+    let mut good = rig_endpoint(&rig, "good");
+    let mut listener = rig_endpoint(&rig, "listener");
+    let mut batch = sono_ipc_types::CanWireBatch::new(Header::new(0, 1));
+    batch.frames[0] = wire(rogue.sender_id(), 0);
+    batch.len = sono_ipc_types::CAN_BATCH_FRAMES as u32 + 1;
+    rogue.publish_raw_batch(&batch).unwrap();
+    assert_eq!(
+        listener.recv_timeout(Duration::from_secs(5)),
+        Err(BusError::Invalid)
+    );
+    good.send(&pattern_frame(0x181)).unwrap();
+    assert_eq!(
+        expect_frame(&mut listener, "listener"),
+        pattern_frame(0x181)
+    );
+    assert_eq!(listener.stats().invalid, 1);
+    drop((rogue, good, listener));
+}
+
+fn rig_endpoint(rig: &ShmRig, name: &str) -> ShmBus {
+    ShmBus::connect(&rig.settings, name).unwrap()
+}
+
+#[test]
+fn a_plan_endpoint_sends_every_bus_in_one_sample_and_each_bus_hears_only_its_own() {
+    let rig = ShmRig::new("plan");
+    let ipc = sono_ipc::Ipc::open(&rig.settings, "plan").unwrap();
+    let (counter_ipc, mut samples) = samples_on(&rig, true);
+    let mut master = ShmBus::open_plan_endpoint(&ipc, 4, Side::Master)
+        .unwrap()
+        .batched();
+    let mut on_bus: Vec<ShmBus> = (0..4).map(|i| ShmBus::open_bus(&ipc, i).unwrap()).collect();
+    let mut everything = ShmBus::open_plan_endpoint(&ipc, 4, Side::Device).unwrap();
+    // A cycle: SYNC on every bus, an RPDO on each of buses 0..3, and again.
+    for _ in 0..2 {
+        for bus in 0..4 {
+            master.send_on(bus, &pattern_frame(0x080)).unwrap();
+            master
+                .send_on(bus, &pattern_frame(0x201 + bus as u16))
+                .unwrap();
+        }
+        master.flush().unwrap();
+    }
+    assert_eq!(samples(), 2, "one sample per cycle for all four buses");
+    for (bus, endpoint) in on_bus.iter_mut().enumerate() {
+        for _ in 0..2 {
+            assert_eq!(expect_frame(endpoint, "bus"), pattern_frame(0x080));
+            assert_eq!(
+                expect_frame(endpoint, "bus"),
+                pattern_frame(0x201 + bus as u16)
+            );
+        }
+        expect_empty(endpoint, "a bus endpoint after its frames");
+        // Its sender's count on this bus has no gaps: the other buses' frames are not a loss.
+        assert_eq!(endpoint.stats().lost, 0);
+    }
+    let mut heard = Vec::new();
+    while let Some((frame, bus)) = everything.recv_from(Duration::from_millis(200)).unwrap() {
+        heard.push((bus, frame.id()));
+    }
+    assert_eq!(heard.len(), 16);
+    for bus in 0..4 {
+        assert_eq!(
+            heard.iter().filter(|(b, _)| *b == Some(bus)).count(),
+            4,
+            "bus {bus}: {heard:?}"
+        );
+        assert!(heard.contains(&(Some(bus), 0x201 + bus as u16)));
+    }
+    // A device answers on bus 2: the master hears it with its bus, the bus-0 endpoint does not.
+    on_bus[2].send(&pattern_frame(0x183)).unwrap();
+    assert_eq!(
+        master.recv_from(Duration::from_secs(5)).unwrap(),
+        Some((pattern_frame(0x183), Some(2)))
+    );
+    expect_empty(&mut on_bus[0], "bus 0 after a bus-2 frame");
+    assert_eq!(
+        master.send_on(4, &pattern_frame(0x080)),
+        Err(BusError::Undelivered)
+    );
+    drop((master, on_bus, everything, samples, ipc, counter_ipc));
+}
+
+#[test]
+fn a_frame_naming_no_bus_of_the_plan_is_invalid() {
+    let rig = ShmRig::new("nobus");
+    let mut rogue = rig_endpoint(&rig, "rogue");
+    let mut listener = rig_endpoint(&rig, "listener");
+    rogue
+        .publish_raw(&CanWireFrame {
+            bus: 4,
+            ..wire(rogue.sender_id(), 0)
+        })
+        .unwrap();
+    assert_eq!(
+        listener.recv_timeout(Duration::from_secs(5)),
+        Err(BusError::Invalid)
+    );
+    drop((rogue, listener));
 }

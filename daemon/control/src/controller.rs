@@ -1,7 +1,8 @@
 //! The controller's per-tick logic, without I/O: frames in ([`Controller::on_frame`]), targets
 //! and commands in ([`Controller::on_target`], [`Controller::on_command`]), then one
 //! [`Controller::step`] that runs estimate -> law -> safety shaping -> IK -> set-points and
-//! returns the frames to send (RPDOs, then SYNC) and the [`RobotState`] to publish.
+//! returns the frames to send (the set-points, applied at the next [`Controller::sync`]) and
+//! the [`RobotState`] to publish.
 //!
 //! Everything here is RT-safe after [`Controller::new`]: fixed-size state, no allocation, no
 //! lock, no clock (time is passed in), no logging (events go out through [`Controller::events`]).
@@ -200,7 +201,6 @@ pub struct Controller {
     pending_out: Outbox,
     // Output.
     state: RobotState,
-    sync_counter: u8,
     events: EventSink,
 }
 
@@ -279,7 +279,6 @@ impl Controller {
             last_controller_report: None,
             pending_out: Outbox::new(),
             state: RobotState::new(Header::new(0, 0)),
-            sync_counter: 0,
             s: settings,
             events,
         }
@@ -821,6 +820,12 @@ impl Controller {
         elapsed
     }
 
+    /// The SYNC that starts a cycle, to be sent at wake-up before anything else: the drives
+    /// apply the set-points sent before it and sample their feedback. RT-safe.
+    pub fn sync(&self) -> CanFrame {
+        Sync { counter: None }.encode()
+    }
+
     /// One tick: estimate, law, shaping, IK, set-points. Returns the frames to send in order and
     /// the state to publish. RT-safe.
     pub fn step(&mut self, now_ns: u64, seq: u64) -> (Outbox, &RobotState) {
@@ -1088,10 +1093,6 @@ impl Controller {
             } else {
                 self.sent_len = 0;
             }
-            self.sync_counter = self.sync_counter.wrapping_add(1);
-            out.push(Sync { counter: None }.encode());
-        } else {
-            out.push(Sync { counter: None }.encode());
         }
         self.step_lifecycle();
 

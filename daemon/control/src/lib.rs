@@ -9,11 +9,15 @@
 //! | [`events`] | lock-free log queue | RT-safe push |
 //! | [`stats`] | fixed loop-timing histograms | RT-safe record |
 //! | [`fault_report`] | last 1000 ticks before a fault | RT-safe offer, non-RT write |
-//! | [`run`] | threads, bus and IPC, the loop's timing, systemd | the loop thread |
+//! | [`run`] | threads, bus, the loop's cycle and timing, systemd | the loop thread |
+//! | [`bridge`] | client IPC ports, lock-free queues to the loop | RT-safe queue ends |
+//! | [`rt_alloc`] | the global allocator: the loop's small blocks from a pool, counted | RT-safe |
 
+pub mod bridge;
 pub mod controller;
 pub mod events;
 pub mod fault_report;
+pub mod rt_alloc;
 pub mod run;
 pub mod settings;
 pub mod signals;

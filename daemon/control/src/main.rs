@@ -2,6 +2,11 @@
 
 use clap::Parser;
 
+/// The loop thread's small blocks (iceoryx2's per-loan one) from a lock-free pool, and its
+/// calls into the system heap counted (`loop_stats.heap_allocations`).
+#[global_allocator]
+static ALLOCATOR: sono_control::rt_alloc::RtAllocator = sono_control::rt_alloc::RtAllocator;
+
 /// The 1 kHz force/position controller of the sono arm.
 #[derive(Parser)]
 #[command(name = "sono-control", version)]

@@ -1,5 +1,16 @@
-//! The process: a real-time loop thread that owns the bus and the controller, and the main
-//! thread as supervisor (log output, fault reports, systemd readiness and watchdog).
+//! The process: a real-time loop thread that owns the bus and the controller, a client bridge
+//! thread that owns the client-facing IPC ports ([`crate::bridge`]), and the main thread as
+//! supervisor (log output, fault reports, systemd readiness and watchdog).
+//!
+//! One cycle of the loop, at each absolute deadline on the period grid:
+//! 1. SYNC, at wake: on a batching shared-memory bus one sample per bus carries the set-points
+//!    of the last tick and then the SYNC; on SocketCAN the set-points went out at the end of
+//!    the last tick. Either way the drives apply them at this SYNC, and its jitter is the
+//!    wake-up's only.
+//! 2. Read: every frame waiting (the devices' answers to the last SYNC), then the clients'
+//!    messages from the bridge.
+//! 3. [`Controller::step`]: estimate, law, shaping, IK, set-points.
+//! 4. Write: the set-points (queued for the next SYNC), the state to the bridge.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -9,11 +20,11 @@ use std::time::Duration;
 use anyhow::Context;
 use sono_canbus::{CanBus, RouteTable, Router};
 use sono_ipc::{Ipc, IpcSettings, now_ns};
-use sono_ipc_types::topics;
-use sono_rt_config::rt::{RtPolicy, setup_current_thread};
+use sono_rt_config::rt::{RtPolicy, set_fifo_priority, setup_current_thread};
 use sono_rt_config::{BusKind, Config};
 use tracing::{Level, debug, error, info, warn};
 
+use crate::bridge::{self, ClientMessage, LoopPorts};
 use crate::controller::Controller;
 use crate::events::{Event, EventSink};
 use crate::fault_report::{Handoff, Ring};
@@ -81,12 +92,15 @@ pub fn run(config: &Config, options: &Options) -> anyhow::Result<()> {
         RtMode::Off => None,
     };
     let rt = config.control.realtime.clone();
+    let ports = Arc::new(LoopPorts::new());
+    let bridge = start_bridge(&ipc_settings, &ports, policy.map(|_| rt.priority))?;
     let bus_kind = config.arm.bus;
     let interfaces = config.arm.interfaces.clone();
     let node_buses = config.node_buses();
     let bitrate_bps = config.arm.bitrate_bps;
     let loop_events = events.clone();
     let loop_shared = shared.clone();
+    let loop_ports = ports.clone();
     let stack = rt.prefault_stack_bytes + (1 << 20);
     let rt_thread = std::thread::Builder::new()
         .name("sono-rt".into())
@@ -106,12 +120,53 @@ pub fn run(config: &Config, options: &Options) -> anyhow::Result<()> {
                 policy,
                 loop_events,
                 &loop_shared,
+                &loop_ports,
             )
         })?;
     supervise(config, &events, &shared);
-    rt_thread
+    let result = rt_thread
         .join()
-        .map_err(|_| anyhow::anyhow!("the real-time thread panicked"))?
+        .map_err(|_| anyhow::anyhow!("the real-time thread panicked"))?;
+    // The last states (the shutdown's) are published before the bridge ends.
+    ports.stop();
+    let bridged = bridge
+        .join()
+        .map_err(|_| anyhow::anyhow!("the client bridge thread panicked"))?;
+    result.and(bridged)
+}
+
+/// Starts the client bridge thread and waits until its ports are open (or it failed). With
+/// `loop_priority`, the bridge asks for SCHED_FIFO ten below it (best effort: refused, it runs
+/// as an ordinary thread, and says so).
+fn start_bridge(
+    settings: &IpcSettings,
+    ports: &Arc<LoopPorts>,
+    loop_priority: Option<i32>,
+) -> anyhow::Result<std::thread::JoinHandle<anyhow::Result<()>>> {
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let (settings, ports) = (settings.clone(), ports.clone());
+    let handle = std::thread::Builder::new()
+        .name("sono-clients".into())
+        .spawn(move || {
+            if let Some(priority) = loop_priority {
+                match set_fifo_priority((priority - 10).max(1)) {
+                    Ok(p) => info!("client bridge at SCHED_FIFO {p}"),
+                    Err(e) => warn!("client bridge without SCHED_FIFO: {e}"),
+                }
+            }
+            bridge::run(&settings, &ports, || {
+                let _ = ready_tx.send(());
+            })
+        })?;
+    if ready_rx.recv().is_err() {
+        // The bridge ended before its ports were open: its error says why.
+        return Err(handle
+            .join()
+            .map_err(|_| anyhow::anyhow!("the client bridge thread panicked"))?
+            .err()
+            .unwrap_or_else(|| anyhow::anyhow!("the client bridge ended at start-up")));
+    }
+    Ok(handle)
 }
 
 /// Marks the real-time loop finished when dropped (on return or unwind).
@@ -134,10 +189,16 @@ fn open_bus(
 ) -> anyhow::Result<Router> {
     let table = RouteTable::new(node_buses);
     Ok(match kind {
-        BusKind::Shm => {
-            sono_canbus::shm::open_plan(ipc, interfaces.len(), table, Some(bitrate_bps))
-                .map_err(|e| anyhow::anyhow!("shared-memory CAN buses {interfaces:?}: {e}"))?
-        }
+        // The master's side, timed as CAN wires, batched: one sample per bus and cycle.
+        BusKind::Shm => sono_canbus::shm::open_plan(
+            ipc,
+            interfaces.len(),
+            sono_canbus::Side::Master,
+            table,
+            Some(bitrate_bps),
+            true,
+        )
+        .map_err(|e| anyhow::anyhow!("shared-memory CAN buses {interfaces:?}: {e}"))?,
         BusKind::Socketcan => {
             let mut buses: Vec<Box<dyn CanBus>> = Vec::with_capacity(interfaces.len());
             for iface in interfaces {
@@ -162,6 +223,7 @@ fn rt_loop(
     policy: Option<RtPolicy>,
     events: EventSink,
     shared: &Shared,
+    ports: &LoopPorts,
 ) -> anyhow::Result<()> {
     // Start-up: everything that may allocate, block or fail happens before the first tick.
     match policy {
@@ -169,11 +231,9 @@ fn rt_loop(
         None => info!("real-time set-up skipped (--rt off)"),
     }
     let ipc = Ipc::open(&ipc_settings, "sono-control")?;
-    let state_pub = ipc.publisher(topics::STATE)?;
-    let targets = ipc.subscriber(topics::TARGET)?;
-    let commands = ipc.subscriber(topics::COMMAND)?;
-    let estops = ipc.subscriber(topics::ESTOP)?;
     let mut bus = open_bus(&ipc, bus_kind, interfaces, node_buses, bitrate_bps)?;
+    // Connect to the peers already on the buses now, not in the first tick.
+    while let Ok(Some(_)) = bus.recv_timeout(Duration::ZERO) {}
     let mut bus_load = BusLoad::new(now_ns(), bitrate_bps);
     let period_ns = settings.period_ns;
     let mut controller = Controller::new(settings, events.clone());
@@ -182,38 +242,45 @@ fn rt_loop(
     let mut faulted = false;
     let mut deadline = now_ns() + period_ns;
     let mut seq = 0u64;
+    let spin_ns = rt.spin_us * 1000;
+    crate::rt_alloc::enter_real_time();
+    let heap_before = crate::rt_alloc::heap_allocations();
 
-    // The 1 kHz loop: no allocation, lock, blocking call or log line from here on.
+    // The 1 kHz loop: no allocation, lock, system call (but the sleep) or log line from here on.
     loop {
-        sleep_until(deadline);
-        let woke = now_ns();
+        sleep_until(deadline.saturating_sub(spin_ns));
+        let mut woke = now_ns();
+        while woke < deadline {
+            core::hint::spin_loop();
+            woke = now_ns();
+        }
         seq += 1;
-        for _ in 0..256 {
-            match bus.recv_timeout(Duration::ZERO) {
-                Ok(Some(frame)) => controller.on_frame(&frame, woke),
-                Ok(None) => break,
-                Err(e) => {
-                    controller.on_bus_error(&e);
-                    // A closed bus or an OS error will say the same again: next tick.
-                    if !e.is_report() {
-                        break;
-                    }
-                }
+        // 1. SYNC at wake, behind the last tick's set-points.
+        if let Err(e) = bus.send(&controller.sync()) {
+            controller.on_bus_error(&e);
+        }
+        if let Err(e) = bus.flush() {
+            controller.on_bus_error(&e);
+        }
+        // 2. Read.
+        // (A closed bus or an OS error ends its drain: it will say the same again next tick.)
+        bus.drain(256, &mut |received| match received {
+            Ok((frame, _)) => controller.on_frame(&frame, woke),
+            Err(e) => controller.on_bus_error(&e),
+        });
+        while let Some(message) = ports.pop_client() {
+            match message {
+                ClientMessage::EStop(estop) => controller.on_estop(&estop, woke),
+                ClientMessage::Command(command) => controller.on_command(&command, woke),
+                ClientMessage::Target(target) => controller.on_target(&target, woke),
             }
-        }
-        while let Some(estop) = estops.receive() {
-            controller.on_estop(&estop, woke);
-        }
-        while let Some(command) = commands.receive() {
-            controller.on_command(&command, woke);
-        }
-        while let Some(target) = targets.receive() {
-            controller.on_target(&target, woke);
         }
         if signals::shutdown_requested() {
             controller.request_shutdown();
         }
+        // 3. The cycle's computation.
         let (out, _) = controller.step(woke, seq);
+        // 4. Write: set-points for the next SYNC, the state for the clients.
         for frame in out.iter() {
             if let Err(e) = bus.send(frame) {
                 controller.on_bus_error(&e);
@@ -224,8 +291,10 @@ fn rt_loop(
         }
         let state = controller.state_mut();
         state.loop_stats = timer.stats();
+        state.loop_stats.heap_allocations = crate::rt_alloc::heap_allocations() - heap_before;
+        state.loop_stats.states_dropped = ports.states_dropped();
         state.bus_load_permille = bus_load.permille;
-        let _ = state_pub.publish(state);
+        ports.push_state(state);
         ring.push(state);
         let fault_now = state.fault_bits != 0;
         if fault_now && !faulted {
@@ -250,6 +319,8 @@ fn rt_loop(
         }
         shared.ticks.store(seq, Ordering::Relaxed);
         if controller.finished() {
+            // The last set-points (the disable) go out, then the bridge may stop.
+            let _ = bus.flush();
             break;
         }
         // Absolute deadlines on the period grid: a late tick never shifts the grid; ticks

@@ -473,7 +473,8 @@ impl<C: Contact> FakeArm<C> {
         Ok(report)
     }
 
-    /// Sends the outbox on `bus`.
+    /// Sends the outbox on `bus`, then flushes it (a batching bus publishes the step's frames
+    /// as one sample per bus).
     fn flush<B: CanBus + ?Sized>(
         &mut self,
         bus: &mut B,
@@ -486,7 +487,14 @@ impl<C: Contact> FakeArm<C> {
                 Err(e) => return Err(e),
             }
         }
-        Ok(())
+        match bus.flush() {
+            Ok(()) => Ok(()),
+            Err(e) if e.is_report() => {
+                report.bus_reports += 1;
+                Ok(())
+            }
+            Err(e) => Err(e),
+        }
     }
 
     fn apply_switches(&mut self) {

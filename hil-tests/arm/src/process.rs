@@ -51,10 +51,12 @@ pub fn now_us() -> u64 {
     sono_ipc::now_ns() / 1000
 }
 
-/// The deployment's bus plan on the shared-memory buses of `ipc`'s namespace: one endpoint per
-/// `[arm] interfaces` entry behind a router, each node on its bus. `timed`: each bus a CAN
-/// wire at `arm.bitrate_bps` (what the arm and the controller see); untimed for an observer
-/// that must see every frame at once. Not RT-safe.
+/// The deployment's bus plan on the shared-memory buses of `ipc`'s namespace, on the devices'
+/// side: one endpoint per `[arm] interfaces` entry behind a router, each node on its bus.
+/// `timed`: each bus a CAN wire at `arm.bitrate_bps` (what the arm and the controller see),
+/// and sends batched until [`CanBus::flush`] (what [`FakeArm::step`] does: one sample per
+/// bus and step); untimed, each frame published at once, for an observer or a test that
+/// must see every frame at once. Not RT-safe.
 pub fn open_buses(
     ipc: &Ipc,
     cfg: &sono_rt_config::Config,
@@ -63,8 +65,10 @@ pub fn open_buses(
     sono_canbus::shm::open_plan(
         ipc,
         cfg.arm.interfaces.len(),
+        sono_canbus::Side::Device,
         sono_canbus::RouteTable::new(&cfg.node_buses()),
         timed.then_some(cfg.arm.bitrate_bps),
+        timed,
     )
 }
 

@@ -222,17 +222,24 @@ fn scan_command_and_status_cross_processes() {
 
 #[test]
 fn can_frames_cross_processes() {
-    let frame = CanWireFrame {
-        header: header(),
-        sender_id: 3,
-        can_id: 0x181,
-        dlc: 6,
-        reserved: [0; 3],
-        data: [1, 2, 3, 4, 5, 6, 0, 0],
-    };
-    let line = exchange(&Rig::new("can"), topics::CAN_BUS, frame);
+    let mut batch = CanWireBatch::new(header());
+    batch.len = 2;
+    for (i, slot) in batch.frames.iter_mut().take(2).enumerate() {
+        *slot = CanWireFrame {
+            header: Header::new(i as u64, now_ns()),
+            sender_id: 3,
+            can_id: 0x181 + i as u32,
+            dlc: 6,
+            bus: 0,
+            reserved: [0; 2],
+            data: [1, 2, 3, 4, 5, 6, 0, 0],
+        };
+    }
+    let line = exchange(&Rig::new("can"), topics::CAN_FROM_DEVICES, batch);
     assert!(
-        line.starts_with("seq 7 valid") && line.contains("can_id: 385"),
+        line.starts_with("seq 7 valid")
+            && line.contains("can_id: 385")
+            && line.contains("can_id: 386"),
         "{line}"
     );
 }

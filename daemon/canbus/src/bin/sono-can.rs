@@ -85,7 +85,8 @@ struct BusArgs {
     #[arg(long, requires = "namespace")]
     root_dir: Option<String>,
     /// Which shared-memory bus of the namespace's bus plan (the index into `[arm] interfaces`;
-    /// 0 is `<ns>/can`, then `can1`, `can2`, `can3`).
+    /// 0 is `<ns>/can`, then `can1`, `can2`, `can3`; all of them travel on the namespace's
+    /// `can/master` and `can/devices` services, each frame naming its bus).
     #[arg(long, default_value_t = 0, requires = "namespace", value_parser = clap::value_parser!(u8).range(0..4))]
     bus: u8,
     /// SocketCAN interface instead (e.g. vcan0).
@@ -164,10 +165,16 @@ fn open(args: &BusArgs, role: &str) -> anyhow::Result<Opened> {
     };
     let node = format!("sono-can-{role}-{}", std::process::id());
     let index = usize::from(args.bus);
-    let bus =
-        ShmBus::connect_bus(&settings, &node, index).with_context(|| format!("namespace {ns}"))?;
+    // A device-side endpoint: it hears both directions of the bus, and what it sends reaches
+    // the master and the devices alike.
+    let bus = ShmBus::connect_bus(&settings, &node, index, sono_canbus::Side::Device)
+        .with_context(|| format!("namespace {ns}"))?;
     let cleaned = bus.ipc().map_or(0, |ipc| ipc.cleanup_report().removed);
-    let topic = sono_ipc_types::topics::CAN_BUSES[index].name;
+    // The name a bus goes by in the output: `can`, `can1`, `can2`, `can3`.
+    let topic = match index {
+        0 => "can".to_owned(),
+        i => format!("can{i}"),
+    };
     let banner = format!(
         "{ns}/{topic} (sender_id {:#x}, dead nodes cleaned: {cleaned})",
         bus.sender_id()

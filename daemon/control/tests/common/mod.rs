@@ -140,6 +140,11 @@ impl Bench {
         let now_us = self.now_ns / 1000;
         self.arm.poll(now_us);
         self.max_force_n = self.max_force_n.max(self.arm.contact_force_n());
+        // The cycle starts with the SYNC: the arm applies the last tick's set-points and
+        // answers with its feedback, which the controller reads in this tick (the bench's wire
+        // takes no time).
+        let sync = self.ctl.sync();
+        self.arm.on_frame(&sync, now_us);
         self.frames.clear();
         self.frames.append(&mut self.backlog);
         self.frames.extend(self.arm.drain_outbox());

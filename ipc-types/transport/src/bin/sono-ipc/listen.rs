@@ -12,7 +12,8 @@ use crate::NsArgs;
 /// Arguments of `listen`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Topic: state, target, command, frames, quality, scan/status, scan/command or can.
+    /// Topic: state, target, command, frames, quality, scan/status, scan/command, can/master
+    /// or can/devices (every bus of the plan, one line per batch of frames).
     topic: String,
     #[command(flatten)]
     ns: NsArgs,
@@ -74,11 +75,20 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         "scan/command" => listen(&ipc, args, ipc.subscriber(topics::SCAN_COMMAND)?, |m| {
             (m.validate().err(), format!("{m:?}"))
         }),
-        "can" => listen(&ipc, args, ipc.subscriber(topics::CAN_BUS)?, |m| {
-            (m.validate().err(), format!("{m:?}"))
-        }),
+        "can/master" => listen(
+            &ipc,
+            args,
+            ipc.subscriber(topics::CAN_FROM_MASTER)?,
+            describe_batch,
+        ),
+        "can/devices" => listen(
+            &ipc,
+            args,
+            ipc.subscriber(topics::CAN_FROM_DEVICES)?,
+            describe_batch,
+        ),
         other => bail!(
-            "unknown topic {other:?}: expected state, target, command, frames, quality, scan/status, scan/command or can"
+            "unknown topic {other:?}: expected state, target, command, frames, quality, scan/status, scan/command, can/master or can/devices"
         ),
     }
 }
@@ -125,4 +135,27 @@ fn listen<T: Message, E: std::fmt::Display>(
         }
     }
     Ok(())
+}
+
+/// A CAN batch: its first invalid frame (or a `len` past its capacity), and its frames.
+fn describe_batch(
+    m: &sono_ipc::types::CanWireBatch,
+) -> (Option<sono_ipc::types::ValidationError>, String) {
+    let Some(frames) = m.frames() else {
+        return (
+            Some(sono_ipc::types::ValidationError::OutOfRange {
+                field: "len",
+                value: f64::from(m.len),
+                min: 0.0,
+                max: sono_ipc::types::CAN_BATCH_FRAMES as f64,
+            }),
+            format!("CanWireBatch len {}", m.len),
+        );
+    };
+    let error = m
+        .header
+        .validate()
+        .err()
+        .or_else(|| frames.iter().find_map(|f| f.validate().err()));
+    (error, format!("CanWireBatch {frames:?}"))
 }
