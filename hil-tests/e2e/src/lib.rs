@@ -200,6 +200,16 @@ impl Rig {
         assert_eq!(rc, 0, "signal {signal} to {name}");
     }
 
+    /// The process id of a started process.
+    pub fn pid(&self, name: &str) -> u32 {
+        self.children
+            .iter()
+            .find(|(n, _)| n == name)
+            .unwrap_or_else(|| panic!("no process {name}"))
+            .1
+            .id()
+    }
+
     /// Sends SIGTERM to a started process and returns its exit code.
     pub fn terminate(&mut self, name: &str, timeout: Duration) -> Option<i32> {
         let index = self
