@@ -434,3 +434,18 @@ fn the_old_one_bus_plan_is_refused_with_its_load() {
     assert_eq!(c.node_buses()[5], (6, 2));
     assert_eq!(c.node_buses()[6], (16, 3));
 }
+
+#[test]
+fn a_spin_of_more_than_half_the_period_is_refused_and_a_missing_one_is_none() {
+    let spin = "spin_us = 0                           # spin this long before each deadline (0: sleep to it)";
+    let err = error_text(&with(spin, "spin_us = 600"));
+    assert!(
+        err.contains("control.realtime.spin_us = 600 must be at most half the period"),
+        "{err}"
+    );
+    let c = Config::from_toml("sono.toml", &with(spin, "spin_us = 500")).unwrap();
+    assert_eq!(c.control.realtime.spin_us, 500);
+    // A file from before the key sleeps to the deadline.
+    let c = Config::from_toml("sono.toml", &with(spin, "")).unwrap();
+    assert_eq!(c.control.realtime.spin_us, 0);
+}

@@ -76,9 +76,12 @@ impl Histogram {
 /// Everything the loop measures about itself.
 #[derive(Clone, Default)]
 pub struct LoopTimer {
-    /// Actual wake-up minus the absolute deadline.
+    /// Actual wake-up minus the absolute deadline (after the spin, with `spin_us`).
     pub wake: Histogram,
-    /// Wake-up to set-points written.
+    /// The whole of the tick's work: from wake-up through the SYNC and the bus flush, the
+    /// drain of the bus and of the clients' queue, the step, the set-points queued, to the
+    /// state handed to the bridge and the fault ring (the end of `run::rt_loop`'s tick; only
+    /// the statistics' own bookkeeping after it is left out).
     pub compute: Histogram,
     stats: LoopStats,
     late_run: u64,
