@@ -20,7 +20,7 @@ use std::time::Duration;
 use anyhow::Context;
 use sono_canbus::{CanBus, RouteTable, Router};
 use sono_ipc::{Ipc, IpcSettings, now_ns};
-use sono_rt_config::rt::{RtPolicy, set_fifo_priority, setup_current_thread};
+use sono_rt_config::rt::{RtPolicy, set_affinity, set_fifo_priority, setup_current_thread};
 use sono_rt_config::{BusKind, Config};
 use tracing::{Level, debug, error, info, warn};
 
@@ -93,7 +93,11 @@ pub fn run(config: &Config, options: &Options) -> anyhow::Result<()> {
     };
     let rt = config.control.realtime.clone();
     let ports = Arc::new(LoopPorts::new());
-    let bridge = start_bridge(&ipc_settings, &ports, policy.map(|_| rt.priority))?;
+    let bridge = start_bridge(
+        &ipc_settings,
+        &ports,
+        policy.map(|_| (rt.priority, rt.cpus.clone())),
+    )?;
     let bus_kind = config.arm.bus;
     let interfaces = config.arm.interfaces.clone();
     let node_buses = config.node_buses();
@@ -135,23 +139,32 @@ pub fn run(config: &Config, options: &Options) -> anyhow::Result<()> {
     result.and(bridged)
 }
 
-/// Starts the client bridge thread and waits until its ports are open (or it failed). With
-/// `loop_priority`, the bridge asks for SCHED_FIFO ten below it (best effort: refused, it runs
-/// as an ordinary thread, and says so).
+/// Starts the client bridge thread and waits until its ports are open (or it failed). With the
+/// loop's priority and CPUs, the bridge asks for SCHED_FIFO ten below it and for the CPUs
+/// the loop does not use (best effort: refused, it runs as an ordinary thread, and says so).
 fn start_bridge(
     settings: &IpcSettings,
     ports: &Arc<LoopPorts>,
-    loop_priority: Option<i32>,
+    loop_rt: Option<(i32, Vec<usize>)>,
 ) -> anyhow::Result<std::thread::JoinHandle<anyhow::Result<()>>> {
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
     let (settings, ports) = (settings.clone(), ports.clone());
     let handle = std::thread::Builder::new()
         .name("sono-clients".into())
         .spawn(move || {
-            if let Some(priority) = loop_priority {
+            if let Some((priority, loop_cpus)) = loop_rt {
                 match set_fifo_priority((priority - 10).max(1)) {
                     Ok(p) => info!("client bridge at SCHED_FIFO {p}"),
                     Err(e) => warn!("client bridge without SCHED_FIFO: {e}"),
+                }
+                // Off the loop's CPUs where there are others: its port work never evicts the
+                // loop's cache nor waits for the loop.
+                let online = std::thread::available_parallelism().map_or(1, usize::from);
+                let others: Vec<usize> = (0..online).filter(|c| !loop_cpus.contains(c)).collect();
+                if !others.is_empty()
+                    && let Err(e) = set_affinity(&others)
+                {
+                    warn!("client bridge on any CPU: {e}");
                 }
             }
             bridge::run(&settings, &ports, || {
