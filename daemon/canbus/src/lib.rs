@@ -2,9 +2,9 @@
 //!
 //! - [`CanBus`]: send one frame, receive the next one with a timeout. Everything that talks CAN
 //!   (the controller, the HIL drives, tools) codes against this trait only.
-//! - [`ShmBus`]: the user-space shared-memory bus over iceoryx2, for the HIL world: one service
-//!   per direction and bus, one sample per sender and cycle (the master's frames to the
-//!   devices, the devices' frames to everyone). Polls and batched sends are RT-safe after
+//! - [`ShmBus`]: the user-space shared-memory buses over iceoryx2, for the HIL world: one
+//!   service per direction for every bus of the plan, one sample per sender and cycle (the
+//!   master's frames to the devices, the devices' frames to everyone). Polls and batched sends are RT-safe after
 //!   open; a flush too, except for one small allocation inside iceoryx2 0.10's loan (see
 //!   [`shm`]).
 //! - [`SocketCanBus`]: a Linux SocketCAN raw socket (real hardware or vcan), 11-bit frames only.

@@ -109,8 +109,10 @@ impl Router {
     }
 
     /// Routes over the buses of one shared-memory plan endpoint
-    /// ([`ShmBus::open_plan_endpoint`]; its bus `i` is bus `i` of `table`). Not RT-safe.
+    /// ([`ShmBus::open_plan_endpoint`], whose buses start at 0; its bus `i` is bus `i` of
+    /// `table`). Not RT-safe.
     pub fn shared(bus: ShmBus, table: RouteTable) -> Self {
+        debug_assert_eq!(bus.buses().start, 0, "a plan endpoint's buses start at 0");
         Self {
             bits: vec![0; bus.buses().end],
             buses: Buses::Shared(Box::new(bus)),

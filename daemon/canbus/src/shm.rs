@@ -36,10 +36,14 @@
 //!   per-frame `header.seq` and reports [`BusError::Overrun`] with the number of frames lost,
 //!   then returns the frame that revealed the gap. A loss before the first frame this endpoint
 //!   ever read from a sender cannot be seen (the first frame sets the baseline).
-//! - Senders are tracked per bus in a fixed table of [`TRACKED_SENDERS`]; beyond that the least
-//!   recently heard one is forgotten (its next frame sets a new baseline).
-//! - At most 8 endpoints of each side can be open at once on one namespace (a plan endpoint
-//!   counts once, whatever its buses).
+//! - Senders are tracked by (sender, bus) in a fixed table of [`TRACKED_SENDERS`] pairs; beyond
+//!   that the least recently heard one is forgotten (its next frame sets a new baseline). A jump
+//!   of more than [`MAX_GAP`] frames is a sender that restarted its count, not a loss.
+//! - At most 8 endpoints can be open at once on one namespace, masters and devices together
+//!   (every endpoint subscribes `can/devices`; a plan endpoint counts once, whatever its
+//!   buses).
+//! - A peer's send stamps are its own word: one from the future is taken as now, so that no
+//!   peer can park frames on a wire model for ever.
 //! - A receiver connects to a new sender on its next poll. Frames of a sender that closes (or
 //!   dies) before a receiver polled even once since the sender opened are lost to that receiver:
 //!   the sender's shared memory goes with it. Receivers that were connected still get everything
@@ -48,11 +52,13 @@
 //!   namespace cleans dead nodes; the others keep working meanwhile.
 //!
 //! Real-time: a poll (`recv_timeout(Duration::ZERO)`) allocates nothing, takes no lock and makes
-//! no system call in steady state; nor does a batched [`CanBus::send`] (a copy into the batch).
-//! A publish (a flush, or an unbatched send) takes no lock and makes no system call (a loan, a
-//! copy, an atomic publish; the clock is the vDSO), but iceoryx2 0.10 heap-allocates one small
-//! `Rc` per loaned sample (freed at send): once per flush (`tests/rt_alloc.rs` pins it; the
-//! controller's loop thread serves it from its real-time pool, `sono_rt_config::rt_alloc`).
+//! no system call in steady state; nor does a batched [`CanBus::send`] (a copy into the batch,
+//! but the send that finds the batch full publishes it). A publish (a flush, or an unbatched
+//! send) takes no lock and makes no system call (a loan, a copy, an atomic publish; the clock
+//! is the vDSO), but iceoryx2 0.10 heap-allocates one small `Rc` per loaned sample (freed at
+//! send): once per flush (`tests/rt_alloc.rs` pins it; the controller's loop thread serves it
+//! from its real-time pool, `sono_control::rt_alloc`). A drain reads at most
+//! [`DRAIN_SAMPLES`] samples, so a peer that floods the bus cannot keep a loop in it.
 //! iceoryx2 re-establishes connections inside send/receive when an endpoint joins or leaves,
 //! which maps shared memory: on topology changes, not per frame.
 
@@ -84,7 +90,14 @@ pub enum Side {
     Device,
 }
 
-/// Senders whose sequence numbers an endpoint tracks to detect lost frames.
+/// A gap in a sender's sequence larger than this is a sender that restarted its count (or a
+/// peer's nonsense), taken as a new baseline rather than a loss.
+pub const MAX_GAP: u64 = 1 << 32;
+
+/// Samples one [`CanBus::drain`] reads at most (the rest wait for the next).
+pub const DRAIN_SAMPLES: usize = 64;
+
+/// (sender, bus) pairs whose sequence numbers an endpoint tracks to detect lost frames.
 pub const TRACKED_SENDERS: usize = 32;
 
 /// How long `recv_timeout` spins before it starts sleeping in small steps.
@@ -133,7 +146,8 @@ impl SenderTable {
         self.clock += 1;
         let clock = self.clock;
         if let Some(slot) = self.slots.iter_mut().find(|s| s.id == sender) {
-            let lost = seq.saturating_sub(slot.next_seq);
+            let gap = seq.saturating_sub(slot.next_seq);
+            let lost = if gap > MAX_GAP { 0 } else { gap };
             slot.next_seq = seq.wrapping_add(1);
             slot.last_heard = clock;
             return lost;
@@ -198,6 +212,8 @@ pub struct ShmBus {
     inbox_next: usize,
     /// The subscriber the next receive starts with (round robin).
     next_subscriber: usize,
+    /// Samples the current pass may still read (a drain's bound; unbounded otherwise).
+    sample_budget: usize,
     senders: SenderTable,
     /// What revealed an overrun (a valid frame with its bus, sender and stamp, or a malformed
     /// one's `Invalid`); handed out by the next receive.
@@ -310,6 +326,7 @@ impl ShmBus {
             inbox: CanWireBatch::new(Header::new(0, 0)),
             inbox_next: 0,
             next_subscriber: 0,
+            sample_budget: usize::MAX,
             senders: SenderTable::new(),
             pending: None,
             wires: [const { None }; CAN_BUSES],
@@ -469,8 +486,12 @@ impl ShmBus {
                 return Err(BusError::TxFull);
             }
         }
-        if self.outgoing.len as usize >= CAN_BATCH_FRAMES {
-            self.publish_outgoing()?;
+        if self.outgoing.len as usize >= CAN_BATCH_FRAMES
+            && let Err(e) = self.publish_outgoing()
+        {
+            // The batch's frames are counted as failed by the publish; this one never left.
+            self.stats.send_failed += 1;
+            return Err(e);
         }
         let slot = self.outgoing.len as usize;
         self.outgoing.frames[slot] = CanWireFrame {
@@ -498,33 +519,46 @@ impl ShmBus {
             return Ok(self.poll_raw()?.map(|h| (h.frame, h.bus)));
         }
         // Everything published so far joins its wire's queue; errors are reported at once.
-        self.offer_all(&mut |e| Err(e))?;
+        let no_room = self.offer_all(&mut |e| Err(e))?;
+        if no_room > 0 {
+            return Err(self.overrun_of(no_room));
+        }
         let now = now_ns();
         Ok(self.deliver(now))
     }
 
-    /// Everything published so far into the wires; each error goes to `on_error`, which may
-    /// end the pass with it.
+    /// Everything published so far (within the pass's sample budget) into the wires; each
+    /// error of the queues goes to `on_error`, which may end the pass with it. Returns the
+    /// frames the wire models had no room for (lost, see [`ShmBus::overrun_of`]).
     fn offer_all(
         &mut self,
         on_error: &mut dyn FnMut(BusError) -> Result<(), BusError>,
-    ) -> Result<(), BusError> {
+    ) -> Result<u64, BusError> {
+        let now = now_ns();
+        let mut no_room = 0;
         loop {
             match self.poll_raw() {
                 Ok(Some(heard)) => {
+                    // A stamp from the future is the peer's clock or its nonsense: now.
+                    let stamp = heard.stamp_ns.min(now);
                     let offered = self.wires[heard.bus]
                         .as_mut()
-                        .map(|wire| wire.offer(heard.frame, heard.sender, heard.stamp_ns, false));
+                        .map(|wire| wire.offer(heard.frame, heard.sender, stamp, false));
                     if let Some(Err(_)) = offered {
-                        self.stats.lost += 1;
-                        self.stats.overruns += 1;
-                        on_error(BusError::Overrun { lost: 1 })?;
+                        no_room += 1;
                     }
                 }
-                Ok(None) => return Ok(()),
+                Ok(None) => return Ok(no_room),
                 Err(e) => on_error(e)?,
             }
         }
+    }
+
+    /// `lost` frames no wire model had room for, counted as one overrun.
+    fn overrun_of(&mut self, lost: u64) -> BusError {
+        self.stats.lost = self.stats.lost.saturating_add(lost);
+        self.stats.overruns += 1;
+        BusError::Overrun { lost }
     }
 
     /// The next frame some wire has carried by `now`, the buses taken in turn.
@@ -558,6 +592,9 @@ impl ShmBus {
                 self.inbox_next += 1;
                 return Ok(Some(*frame));
             }
+            if self.sample_budget == 0 {
+                return Ok(None);
+            }
             let mut received = None;
             for k in 0..self.subscribers.len() {
                 let i = (self.next_subscriber + k) % self.subscribers.len();
@@ -567,13 +604,15 @@ impl ShmBus {
                 if let Some(sample) = subscriber.receive() {
                     // Copy out and release the chunk at once (see the `Send` impl's safety
                     // argument): the header and the frames in use only.
+                    // The length is read once: the peer may change its sample meanwhile.
                     let len = sample.frames().map(<[_]>::len);
                     self.inbox.header = sample.header;
-                    self.inbox.len = sample.len;
+                    self.inbox.len = len.map_or(0, |n| n as u32);
                     if let Some(len) = len {
                         self.inbox.frames[..len].copy_from_slice(&sample.frames[..len]);
                     }
                     received = Some(len);
+                    self.sample_budget -= 1;
                     self.next_subscriber = (i + 1) % self.subscribers.len();
                     break;
                 }
@@ -635,7 +674,7 @@ impl ShmBus {
             let Some(frame) = frame else {
                 if lost > 0 {
                     self.pending = Some(Err(BusError::Invalid));
-                    self.stats.lost += lost;
+                    self.stats.lost = self.stats.lost.saturating_add(lost);
                     self.stats.overruns += 1;
                     return Err(BusError::Overrun { lost });
                 }
@@ -650,7 +689,7 @@ impl ShmBus {
             };
             if lost > 0 {
                 self.pending = Some(Ok(heard));
-                self.stats.lost += lost;
+                self.stats.lost = self.stats.lost.saturating_add(lost);
                 self.stats.overruns += 1;
                 return Err(BusError::Overrun { lost });
             }
@@ -719,9 +758,18 @@ impl CanBus for ShmBus {
         }
     }
 
-    /// Looks at the queues once (every sample published so far joins the wire models), then
-    /// hands out every frame the wires have carried by now.
+    /// Looks at the queues once (every sample published so far, up to [`DRAIN_SAMPLES`], joins
+    /// the wire models), then hands out every frame the wires have carried by now.
     fn drain(&mut self, max: usize, each: &mut crate::Drained<'_>) -> usize {
+        self.sample_budget = DRAIN_SAMPLES;
+        let n = self.drain_budgeted(max, each);
+        self.sample_budget = usize::MAX;
+        n
+    }
+}
+
+impl ShmBus {
+    fn drain_budgeted(&mut self, max: usize, each: &mut crate::Drained<'_>) -> usize {
         let mut n = 0;
         if !self.timed() {
             while n < max {
@@ -736,10 +784,15 @@ impl CanBus for ShmBus {
             }
             return n;
         }
-        let _ = self.offer_all(&mut |e| {
+        let no_room = self.offer_all(&mut |e| {
             each(Err(e));
             Ok(())
         });
+        if let Ok(lost) = no_room
+            && lost > 0
+        {
+            each(Err(self.overrun_of(lost)));
+        }
         let now = now_ns();
         for wire in self.carried_wires().iter_mut().flatten() {
             wire.advance(now);

@@ -4,7 +4,7 @@
 //!
 //! Why: the loop's own code allocates nothing after start-up, but iceoryx2 0.10 heap-allocates
 //! one small reference-counted block per loaned sample (`ChunkMutSharedState`), and the loop
-//! loans one sample per bus and cycle to publish its frames. `malloc` may take a lock or call
+//! loans one sample per cycle to publish its frames (all buses in one). `malloc` may take a lock or call
 //! `brk`/`mmap`; a slot of the pool is one compare-and-swap on a bitmap. The counters say
 //! whether the loop ever reached the system allocator anyway (a larger block, a full pool):
 //! `RobotState::loop_stats.heap_allocations`, which the tests hold at zero.
@@ -45,7 +45,8 @@ thread_local! {
 
 /// Marks the calling thread as the real-time loop: from now on its small allocations come from
 /// the pool and its calls into the system allocator are counted. Touches the pool's pages
-/// first, so that the first tick does not fault them in.
+/// first, so that the first tick does not fault them in. Call it once, from the loop thread,
+/// before it takes any block (the touch assumes no slot is in use).
 pub fn enter_real_time() {
     // SAFETY: a volatile write of each slot's first byte of every page: only slots nobody
     // holds (this runs before the loop takes any), with the same value they hold (zero).

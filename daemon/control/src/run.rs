@@ -3,10 +3,10 @@
 //! supervisor (log output, fault reports, systemd readiness and watchdog).
 //!
 //! One cycle of the loop, at each absolute deadline on the period grid:
-//! 1. SYNC, at wake: on a batching shared-memory bus one sample per bus carries the set-points
-//!    of the last tick and then the SYNC; on SocketCAN the set-points went out at the end of
-//!    the last tick. Either way the drives apply them at this SYNC, and its jitter is the
-//!    wake-up's only.
+//! 1. SYNC, at wake: on the batching shared-memory bus one sample carries the set-points of the
+//!    last tick and then the SYNC, on every bus of the plan; on SocketCAN the set-points went
+//!    out at the end of the last tick. Either way the drives apply them at this SYNC, and its
+//!    jitter is the wake-up's only.
 //! 2. Read: every frame waiting (the devices' answers to the last SYNC), then the clients'
 //!    messages from the bridge.
 //! 3. [`Controller::step`]: estimate, law, shaping, IK, set-points.
@@ -24,7 +24,7 @@ use sono_rt_config::rt::{RtPolicy, set_affinity, set_fifo_priority, setup_curren
 use sono_rt_config::{BusKind, Config};
 use tracing::{Level, debug, error, info, warn};
 
-use crate::bridge::{self, ClientMessage, LoopPorts};
+use crate::bridge::{self, BridgeEnd, ClientMessage, LoopEnd, StopHandle};
 use crate::controller::Controller;
 use crate::events::{Event, EventSink};
 use crate::fault_report::{Handoff, Ring};
@@ -92,19 +92,21 @@ pub fn run(config: &Config, options: &Options) -> anyhow::Result<()> {
         RtMode::Off => None,
     };
     let rt = config.control.realtime.clone();
-    let ports = Arc::new(LoopPorts::new());
+    let (loop_end, bridge_end, stop_bridge) = bridge::channels();
     let bridge = start_bridge(
         &ipc_settings,
-        &ports,
+        bridge_end,
         policy.map(|_| (rt.priority, rt.cpus.clone())),
     )?;
+    // However the loop ends (a panic included), the bridge is told to end too.
+    let _stop_bridge_on_exit = StopOnDrop(stop_bridge.clone());
     let bus_kind = config.arm.bus;
     let interfaces = config.arm.interfaces.clone();
     let node_buses = config.node_buses();
     let bitrate_bps = config.arm.bitrate_bps;
     let loop_events = events.clone();
     let loop_shared = shared.clone();
-    let loop_ports = ports.clone();
+    let loop_ports = loop_end;
     let stack = rt.prefault_stack_bytes + (1 << 20);
     let rt_thread = std::thread::Builder::new()
         .name("sono-rt".into())
@@ -124,15 +126,15 @@ pub fn run(config: &Config, options: &Options) -> anyhow::Result<()> {
                 policy,
                 loop_events,
                 &loop_shared,
-                &loop_ports,
+                loop_ports,
             )
         })?;
-    supervise(config, &events, &shared);
+    supervise(config, &events, &shared, &|| !bridge.is_finished());
     let result = rt_thread
         .join()
         .map_err(|_| anyhow::anyhow!("the real-time thread panicked"))?;
     // The last states (the shutdown's) are published before the bridge ends.
-    ports.stop();
+    stop_bridge.stop();
     let bridged = bridge
         .join()
         .map_err(|_| anyhow::anyhow!("the client bridge thread panicked"))?;
@@ -144,11 +146,11 @@ pub fn run(config: &Config, options: &Options) -> anyhow::Result<()> {
 /// the loop does not use (best effort: refused, it runs as an ordinary thread, and says so).
 fn start_bridge(
     settings: &IpcSettings,
-    ports: &Arc<LoopPorts>,
+    end: BridgeEnd,
     loop_rt: Option<(i32, Vec<usize>)>,
 ) -> anyhow::Result<std::thread::JoinHandle<anyhow::Result<()>>> {
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
-    let (settings, ports) = (settings.clone(), ports.clone());
+    let settings = settings.clone();
     let handle = std::thread::Builder::new()
         .name("sono-clients".into())
         .spawn(move || {
@@ -167,7 +169,7 @@ fn start_bridge(
                     warn!("client bridge on any CPU: {e}");
                 }
             }
-            bridge::run(&settings, &ports, || {
+            bridge::run(&settings, end, || {
                 let _ = ready_tx.send(());
             })
         })?;
@@ -180,6 +182,15 @@ fn start_bridge(
             .unwrap_or_else(|| anyhow::anyhow!("the client bridge ended at start-up")));
     }
     Ok(handle)
+}
+
+/// Tells the bridge to end when dropped (on return or unwind).
+struct StopOnDrop(StopHandle);
+
+impl Drop for StopOnDrop {
+    fn drop(&mut self) {
+        self.0.stop();
+    }
 }
 
 /// Marks the real-time loop finished when dropped (on return or unwind).
@@ -202,7 +213,7 @@ fn open_bus(
 ) -> anyhow::Result<Router> {
     let table = RouteTable::new(node_buses);
     Ok(match kind {
-        // The master's side, timed as CAN wires, batched: one sample per bus and cycle.
+        // The master's side, timed as CAN wires, batched: one sample per cycle, all buses.
         BusKind::Shm => sono_canbus::shm::open_plan(
             ipc,
             interfaces.len(),
@@ -236,7 +247,7 @@ fn rt_loop(
     policy: Option<RtPolicy>,
     events: EventSink,
     shared: &Shared,
-    ports: &LoopPorts,
+    mut ports: LoopEnd,
 ) -> anyhow::Result<()> {
     // Start-up: everything that may allocate, block or fail happens before the first tick.
     match policy {
@@ -245,8 +256,9 @@ fn rt_loop(
     }
     let ipc = Ipc::open(&ipc_settings, "sono-control")?;
     let mut bus = open_bus(&ipc, bus_kind, interfaces, node_buses, bitrate_bps)?;
-    // Connect to the peers already on the buses now, not in the first tick.
-    while let Ok(Some(_)) = bus.recv_timeout(Duration::ZERO) {}
+    // Connect to the peers already on the buses now, not in the first tick (what they sent
+    // meanwhile joins the wire models and is read at the first tick).
+    bus.drain(0, &mut |_| {});
     let mut bus_load = BusLoad::new(now_ns(), bitrate_bps);
     let period_ns = settings.period_ns;
     let mut controller = Controller::new(settings, events.clone());
@@ -259,7 +271,8 @@ fn rt_loop(
     crate::rt_alloc::enter_real_time();
     let heap_before = crate::rt_alloc::heap_allocations();
 
-    // The 1 kHz loop: no allocation, lock, system call (but the sleep) or log line from here on.
+    // The 1 kHz loop: no allocation, lock or log line from here on, and on the shared-memory
+    // bus no system call but the sleep (SocketCAN's reads and writes are system calls).
     loop {
         sleep_until(deadline.saturating_sub(spin_ns));
         let mut woke = now_ns();
@@ -332,7 +345,9 @@ fn rt_loop(
         }
         shared.ticks.store(seq, Ordering::Relaxed);
         if controller.finished() {
-            // The last set-points (the disable) go out, then the bridge may stop.
+            // The last set-points (the disable) go out with a SYNC, so that the drives apply
+            // them, then the bridge may stop.
+            let _ = bus.send(&controller.sync());
             let _ = bus.flush();
             break;
         }
@@ -402,7 +417,13 @@ fn sleep_until(deadline_ns: u64) {
 }
 
 /// The main thread: prints the loop's events, writes fault reports, tells systemd.
-fn supervise(config: &Config, events: &EventSink, shared: &Shared) {
+fn supervise(
+    config: &Config,
+    events: &EventSink,
+    shared: &Shared,
+    bridge_alive: &dyn Fn() -> bool,
+) {
+    let mut bridge_lost = false;
     let report_dir = PathBuf::from(&config.logging.fault_report_dir);
     let watchdog = sd_notify_watchdog_period();
     let mut ready_sent = false;
@@ -436,6 +457,13 @@ fn supervise(config: &Config, events: &EventSink, shared: &Shared) {
             ready_sent = true;
             let _ = sd_notify::notify(&[sd_notify::NotifyState::Ready]);
             info!("ready");
+        }
+        // Without the bridge no EStop, command or target reaches the loop, and no state leaves
+        // it: retract and disable, as on SIGTERM.
+        if !bridge_lost && !bridge_alive() && !shared.finished.load(Ordering::SeqCst) {
+            bridge_lost = true;
+            error!("the client bridge thread ended: shutting down (retract, disable)");
+            signals::request_shutdown();
         }
         // The watchdog is fed only while the loop makes progress.
         let ticks = shared.ticks.load(Ordering::Relaxed);

@@ -22,7 +22,13 @@ pub fn install() -> std::io::Result<()> {
     Ok(())
 }
 
-/// True once SIGTERM or SIGINT arrived. RT-safe.
+/// Asks for the same clean shutdown as a signal (the supervisor does, when the client bridge
+/// is gone: no EStop could reach the loop any more).
+pub fn request_shutdown() {
+    REQUESTED.store(true, Ordering::SeqCst);
+}
+
+/// True once SIGTERM or SIGINT arrived, or [`request_shutdown`] was called. RT-safe.
 pub fn shutdown_requested() -> bool {
     REQUESTED.load(Ordering::Relaxed)
 }

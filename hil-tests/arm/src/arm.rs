@@ -473,8 +473,8 @@ impl<C: Contact> FakeArm<C> {
         Ok(report)
     }
 
-    /// Sends the outbox on `bus`, then flushes it (a batching bus publishes the step's frames
-    /// as one sample per bus).
+    /// Sends the outbox on `bus`, then flushes it (a batching shared-memory bus publishes the
+    /// step's frames, every bus's, as one sample).
     fn flush<B: CanBus + ?Sized>(
         &mut self,
         bus: &mut B,

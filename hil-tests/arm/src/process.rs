@@ -52,11 +52,11 @@ pub fn now_us() -> u64 {
 }
 
 /// The deployment's bus plan on the shared-memory buses of `ipc`'s namespace, on the devices'
-/// side: one endpoint per `[arm] interfaces` entry behind a router, each node on its bus.
-/// `timed`: each bus a CAN wire at `arm.bitrate_bps` (what the arm and the controller see),
-/// and sends batched until [`CanBus::flush`] (what [`FakeArm::step`] does: one sample per
-/// bus and step); untimed, each frame published at once, for an observer or a test that
-/// must see every frame at once. Not RT-safe.
+/// side: one endpoint carrying every `[arm] interfaces` bus behind a router, each node on its
+/// bus. `timed`: each bus a CAN wire at `arm.bitrate_bps` (what the arm and the controller
+/// see), and sends batched until [`CanBus::flush`] (what [`FakeArm::step`] does: one sample
+/// per step for all buses); untimed, each frame published at once, for an observer or a test
+/// that must see every frame at once. Not RT-safe.
 pub fn open_buses(
     ipc: &Ipc,
     cfg: &sono_rt_config::Config,
