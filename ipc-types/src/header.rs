@@ -7,7 +7,7 @@ use crate::ValidationError;
 
 /// Version of the wire layout. Bump it on any change to any message's layout or meaning; a
 /// receiver rejects every message whose header carries another version.
-pub const WIRE_VERSION: u32 = 2;
+pub const WIRE_VERSION: u32 = 3;
 
 /// Common header of every message.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ZeroCopySend)]

@@ -33,7 +33,8 @@ pub use robot_state::{
     RejectReason, RobotState, SensorAxes,
 };
 pub use scan::{
-    PriorKind, ScanCommand, ScanCommandKind, ScanState, ScanStatus, SearchVars, capture_reply,
+    DEMOS_CSV_BYTES, PriorKind, ScanCommand, ScanCommandKind, ScanState, ScanStatus, SearchVars,
+    capture_reply,
 };
 pub use topics::{Namespace, NamespaceError, Qos, Topic};
 pub use validate::ValidationError;

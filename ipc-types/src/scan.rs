@@ -62,6 +62,10 @@ wire_enum! {
     }
 }
 
+/// The most bytes of demonstrations a Start carries ([`ScanCommand::demos_csv`]): the 100
+/// demonstrations a file may hold, at about 40 bytes a line, and room for comments.
+pub const DEMOS_CSV_BYTES: usize = 8192;
+
 /// A request to the planner.
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
 #[repr(C)]
@@ -79,10 +83,21 @@ pub struct ScanCommand {
     pub max_evals: u32,
     /// Force for [`SearchVars::Xy`] scans.
     pub fixed_force_n: f64,
-    /// Demonstrations file for the expert prior; empty = the planner's configured file.
+    /// Start: the latest time (`now_ns`, the header's clock) at which the scan may begin; 0 for
+    /// none. A client that stops waiting at that time has its request refused, never run later
+    /// (a Start can wait behind a long prior fit).
+    pub deadline_ns: u64,
+    /// Start: the name of the client's demonstrations file, for the scan log and messages only
+    /// (the planner never opens it). CaptureDemo: the file to append to, which must lie in the
+    /// directory of the planner's `planner.demos_path`; empty for that file itself.
     pub demos_path: FixedStr<256>,
+    /// Start with the expert prior: the demonstrations, as the client read them from its file
+    /// (the planner opens no file a client names); empty for the planner's configured file.
+    pub demos_csv: FixedStr<DEMOS_CSV_BYTES>,
     /// CaptureDemo: subject label to record.
     pub subject: FixedStr<32>,
+    /// Reserved, zero (keeps the size a multiple of 8 without implicit padding).
+    pub reserved: u32,
 }
 
 impl Message for ScanCommand {
@@ -106,6 +121,9 @@ impl ScanCommand {
         self.demos_path.as_str().ok_or(ValidationError::BadText {
             field: "demos_path",
         })?;
+        self.demos_csv
+            .as_str()
+            .ok_or(ValidationError::BadText { field: "demos_csv" })?;
         self.subject
             .as_str()
             .ok_or(ValidationError::BadText { field: "subject" })?;

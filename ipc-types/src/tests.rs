@@ -266,8 +266,11 @@ fn validates_scan_commands_and_status() {
         vars: SearchVars::Xyf as u32,
         max_evals: 50,
         fixed_force_n: 0.0,
+        deadline_ns: 0,
         demos_path: FixedStr::new("config/demos.csv"),
+        demos_csv: FixedStr::EMPTY,
         subject: FixedStr::EMPTY,
+        reserved: 0,
     };
     assert_eq!(start.validate(), Ok(ScanCommandKind::Start));
     assert!(
@@ -425,7 +428,10 @@ fn plain_data_messages_have_no_padding() {
         24 + 8 + 8 + 8 + 5 * 8 + 8 + 8 + 4 + 4 + 3 * 8 + 8
     );
     assert_eq!(size_of::<FixedStr<128>>(), 4 + 128);
-    assert_eq!(size_of::<ScanCommand>(), 24 + 16 + 8 + (4 + 256) + (4 + 32));
+    assert_eq!(
+        size_of::<ScanCommand>(),
+        24 + 16 + 8 + 8 + (4 + 256) + (4 + DEMOS_CSV_BYTES) + (4 + 32) + 4
+    );
     assert_eq!(
         size_of::<ScanStatus>(),
         24 + 8 + 16 + 8 + 48 + (4 + 128) + 4

@@ -159,7 +159,7 @@ fn cross_section_rules_are_checked() {
                 "max_speed_m_s = 0.08",
             ),
             "control.hand_guide.max_speed_m_s",
-            "must not exceed control.xy.max_speed_m_s 0.05",
+            "must be within [0.001, control.xy.max_speed_m_s = 0.05]",
         ),
         (
             with(
@@ -241,7 +241,7 @@ fn cross_section_rules_are_checked() {
                 "max_speed_m_s = 0.5",
             ),
             "control.xy.max_speed_m_s",
-            "must not exceed safety.max_speed_m_s",
+            "must be within [0.001, safety.max_speed_m_s = 0.1]",
         ),
         (
             with(
@@ -448,4 +448,240 @@ fn a_spin_of_more_than_half_the_period_is_refused_and_a_missing_one_is_none() {
     // A file from before the key sleeps to the deadline.
     let c = Config::from_toml("sono.toml", &with(spin, "")).unwrap();
     assert_eq!(c.control.realtime.spin_us, 0);
+}
+
+/// Text edits of the shipped file: `(replace, by)`, each applied once.
+type Edits = &'static [(&'static str, &'static str)];
+
+/// `SHIPPED` with each `(replace, by)` applied once.
+fn with_all(edits: &[(&str, &str)]) -> String {
+    edits
+        .iter()
+        .fold(SHIPPED.to_owned(), |text, (replace, by)| {
+            assert!(
+                text.contains(replace),
+                "fixture: {replace:?} not in sono.toml"
+            );
+            text.replacen(replace, by, 1)
+        })
+}
+
+#[test]
+fn every_shipped_file_passes_the_physical_ranges() {
+    // Every deployment file under config/, the ones added later too.
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../config");
+    let mut checked = Vec::new();
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            if let Err(e) = Config::load(&path) {
+                panic!("{e}");
+            }
+            checked.push(path);
+        }
+    }
+    assert!(checked.len() >= 2, "{checked:?}");
+}
+
+#[test]
+fn values_no_physical_rig_can_have_are_refused_naming_the_key_and_the_range() {
+    // The values issue 25 found accepted, each with what the message must say.
+    let cases: [(Edits, &[&str]); 9] = [
+        (
+            &[("approach_speed_m_s = 0.02", "approach_speed_m_s = 0.5")],
+            &[
+                "control.phases.approach_speed_m_s = 0.5 must be within [0.001, \
+               safety.max_speed_m_s = 0.1]",
+            ],
+        ),
+        (
+            &[("score_timeout_s = 3.0", "score_timeout_s = 1e300")],
+            &["planner.score_timeout_s = 1e300 must be within [0.01, 600] s"],
+        ),
+        (
+            &[(
+                "workspace_z_m = [-0.04, 0.10]",
+                "workspace_z_m = [-10.0, 0.1]",
+            )],
+            &[
+                "safety.workspace_z_m = [-10.0, 0.1] must be [min, max] with min < max, both \
+               within [-0.1, 0.5]",
+            ],
+        ),
+        (
+            &[
+                ("force_max_n = 20.0", "force_max_n = 99.0"),
+                ("force_trip_n = 25.0", "force_trip_n = 100.0"),
+            ],
+            &[
+                "safety.force_max_n = 99 must be greater than safety.force_min_n = 8 and at \
+                 most 50 N",
+                "safety.force_trip_n = 100 must be within [0, 50]",
+            ],
+        ),
+        (
+            &[
+                ("retract_speed_m_s = 0.02", "retract_speed_m_s = 1e-300"),
+                ("force_ramp_rate_n_s = 40.0", "force_ramp_rate_n_s = 1e-300"),
+            ],
+            &[
+                "control.phases.retract_speed_m_s = 1e-300 must be within [",
+                "must end within 10 s",
+                "control.phases.force_ramp_rate_n_s = 1e-300 must be within [4, 1000] N/s: at \
+                 least safety.force_max_n = 20 over 5 s",
+            ],
+        ),
+        (
+            &[("kp_m_s_per_n = 0.004", "kp_m_s_per_n = 1e6")],
+            &["control.force.kp_m_s_per_n = 1000000 must be within [0.0001, 0.1]"],
+        ),
+        (
+            &[("ki_m_s_per_n_s = 0.02", "ki_m_s_per_n_s = 1e6")],
+            &["control.force.ki_m_s_per_n_s = 1000000 must be within [0, 1]"],
+        ),
+        (
+            &[("gain_m_s_per_n = 0.004", "gain_m_s_per_n = 1e6")],
+            &["control.hand_guide.gain_m_s_per_n = 1000000 must be within [0.0001, 0.1]"],
+        ),
+        (
+            &[("exploit_evals = 20", "exploit_evals = 60")],
+            &[
+                "planner.exploit_evals = 60 must be within 0..=25: at most half of \
+               planner.max_evals = 50",
+            ],
+        ),
+    ];
+    for (edits, expected) in cases {
+        let err = Config::from_toml("sono.toml", &with_all(edits)).unwrap_err();
+        let text = err.to_string();
+        for e in expected {
+            assert!(text.contains(e), "{edits:?}: expected {e:?} in\n{text}");
+        }
+        // Only the keys edited are blamed, each with its line.
+        for p in &err.problems {
+            let leaf = p.key.rsplit('.').next().unwrap();
+            assert!(
+                edits.iter().any(|(_, by)| by.starts_with(leaf)) && p.line.is_some(),
+                "{edits:?}: {p:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn related_limits_are_checked_against_each_other() {
+    let cases: [(Edits, &str); 12] = [
+        // The ramp down from a 20 N limit must end within 5 s: 4 N/s.
+        (
+            &[("force_ramp_rate_n_s = 40.0", "force_ramp_rate_n_s = 3.0")],
+            "control.phases.force_ramp_rate_n_s = 3 must be within [4, 1000] N/s",
+        ),
+        // From 4 cm deep to 3 cm high in 10 s: 7 mm/s.
+        (
+            &[("retract_speed_m_s = 0.02", "retract_speed_m_s = 0.005")],
+            "control.phases.retract_speed_m_s = 0.005 must be within [0.007, safety.max_speed_m_s = 0.1]",
+        ),
+        (
+            &[("retract_speed_m_s = 0.02", "retract_speed_m_s = 0.2")],
+            "safety.max_speed_m_s = 0.1]",
+        ),
+        (
+            &[(
+                "max_speed_m_s = 0.02                  # speed limit along the probe axis under \
+                 force control",
+                "max_speed_m_s = 0.2",
+            )],
+            "control.force.max_speed_m_s = 0.2 must be within [0.001, safety.max_speed_m_s = \
+             0.1]",
+        ),
+        (
+            &[("settle_timeout_s = 10.0", "settle_timeout_s = 0.1")],
+            "planner.settle_timeout_s = 0.1 must be within [0.01, 600] s and longer than \
+             control.settle.settle_time_s = 0.2",
+        ),
+        // Five scores at 30 frames a second take 0.167 s.
+        (
+            &[("score_timeout_s = 3.0", "score_timeout_s = 0.1")],
+            "at least planner.samples_per_eval / imaging.frame_rate_hz = 0.167 s",
+        ),
+        (
+            &[(
+                "workspace_z_m = [-0.04, 0.10]",
+                "workspace_z_m = [0.01, 0.10]",
+            )],
+            "safety.workspace_z_m = [0.01, 0.1] must reach the surface",
+        ),
+        (
+            &[(
+                "region_origin_m = [-0.6285, -0.2083, 0.05]",
+                "region_origin_m = [-1.6285, -0.2083, 0.05]",
+            )],
+            "kinematics.region_origin_m = [-1.6285, -0.2083, 0.05] must lie within the arm's \
+             reach",
+        ),
+        (
+            &[
+                ("counts_per_rev = 524288", "counts_per_rev = 268435456"),
+                (
+                    "quick_stop_decel_rad_s2 = 20.0",
+                    "quick_stop_decel_rad_s2 = 200.0",
+                ),
+            ],
+            "arm.quick_stop_decel_rad_s2 = 200 must be at most 100 rad/s^2 at arm.counts_per_rev",
+        ),
+        (
+            &[("timer_slack_ns = 1 ", "timer_slack_ns = 200000 ")],
+            "control.realtime.timer_slack_ns = 200000 must be within 1..=100000 ns",
+        ),
+        (
+            &[("contact_force_n = 1.0", "contact_force_n = 0.01")],
+            "control.phases.contact_force_n = 0.01 must be at least 0.1",
+        ),
+        (
+            &[("sdo_timeout_ms = 500", "sdo_timeout_ms = 4000000")],
+            "arm.sdo_timeout_ms = 4000000 must be within 1..=10000",
+        ),
+    ];
+    for (edits, expected) in cases {
+        let err = error_text(&with_all(edits));
+        assert!(
+            err.contains(expected),
+            "{edits:?}: expected {expected:?} in\n{err}"
+        );
+    }
+}
+
+#[test]
+fn the_overrides_other_tests_write_stay_accepted() {
+    // What hil-tests, the daemons' process tests and the real arm's template set.
+    for edits in [
+        &[("stall_limit_ms = 100.0", "stall_limit_ms = 30.0")][..],
+        &[(
+            "ft_sensor_rpy_deg = [0.0, 0.0, 0.0]",
+            "ft_sensor_rpy_deg = [0.0, 0.0, 90.0]",
+        )],
+        &[("crop_px = [0, 0, 256, 256]", "crop_px = [1, 1, 6, 4]")],
+        &[("samples_per_eval = 5", "samples_per_eval = 3")],
+        &[("samples_per_eval = 5", "samples_per_eval = 4")],
+        &[
+            ("stale_retract_ticks = 60", "stale_retract_ticks = 5"),
+            ("stale_quick_stop_ms = 250.0", "stale_quick_stop_ms = 20.0"),
+            ("stall_limit_ms = 100.0", "stall_limit_ms = 5.0"),
+        ],
+        // The edges of the new ranges are inside them.
+        &[
+            ("force_max_n = 20.0", "force_max_n = 45.0"),
+            ("force_trip_n = 25.0", "force_trip_n = 50.0"),
+            ("force_ramp_rate_n_s = 40.0", "force_ramp_rate_n_s = 9.0"),
+        ],
+        &[("retract_speed_m_s = 0.02", "retract_speed_m_s = 0.1")],
+        &[("retract_speed_m_s = 0.02", "retract_speed_m_s = 0.007")],
+        &[("exploit_evals = 20", "exploit_evals = 25")],
+        &[("exploit_evals = 20", "exploit_evals = 0")],
+    ] {
+        let text = with_all(edits);
+        if let Err(e) = Config::from_toml("sono.toml", &text) {
+            panic!("{edits:?}: {e}");
+        }
+    }
 }

@@ -103,7 +103,12 @@ impl Checker {
             self.fail(
                 key,
                 Num(value),
-                format!("must be within [{}, {}]{}", Num(min), Num(max), because(why)),
+                format!(
+                    "must be within [{}, {}]{}",
+                    Num(min),
+                    Num(max),
+                    because(why)
+                ),
             );
         }
     }
@@ -235,13 +240,7 @@ pub(crate) fn check_with(c: &Config, bus_load: bool) -> Result<(), Vec<Problem>>
             "must name the ONNX model file when scorer.method = \"learned\"",
         );
     }
-    k.count(
-        "scorer.threads",
-        c.scorer.threads as u64,
-        1,
-        16,
-        "",
-    );
+    k.count("scorer.threads", c.scorer.threads as u64, 1, 16, "");
     planner::check_planner(&mut k, c);
     if k.problems.is_empty() {
         Ok(())

@@ -118,8 +118,11 @@ pub fn run(link: &Link, command: &Command) -> Result<(), Exit> {
         Command::Retract => {
             require_enabled(link, &states, "retract")?;
             send(link, CommandKind::Retract)?;
+            // Done when the probe is up, not merely Idle: a controller enabled in contact is
+            // Idle before the retract has moved anything.
+            let height_m = link.config.control.phases.retract_height_m;
             let s = wait_for(link, &states, Duration::from_secs(20), "the retract", |s| {
-                s.phase == ContactPhase::Idle as u32
+                s.phase == ContactPhase::Idle as u32 && s.region_pos_m[2] >= height_m - 1e-3
             })?;
             println!(
                 "retracted: {:.1} mm above the surface, {:.1} N",

@@ -146,7 +146,8 @@ enum Command {
 enum ScanCommand {
     /// Start a scan and follow it with a progress line until it ends.
     Start {
-        /// Demonstrations file of the expert prior (default: the planner's configured one).
+        /// Demonstrations file of the expert prior (default: the planner's configured one),
+        /// read by sonoctl and sent with the request.
         #[arg(long, conflicts_with = "zero_prior")]
         demos: Option<String>,
         /// Use the zero prior instead of the expert prior.
@@ -189,7 +190,7 @@ enum DemoCommand {
         #[arg(long)]
         subject: String,
         /// The file to append to, created if missing (default: planner.demos_path). The planner
-        /// writes it: under the shipped unit, only below /var/lib/sono or /tmp.
+        /// writes it, and only to a .csv file in the directory of planner.demos_path.
         #[arg(long)]
         demos: Option<String>,
     },

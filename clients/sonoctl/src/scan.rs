@@ -6,8 +6,8 @@ use std::time::{Duration, Instant};
 
 use sono_ipc::{Subscriber, now_ns};
 use sono_ipc_types::{
-    ControlMode, FixedStr, Header, PriorKind, RobotState, ScanCommand, ScanCommandKind, ScanState,
-    ScanStatus, SearchVars, WireEnum, capture_reply, topics,
+    ControlMode, DEMOS_CSV_BYTES, FixedStr, Header, PriorKind, RobotState, ScanCommand,
+    ScanCommandKind, ScanState, ScanStatus, SearchVars, WireEnum, capture_reply, topics,
 };
 
 use crate::exit::Exit;
@@ -69,8 +69,11 @@ fn command(kind: ScanCommandKind) -> ScanCommand {
         vars: SearchVars::Xyf as u32,
         max_evals: 1,
         fixed_force_n: 0.0,
+        deadline_ns: 0,
         demos_path: FixedStr::EMPTY,
+        demos_csv: FixedStr::EMPTY,
         subject: FixedStr::EMPTY,
+        reserved: 0,
     }
 }
 
@@ -171,6 +174,12 @@ pub fn follow(link: &Link, scan_id: Option<u64>, json: bool) -> Result<ScanStatu
 
 /// `scan start`.
 pub fn start(link: &Link, request: &StartRequest<'_>) -> Result<(), Exit> {
+    // Read here, with this user's rights, and before any IPC: the planner opens no file a
+    // client names.
+    let demos = match request.demos {
+        Some(path) => Some((path, read_demos(path)?)),
+        None => None,
+    };
     let states = link.states()?;
     let robot = link.latest_state(&states, Duration::from_secs(3))?;
     if robot.mode().ok() != Some(ControlMode::Enabled) {
@@ -194,11 +203,21 @@ pub fn start(link: &Link, request: &StartRequest<'_>) -> Result<(), Exit> {
     cmd.fixed_force_n = request
         .force_n
         .unwrap_or((planner.force_n[0] + planner.force_n[1]) / 2.0);
-    if let Some(path) = request.demos {
+    if let Some((path, text)) = demos {
+        if text.len() > DEMOS_CSV_BYTES {
+            return Err(Exit::BadInput(format!(
+                "demonstrations file {path}: {} bytes; a scan request carries at most \
+                 {DEMOS_CSV_BYTES} (remove comments, or demonstrations)",
+                text.len()
+            )));
+        }
+        cmd.demos_csv = FixedStr::new(&text);
         let absolute = std::fs::canonicalize(path)
             .map_err(|e| Exit::BadInput(format!("demonstrations file {path}: {e}")))?;
         cmd.demos_path = demos_field(&absolute)?;
     }
+    // The planner refuses the scan once this client would have stopped waiting for it.
+    cmd.deadline_ns = cmd.header.stamp_ns + START_PATIENCE.as_nanos() as u64;
     cmd.validate()
         .map_err(|e| Exit::BadInput(format!("scan request: {e}")))?;
     send(link, cmd)?;
@@ -222,10 +241,11 @@ pub fn start(link: &Link, request: &StartRequest<'_>) -> Result<(), Exit> {
                 break *s;
             }
         }
-        if start.elapsed() > Duration::from_secs(10) {
-            return Err(Exit::Timeout(
-                "the planner did not take the scan within 10 s".into(),
-            ));
+        if start.elapsed() > START_PATIENCE {
+            return Err(Exit::Timeout(format!(
+                "the planner did not take the scan within {} s (it will not start it later)",
+                START_PATIENCE.as_secs()
+            )));
         }
         if !link.ipc.sleep(Duration::from_millis(10)) {
             return Err(Exit::Failed("interrupted".into()));
@@ -348,6 +368,43 @@ pub fn stop(link: &Link) -> Result<(), Exit> {
 
 /// A demonstrations path as the planner (another process, another working directory) takes
 /// it: absolute, at most 256 bytes.
+/// How long `scan start` waits for the planner to take the scan; the request's deadline.
+const START_PATIENCE: Duration = Duration::from_secs(10);
+
+/// The largest demonstrations file read (far more than [`sono_bo::prior::MAX_DEMONSTRATIONS`]
+/// lines need, comments included).
+const DEMOS_FILE_BYTES: u64 = 64 * 1024;
+
+/// Reads a demonstrations file (a regular file of at most [`DEMOS_FILE_BYTES`]) and checks it
+/// with the planner's own parser, so that what the planner would refuse is bad input here.
+fn read_demos(path: &str) -> Result<String, Exit> {
+    use std::io::Read;
+    let bad = |what: String| Exit::BadInput(format!("demonstrations file {path}: {what}"));
+    let file = std::fs::File::open(path).map_err(|e| bad(e.to_string()))?;
+    let meta = file.metadata().map_err(|e| bad(e.to_string()))?;
+    if !meta.is_file() {
+        return Err(bad("not a regular file".into()));
+    }
+    if meta.len() > DEMOS_FILE_BYTES {
+        return Err(bad(format!(
+            "{} bytes, more than the {DEMOS_FILE_BYTES} a demonstrations file may have",
+            meta.len()
+        )));
+    }
+    let mut bytes = Vec::new();
+    file.take(DEMOS_FILE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| bad(e.to_string()))?;
+    if bytes.len() as u64 > DEMOS_FILE_BYTES {
+        return Err(bad(format!(
+            "more than the {DEMOS_FILE_BYTES} bytes a demonstrations file may have"
+        )));
+    }
+    let text = String::from_utf8(bytes).map_err(|_| bad("not UTF-8 text".into()))?;
+    sono_bo::parse_demonstrations(&text).map_err(|e| bad(e.to_string()))?;
+    Ok(text)
+}
+
 fn demos_field(absolute: &std::path::Path) -> Result<FixedStr<256>, Exit> {
     let text = absolute.display().to_string();
     if text.len() > 256 {
@@ -456,8 +513,8 @@ pub fn capture(link: &Link, subject: &str, demos: Option<&str>) -> Result<(), Ex
 
 /// `demo list`: the demonstrations file as a table.
 pub fn list(path: &str, json: bool) -> Result<(), Exit> {
-    let text = std::fs::read_to_string(path).map_err(|e| Exit::BadInput(format!("{path}: {e}")))?;
     // The planner's own parser: what it lists is what a scan's prior would be fitted to.
+    let text = read_demos(path)?;
     let demos =
         sono_bo::parse_demonstrations(&text).map_err(|e| Exit::BadInput(format!("{path}: {e}")))?;
     if json {

@@ -206,3 +206,35 @@ fn a_subject_the_demonstrations_file_cannot_hold_is_bad_input() {
         assert!(stderr(&out).contains("--subject"), "{}", stderr(&out));
     }
 }
+
+#[test]
+fn a_demonstrations_file_is_read_by_sonoctl_bounded_before_any_ipc() {
+    let config = shipped_config();
+    let dir = std::env::temp_dir().join(format!("sonoctl-demos-bound-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let not_demos = dir.join("passwd");
+    std::fs::write(&not_demos, "root:x:0:0:root:/root:/bin/bash\n").unwrap();
+    let not_demos = not_demos.display().to_string();
+    for (args, why) in [
+        (
+            vec!["scan", "start", "--demos", "/dev/zero", "--detach"],
+            "not a regular file",
+        ),
+        (
+            vec!["demo", "list", "--demos", "/dev/zero"],
+            "not a regular file",
+        ),
+        (
+            vec!["scan", "start", "--demos", &not_demos, "--detach"],
+            "expected header",
+        ),
+    ] {
+        let mut all = vec!["--config", &config];
+        all.extend(&args);
+        // Refused on reading (2), not for the missing controller (3): no IPC before it.
+        let out = sonoctl(&all);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", stderr(&out));
+        assert!(stderr(&out).contains(why), "{args:?}: {}", stderr(&out));
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

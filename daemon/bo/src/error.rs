@@ -89,6 +89,13 @@ pub enum ParseErrorKind {
     /// The text has no header at all.
     #[error("no header line")]
     Empty,
+    /// More demonstrations than [`crate::prior::MAX_DEMONSTRATIONS`] (this line is the first
+    /// one too many).
+    #[error("more than {limit} demonstrations (the expert prior's fit grows with their cube)")]
+    TooMany {
+        /// The most a file may hold.
+        limit: usize,
+    },
 }
 
 /// A demonstrations-file error with its 1-based line number.

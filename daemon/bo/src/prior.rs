@@ -44,6 +44,23 @@ use crate::space::{Pose, Region};
 /// The header line of a demonstrations file.
 pub const DEMONSTRATIONS_HEADER: &str = "x_m,y_m,force_n,quality,subject";
 
+/// The most demonstrations a file may hold. The paper's expert gave 10; fitting the prior
+/// grows with the cube of their number (about 84 s for 1000 on the development VM), and a
+/// scan waits for it.
+pub const MAX_DEMONSTRATIONS: usize = 100;
+
+/// The most characters of a bad line quoted in an error (a corrupt file's megabyte line is
+/// not copied into a log).
+const QUOTED_CHARS: usize = 60;
+
+/// `text`, cut to [`QUOTED_CHARS`] characters (marked with `...` where cut).
+fn quoted(text: &str) -> String {
+    match text.char_indices().nth(QUOTED_CHARS) {
+        Some((cut, _)) => format!("{}...", &text[..cut]),
+        None => text.to_string(),
+    }
+}
+
 /// One demonstrated probe pose with its image quality.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -98,13 +115,18 @@ pub fn parse_demonstration_lines(text: &str) -> Result<Vec<(usize, Demonstration
         return Err(ParseError {
             line: hline,
             kind: ParseErrorKind::BadHeader {
-                found: header.to_string(),
+                found: quoted(header),
             },
         });
     }
     let mut out = Vec::new();
     for (line, l) in lines {
         let err = |kind| ParseError { line, kind };
+        if out.len() == MAX_DEMONSTRATIONS {
+            return Err(err(ParseErrorKind::TooMany {
+                limit: MAX_DEMONSTRATIONS,
+            }));
+        }
         let fields: Vec<&str> = l.split(',').map(str::trim).collect();
         if fields.len() != 5 {
             return Err(err(ParseErrorKind::FieldCount {
@@ -119,7 +141,7 @@ pub fn parse_demonstration_lines(text: &str) -> Result<Vec<(usize, Demonstration
                 .ok_or_else(|| {
                     err(ParseErrorKind::BadNumber {
                         field,
-                        text: fields[i].to_string(),
+                        text: quoted(fields[i]),
                     })
                 })
         };
@@ -439,6 +461,33 @@ mod tests {
             e.kind,
             ParseErrorKind::BadNumber { field: "y_m", .. }
         ));
+    }
+
+    #[test]
+    fn bounds_the_number_of_demonstrations_and_what_an_error_quotes() {
+        let mut text = format!("{DEMONSTRATIONS_HEADER}\n");
+        for _ in 0..MAX_DEMONSTRATIONS {
+            text.push_str("0.07,0.08,14,0.9,p0\n");
+        }
+        assert_eq!(
+            parse_demonstrations(&text).unwrap().len(),
+            MAX_DEMONSTRATIONS
+        );
+        text.push_str("0.07,0.08,14,0.9,p0\n");
+        let e = parse_demonstrations(&text).unwrap_err();
+        assert_eq!(
+            (e.line, e.kind),
+            (
+                MAX_DEMONSTRATIONS + 2,
+                ParseErrorKind::TooMany {
+                    limit: MAX_DEMONSTRATIONS
+                }
+            )
+        );
+        // A megabyte line (a corrupt or foreign file) is quoted by its first characters only.
+        let long = "y".repeat(1 << 20);
+        let e = parse_demonstrations(&long).unwrap_err().to_string();
+        assert!(e.len() < 200 && e.contains("yyy..."), "{e}");
     }
 
     #[test]

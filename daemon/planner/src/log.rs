@@ -238,8 +238,8 @@ pub fn parse(path: &str, text: impl AsRef<[u8]>) -> Result<Contents, LogError> {
             ));
             break;
         }
-        let parsed =
-            serde_json::from_slice::<Line>(line).map_err(|e| corrupt(number, e.to_string()))?;
+        let parsed = serde_json::from_slice::<Line>(line)
+            .map_err(|e| corrupt(number, brief(&e.to_string())))?;
         if end.is_some() {
             return Err(corrupt(number, "line after the final line".to_string()));
         }
@@ -262,6 +262,9 @@ pub fn parse(path: &str, text: impl AsRef<[u8]>) -> Result<Contents, LogError> {
                 ));
             }
             Line::Observation(e) => {
+                if let Some(why) = header.as_ref().and_then(|h| impossible(h, &e)) {
+                    return Err(corrupt(number, why));
+                }
                 if e.index != evaluations.len() {
                     return Err(corrupt(
                         number,
@@ -291,10 +294,68 @@ pub fn parse(path: &str, text: impl AsRef<[u8]>) -> Result<Contents, LogError> {
     })
 }
 
-/// Reads and parses a log file.
+/// The most characters of a parser's message kept (serde quotes what it could not read: a
+/// corrupt line's megabytes must not reach the planner's log on every Start).
+const REASON_CHARS: usize = 200;
+
+fn brief(reason: &str) -> String {
+    match reason.char_indices().nth(REASON_CHARS) {
+        Some((cut, _)) => format!("{}...", &reason[..cut]),
+        None => reason.to_string(),
+    }
+}
+
+/// What makes an evaluation one no scan of `header` could have recorded: a quality or score
+/// outside [0, 1], a pose outside its search region (a resume would restore it into the
+/// optimiser and could send the probe to it).
+fn impossible(header: &Header, e: &Evaluation) -> Option<String> {
+    let unit = |q: f64| (0.0..=1.0).contains(&q);
+    if !unit(e.quality) {
+        return Some(format!(
+            "observation quality {} is outside [0, 1]",
+            e.quality
+        ));
+    }
+    if let Some(q) = e.scores.iter().find(|q| !unit(**q)) {
+        return Some(format!("observation score {q} is outside [0, 1]"));
+    }
+    let r = &header.bo_config.space.region;
+    let p = e.pose;
+    if !(r.x_m.admits(p.x_m) && r.y_m.admits(p.y_m) && r.force_n.admits(p.force_n)) {
+        return Some(format!(
+            "observation pose x {} m, y {} m, {} N is outside the scan's search region",
+            p.x_m, p.y_m, p.force_n
+        ));
+    }
+    if e.measured.iter().any(|v| !v.is_finite()) {
+        return Some("observation measured pose is not finite".to_string());
+    }
+    None
+}
+
+/// Reads and parses a log file; its header's scan id must be the one its name gives.
 pub fn read(path: &Path) -> Result<Contents, LogError> {
     let bytes = std::fs::read(path).map_err(io(path))?;
-    parse(&path.display().to_string(), bytes)
+    let contents = parse(&path.display().to_string(), bytes)?;
+    let named = path
+        .file_name()
+        .and_then(|n| n.to_str())
+        .and_then(|n| n.strip_prefix("scan-"))
+        .and_then(|n| n.strip_suffix(".jsonl"))
+        .and_then(|n| n.parse::<u64>().ok());
+    if let Some(id) = named
+        && id != contents.header.scan_id
+    {
+        return Err(LogError::Corrupt {
+            path: path.display().to_string(),
+            line: 1,
+            reason: format!(
+                "header scan_id {} in the log of scan {id}",
+                contents.header.scan_id
+            ),
+        });
+    }
+    Ok(contents)
 }
 
 /// The newest log in `dir` when it is unfinished (older unfinished logs were superseded).

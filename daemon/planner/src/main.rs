@@ -71,7 +71,18 @@ fn main() -> ExitCode {
                 }
                 Err(e) => {
                     eprintln!("sono-planner fit-prior: {e:#}");
-                    ExitCode::FAILURE
+                    // A demonstrations file that cannot be read or does not parse is bad input
+                    // (2), as for every command; anything else failed (1).
+                    let bad_input = e.chain().any(|c| {
+                        matches!(
+                            c.downcast_ref::<sono_planner::setup::SetupError>(),
+                            Some(
+                                sono_planner::setup::SetupError::DemosUnreadable { .. }
+                                    | sono_planner::setup::SetupError::DemosInvalid { .. }
+                            )
+                        )
+                    });
+                    ExitCode::from(if bad_input { 2 } else { 1 })
                 }
             }
         }

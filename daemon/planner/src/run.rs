@@ -147,6 +147,19 @@ fn score_sample(s: &QualityScore) -> Option<ScoreSample> {
     })
 }
 
+/// Refuses a Start past its deadline (`now_ns`; 0: none): its client stopped waiting for it,
+/// and a scan it was told had failed must never start on its own later.
+fn in_time(deadline_ns: u64) -> Result<(), String> {
+    let now = now_ns();
+    if deadline_ns != 0 && now > deadline_ns {
+        return Err(format!(
+            "expired {} ms ago (its client stopped waiting): not started",
+            (now - deadline_ns) / 1_000_000
+        ));
+    }
+    Ok(())
+}
+
 fn unix_s() -> u64 {
     std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -414,18 +427,18 @@ impl Planner<'_> {
     fn request(&self, c: &ScanCommand) -> ScanRequest {
         let prior = PriorChoice::from(PriorKind::from_code(c.prior).unwrap_or(PriorKind::Zero));
         let vars = VarsChoice::from(SearchVars::from_code(c.vars).unwrap_or(SearchVars::Xyf));
-        let demos = c.demos_path.as_str().unwrap_or("").trim();
+        // A name the client gave only names the demonstrations it sent (never a file to open).
+        let sent = !c.demos_csv.as_str().unwrap_or("").is_empty();
+        let name = c.demos_path.as_str().unwrap_or("").trim();
         ScanRequest {
             prior,
             vars,
             max_evals: c.max_evals as usize,
             fixed_force_n: (vars == VarsChoice::Xy).then_some(c.fixed_force_n),
-            demos_path: (prior == PriorChoice::Expert).then(|| {
-                if demos.is_empty() {
-                    self.cfg.demos_path.clone()
-                } else {
-                    demos.to_string()
-                }
+            demos_path: (prior == PriorChoice::Expert).then(|| match (sent, name) {
+                (false, _) => self.cfg.demos_path.clone(),
+                (true, "") => "(sent by the client)".to_string(),
+                (true, name) => name.to_string(),
             }),
         }
     }
@@ -447,7 +460,10 @@ impl Planner<'_> {
             );
         }
         let request = self.request(c);
-        match self.start(request) {
+        let started = self
+            .demos(c, &request)
+            .and_then(|demos| self.start(request, demos, c.deadline_ns));
+        match started {
             Ok(action) => {
                 self.notice = None;
                 self.act(action);
@@ -460,10 +476,40 @@ impl Planner<'_> {
         }
     }
 
-    /// Resumes the newest unfinished scan when it has the same request and the same
+    /// The demonstrations a Start's expert prior is fitted to: the ones the client sent (read
+    /// by the client: the planner opens no file a client names), else the configured file's.
+    fn demos(
+        &self,
+        c: &ScanCommand,
+        request: &ScanRequest,
+    ) -> Result<Option<DemosSnapshot>, String> {
+        let Some(path) = &request.demos_path else {
+            return Ok(None);
+        };
+        let sent = c.demos_csv.as_str().unwrap_or("");
+        let text = if sent.is_empty() {
+            setup::read_demos(path).map_err(|e| e.to_string())?
+        } else {
+            sent.to_string()
+        };
+        Ok(Some(DemosSnapshot {
+            path: path.clone(),
+            fnv1a64: setup::fnv1a64(text.as_bytes()),
+            text,
+        }))
+    }
+
+    /// Resumes the newest unfinished scan when it has the same request, demonstrations and
     /// configuration, else starts a new one. A newest log that cannot be read is never passed
     /// over (its observations would be lost to resuming): the Start is refused, naming it.
-    fn start(&mut self, request: ScanRequest) -> Result<Option<Action>, String> {
+    /// Nothing starts or resumes after `deadline_ns` (0: none): its client stopped waiting.
+    fn start(
+        &mut self,
+        request: ScanRequest,
+        demos: Option<DemosSnapshot>,
+        deadline_ns: u64,
+    ) -> Result<Option<Action>, String> {
+        in_time(deadline_ns)?;
         let timing = timing(self.cfg);
         let newest = match log::newest_unfinished(&self.log_dir) {
             Err(e @ log::LogError::NoHeader { .. }) => {
@@ -482,6 +528,11 @@ impl Planner<'_> {
                     (Some(logged), Some(now)) if logged != now => {
                         Some(format!("the scorer, {logged} -> {now}"))
                     }
+                    _ if c.header.demos.as_ref().map(|d| &d.fnv1a64)
+                        != demos.as_ref().map(|d| &d.fnv1a64) =>
+                    {
+                        Some("the demonstrations".to_string())
+                    }
                     _ => self.config_change(&c.header, &request, &timing)?,
                 }
             }
@@ -498,6 +549,7 @@ impl Planner<'_> {
                     .map_err(|e| e.to_string())?;
                 let optimizer = Optimizer::restore(h.bo_config, prior, &contents.observations())
                     .map_err(|e| format!("restoring scan {}: {e}", h.scan_id))?;
+                in_time(deadline_ns)?;
                 let log = ScanLog::reopen(&path, &contents).map_err(|e| e.to_string())?;
                 info!(
                     "resuming scan {} after {} evaluations",
@@ -527,9 +579,9 @@ impl Planner<'_> {
                 });
                 let mut old = ScanLog::reopen(&path, &contents).map_err(|e| e.to_string())?;
                 old.append(&ended).map_err(|e| e.to_string())?;
-                self.start_new(request, timing)
+                self.start_new(request, demos, timing, deadline_ns)
             }
-            None => self.start_new(request, timing),
+            None => self.start_new(request, demos, timing, deadline_ns),
         }
     }
 
@@ -569,22 +621,13 @@ impl Planner<'_> {
     fn start_new(
         &mut self,
         request: ScanRequest,
+        demos: Option<DemosSnapshot>,
         timing: Timing,
+        deadline_ns: u64,
     ) -> Result<Option<Action>, String> {
         let bo_config =
             setup::bo_config(self.cfg, self.scorer, &request).map_err(|e| e.to_string())?;
         let theta_prior = setup::theta_prior(self.cfg);
-        let demos = match &request.demos_path {
-            Some(path) => {
-                let text = setup::read_demos(path).map_err(|e| e.to_string())?;
-                Some(DemosSnapshot {
-                    path: path.clone(),
-                    fnv1a64: setup::fnv1a64(text.as_bytes()),
-                    text,
-                })
-            }
-            None => None,
-        };
         let prior = setup::prior(
             request.prior,
             demos.as_ref().map(|d| (d.path.as_str(), d.text.as_str())),
@@ -593,6 +636,8 @@ impl Planner<'_> {
         )
         .map_err(|e| e.to_string())?;
         let optimizer = Optimizer::new(bo_config, prior).map_err(|e| e.to_string())?;
+        // The fit may have taken long: a client that stopped waiting gets no scan.
+        in_time(deadline_ns)?;
         let id = log::scan_ids(&self.log_dir)
             .map_err(|e| e.to_string())?
             .last()
@@ -624,6 +669,38 @@ impl Planner<'_> {
             log,
         });
         Ok(action)
+    }
+
+    /// The file a CaptureDemo appends to: the configured `planner.demos_path`, or a `.csv`
+    /// file the client names in that file's directory (no other: a client must not make the
+    /// planner write where the client itself may not).
+    fn capture_file(&self, c: &ScanCommand) -> Result<String, String> {
+        let name = c.demos_path.as_str().unwrap_or("").trim();
+        if name.is_empty() {
+            return Ok(self.cfg.demos_path.clone());
+        }
+        let dir_of = |p: &Path| match p.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        let configured = dir_of(Path::new(&self.cfg.demos_path));
+        let allowed = std::fs::canonicalize(&configured);
+        let wanted = Path::new(name);
+        let inside = match (&allowed, std::fs::canonicalize(dir_of(wanted))) {
+            (Ok(a), Ok(w)) => a == &w,
+            _ => false,
+        };
+        let plain = wanted.extension().is_some_and(|e| e == "csv")
+            && std::fs::symlink_metadata(wanted).map_or(true, |m| m.file_type().is_file());
+        if inside && plain {
+            Ok(name.to_string())
+        } else {
+            Err(format!(
+                "{name}: demonstrations are written only to .csv files in {} (the directory \
+                 of planner.demos_path)",
+                configured.display()
+            ))
+        }
     }
 
     /// CaptureDemo, answered in the status reason as [`capture_reply`] says.
@@ -669,9 +746,9 @@ impl Planner<'_> {
             quality: crate::machine::median(&qs).unwrap_or(0.0),
             subject,
         };
-        let path = match c.demos_path.as_str().map(str::trim) {
-            Some(p) if !p.is_empty() => p.to_string(),
-            _ => self.cfg.demos_path.clone(),
+        let path = match self.capture_file(c) {
+            Ok(p) => p,
+            Err(e) => return self.note(format!("{tag} rejected: {e}")),
         };
         match demos::append(Path::new(&path), &capture) {
             // The CSV line before the path: a long path, not the line, is what the 128-byte

@@ -191,12 +191,31 @@ pub fn resolve(path: &str) -> PathBuf {
     Path::new(path).to_path_buf()
 }
 
-/// Reads a demonstrations file.
+/// The largest demonstrations file read (far more than
+/// [`sono_bo::prior::MAX_DEMONSTRATIONS`] lines need, comments included).
+pub const DEMOS_FILE_BYTES: u64 = 64 * 1024;
+
+/// Reads a demonstrations file: a regular file of at most [`DEMOS_FILE_BYTES`], UTF-8.
 pub fn read_demos(path: &str) -> Result<String, SetupError> {
-    std::fs::read_to_string(resolve(path)).map_err(|e| SetupError::DemosUnreadable {
+    use std::io::Read;
+    let bad = |reason: String| SetupError::DemosUnreadable {
         path: path.to_string(),
-        reason: e.to_string(),
-    })
+        reason,
+    };
+    let file = std::fs::File::open(resolve(path)).map_err(|e| bad(e.to_string()))?;
+    if !file.metadata().map_err(|e| bad(e.to_string()))?.is_file() {
+        return Err(bad("not a regular file".into()));
+    }
+    let mut bytes = Vec::new();
+    file.take(DEMOS_FILE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| bad(e.to_string()))?;
+    if bytes.len() as u64 > DEMOS_FILE_BYTES {
+        return Err(bad(format!(
+            "more than the {DEMOS_FILE_BYTES} bytes a demonstrations file may have"
+        )));
+    }
+    String::from_utf8(bytes).map_err(|_| bad("not UTF-8 text".into()))
 }
 
 /// Fits the expert prior to demonstrations text (`path` names it in errors).

@@ -93,3 +93,39 @@ fn demonstrations_outside_the_search_region_are_refused_naming_the_line() {
     fit_prior(&shipped(), bom.to_str().unwrap()).unwrap();
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn fit_prior_bounds_its_input_and_a_bad_file_exits_2() {
+    let dir = std::env::temp_dir().join(format!("sono-prior-bounds-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // More demonstrations than a prior is fitted to: refused at once, naming the first extra.
+    let many = dir.join("many.csv");
+    let mut text = String::from("x_m,y_m,force_n,quality,subject\n");
+    for i in 0..=sono_bo::prior::MAX_DEMONSTRATIONS {
+        text.push_str(&format!("0.07,0.08,14,0.9,s{i}\n"));
+    }
+    std::fs::write(&many, text).unwrap();
+    let err = format!(
+        "{:#}",
+        fit_prior(&shipped(), many.to_str().unwrap()).unwrap_err()
+    );
+    assert!(err.contains("more than 100 demonstrations"), "{err}");
+    // Not a regular file (it would never end).
+    let err = format!("{:#}", fit_prior(&shipped(), "/dev/zero").unwrap_err());
+    assert!(err.contains("not a regular file"), "{err}");
+    // As a command: bad input is exit 2, the reason on stderr.
+    for bad in [many.to_str().unwrap(), "/dev/zero", "/no/such/demos.csv"] {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_sono-planner"))
+            .args(["fit-prior", "--demos", bad, "--config"])
+            .arg(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/../../config/sono.toml"
+            ))
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{bad}: {stderr}");
+        assert!(stderr.contains(bad), "{stderr}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -315,8 +315,11 @@ fn start(prior: PriorKind, vars: SearchVars, max_evals: u32) -> ScanCommand {
         vars: vars as u32,
         max_evals,
         fixed_force_n: BUMP.centre.force_n,
+        deadline_ns: 0,
         demos_path: FixedStr::EMPTY,
+        demos_csv: FixedStr::EMPTY,
         subject: FixedStr::EMPTY,
+        reserved: 0,
     }
 }
 
@@ -742,21 +745,42 @@ fn rejects_bad_commands_with_a_reason_and_captures_a_demonstration_while_settled
         client.wait_for(&planner, "rejecting kind 9", |s| {
             reason(s).contains("command rejected: kind = 9")
         });
-        // A demonstrations file with a bad number on line 3.
-        let bad = rig.dir.join("bad.csv");
-        std::fs::write(
-            &bad,
-            "x_m,y_m,force_n,quality,subject\n0.1,0.1,14,0.5,a\n0.1,x,14,0.5,a\n",
-        )
-        .unwrap();
+        // Demonstrations sent with a bad number on line 3, named after the client's file.
         client.send(ScanCommand {
-            demos_path: FixedStr::new(&bad.display().to_string()),
+            demos_path: FixedStr::new("/home/someone/bad.csv"),
+            demos_csv: FixedStr::new(
+                "x_m,y_m,force_n,quality,subject\n0.1,0.1,14,0.5,a\n0.1,x,14,0.5,a\n",
+            ),
             ..start(PriorKind::Expert, SearchVars::Xy, 5)
         });
         let s = client.wait_for(&planner, "rejecting the demos", |s| {
             reason(s).contains("line 3")
         });
         assert!(reason(&s).contains("bad.csv"), "{}", reason(&s));
+        // A file the client names without sending it is never opened: the configured one is
+        // fitted (here absent: refused, naming it, never the client's file).
+        let secret = rig.dir.join("secret.csv");
+        std::fs::write(&secret, "root:x:0:0:root:/root:/bin/bash\n").unwrap();
+        client.send(ScanCommand {
+            demos_path: FixedStr::new(&secret.display().to_string()),
+            ..start(PriorKind::Expert, SearchVars::Xy, 5)
+        });
+        let s = client.wait_for(&planner, "refusing without the configured file", |s| {
+            reason(s).starts_with("Start rejected") && reason(s).contains("demos.csv")
+        });
+        assert!(!reason(&s).contains("root"), "{}", reason(&s));
+        // A Start past its deadline (its client gave up) is refused and never runs.
+        client.send(ScanCommand {
+            deadline_ns: now_ns() - 1_000_000,
+            ..start(PriorKind::Zero, SearchVars::Xy, 5)
+        });
+        let s = client.wait_for(&planner, "refusing the expired Start", |s| {
+            reason(s).contains("expired")
+        });
+        assert_ne!(s.state, ScanState::Running as u32);
+        std::thread::sleep(Duration::from_millis(300));
+        let s = client.wait_for(&planner, "a later status", |_| true);
+        assert_ne!(s.state, ScanState::Running as u32, "{}", reason(&s));
         // A fixed force outside the region's force range.
         client.send(ScanCommand {
             fixed_force_n: 30.0,
@@ -765,6 +789,27 @@ fn rejects_bad_commands_with_a_reason_and_captures_a_demonstration_while_settled
         client.wait_for(&planner, "rejecting the force", |s| {
             reason(s).contains("fixed force")
         });
+        // CaptureDemo outside the configured file's directory, or to a file not .csv.
+        for outside in [
+            "/etc/cron.d/demos.csv".to_string(),
+            rig.dir.join("x.sh").display().to_string(),
+        ] {
+            client.send(ScanCommand {
+                kind: ScanCommandKind::CaptureDemo as u32,
+                subject: FixedStr::new("tester"),
+                demos_path: FixedStr::new(&outside),
+                ..start(PriorKind::Zero, SearchVars::Xy, 5)
+            });
+            let tag = format!("{} rejected", capture_reply(client.seq));
+            let s = client.wait_for(&planner, "refusing the capture file", |s| {
+                reason(s).starts_with(&tag)
+            });
+            assert!(
+                reason(&s).contains("written only to .csv files in"),
+                "{}",
+                reason(&s)
+            );
+        }
         // CaptureDemo without a subject, then with one.
         client.send(ScanCommand {
             kind: ScanCommandKind::CaptureDemo as u32,

@@ -69,7 +69,11 @@ fn evaluation(index: usize, pose: Pose, quality: f64) -> Evaluation {
         index,
         pose,
         quality,
-        scores: vec![quality - 0.01, quality, quality + 0.01],
+        scores: vec![
+            (quality - 0.01).max(0.0),
+            quality,
+            (quality + 0.01).min(1.0),
+        ],
         measured: [pose.x_m + 1e-4, pose.y_m, pose.force_n - 0.1],
         target_seq: 1000 + index as u64,
         scorer: Some(ScorerId {
@@ -344,4 +348,49 @@ fn a_second_planner_on_the_same_log_directory_is_refused_until_the_first_ends() 
     assert_eq!(log::scan_ids(&dir.0).unwrap(), Vec::<u64>::new());
     drop(first);
     let _again = log::DirLock::acquire(&dir.0).unwrap();
+}
+
+#[test]
+fn impossible_values_and_a_foreign_header_are_refused_on_resume() {
+    let dir = TempDir::new("impossible");
+    let h = header(1, PriorChoice::Zero);
+    let mut log = ScanLog::create(&dir.0, &h).unwrap();
+    log.append(&Line::Observation(evaluation(
+        0,
+        Pose::new(0.05, 0.05, 14.0),
+        0.5,
+    )))
+    .unwrap();
+    let path = log.path().to_path_buf();
+    let good = std::fs::read_to_string(&path).unwrap();
+    log::read(&path).unwrap();
+    // An observation no scorer can give (quality 5.0), a pose outside the region: a resume
+    // would restore them and could move the probe to them.
+    let corrupt = |text: String| {
+        std::fs::write(&path, text).unwrap();
+        match log::newest_unfinished(&dir.0) {
+            Err(LogError::Corrupt { line, reason, .. }) => (line, reason),
+            other => panic!("{other:?}"),
+        }
+    };
+    let (line, reason) = corrupt(good.replace("\"quality\":0.5", "\"quality\":5.0"));
+    assert_eq!(line, 2);
+    assert!(reason.contains("quality 5 is outside [0, 1]"), "{reason}");
+    let (_, reason) = corrupt(good.replace("\"x_m\":0.05", "\"x_m\":3.0"));
+    assert!(
+        reason.contains("outside the scan's search region"),
+        "{reason}"
+    );
+    // Scan 7's header inside scan-1.jsonl.
+    let (line, reason) = corrupt(good.replace("\"scan_id\":1", "\"scan_id\":7"));
+    assert_eq!(line, 1);
+    assert!(
+        reason.contains("header scan_id 7 in the log of scan 1"),
+        "{reason}"
+    );
+    // A corrupt line of a megabyte is not quoted whole.
+    let long = format!("{good}{{\"observation\":\"{}\"}}\n", "z".repeat(1 << 20));
+    let (line, reason) = corrupt(long);
+    assert_eq!(line, 3);
+    assert!(reason.len() < 400, "{} bytes", reason.len());
 }

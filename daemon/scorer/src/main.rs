@@ -125,8 +125,17 @@ fn run(cli: &Cli) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// Exit code for bad input: a file that cannot be scored, a bad config or model file.
+const BAD_INPUT: u8 = 2;
+
 fn score(args: &ScoreArgs) -> anyhow::Result<ExitCode> {
-    let config = args.config.as_ref().map(Config::load).transpose()?;
+    let config = match args.config.as_ref().map(Config::load).transpose() {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("sono-scorer: {e}");
+            return Ok(ExitCode::from(BAD_INPUT));
+        }
+    };
     let method = match (args.method, &config) {
         (Some(Method::Learned), _) => ScorerMethod::Learned,
         (Some(Method::Segmentation), _) => ScorerMethod::Segmentation,
@@ -144,7 +153,13 @@ fn score(args: &ScoreArgs) -> anyhow::Result<ExitCode> {
         .unwrap_or(1);
     let mut scorer = match (method, model) {
         (ScorerMethod::Segmentation, _) => Scorer::segmentation(),
-        (ScorerMethod::Learned, Some(model)) => Scorer::new(method, &model, threads)?,
+        (ScorerMethod::Learned, Some(model)) => match Scorer::new(method, &model, threads) {
+            Ok(s) => s,
+            Err(e) => {
+                eprintln!("sono-scorer: error: {e:#}");
+                return Ok(ExitCode::from(BAD_INPUT));
+            }
+        },
         (ScorerMethod::Learned, None) => {
             bail!("the learned method needs --model FILE or --config FILE")
         }
@@ -174,7 +189,7 @@ fn score(args: &ScoreArgs) -> anyhow::Result<ExitCode> {
             "sono-scorer: {failed} of {} file(s) could not be scored",
             args.files.len()
         );
-        return Ok(ExitCode::FAILURE);
+        return Ok(ExitCode::from(BAD_INPUT));
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -33,7 +33,11 @@ fn json_output_lists_the_good_files_and_the_bad_one_is_named_with_a_failing_exit
         .args(&files)
         .output()
         .unwrap();
-    assert!(!out.status.success());
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "a file that cannot be scored is bad input"
+    );
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         err.contains("broken.png") && err.contains("1 of 3"),
@@ -92,4 +96,28 @@ fn the_learned_method_without_a_model_is_a_usage_error() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--model"));
+}
+
+#[test]
+fn a_truncated_jpeg_is_refused_and_the_whole_one_is_scored() {
+    let dir = temp_dir("offline-truncated-jpeg");
+    let jpg = write_frames(&dir).remove(1);
+    let whole = std::fs::read(&jpg).unwrap();
+    assert!(sono_scorer::offline::load_luma(&jpg).is_ok());
+    // Cut anywhere before its end-of-image marker (the decoder would fill the rest with grey
+    // and the image would be scored: q 0.22-0.60 where the whole one scores 0.94).
+    for percent in [5, 20, 33, 60, 90, 99] {
+        let cut = dir.join(format!("cut-{percent}.jpg"));
+        std::fs::write(&cut, &whole[..whole.len() * percent / 100]).unwrap();
+        let e = sono_scorer::offline::load_luma(&cut).unwrap_err();
+        assert!(e.reason.contains("truncated"), "{percent} %: {}", e.reason);
+    }
+    let cut = dir.join("cut-eoi.jpg");
+    std::fs::write(&cut, &whole[..whole.len() - 2]).unwrap();
+    assert!(sono_scorer::offline::load_luma(&cut).is_err());
+    // Bytes after the end-of-image marker (some cameras append data) do not matter.
+    let padded = dir.join("padded.jpg");
+    std::fs::write(&padded, [whole.as_slice(), b"trailer"].concat()).unwrap();
+    assert!(sono_scorer::offline::load_luma(&padded).is_ok());
+    let _ = std::fs::remove_dir_all(&dir);
 }

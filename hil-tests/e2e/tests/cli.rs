@@ -389,6 +389,9 @@ fn sonoctl_runs_a_scan_with_progress_and_exports_its_map() {
     // An operator's retract ends the scan: a retry's target would bring the probe down again.
     let (code, out, err) = ctl(&["retract"]);
     assert_eq!(code, 0, "{out}{err}");
+    // "retracted" only once the probe is up (config/sono.toml: retract_height_m = 0.03).
+    let up = rig.state().unwrap().region_pos_m[2];
+    assert!(up >= 0.03 - 1e-3, "reported retracted at {up} m: {out}");
     let start = std::time::Instant::now();
     let status = loop {
         let (code, status, err) = ctl(&["scan", "status", "--json"]);

@@ -192,8 +192,11 @@ fn scan_command_and_status_cross_processes() {
         vars: SearchVars::Xyf as u32,
         max_evals: 15,
         fixed_force_n: 0.0,
+        deadline_ns: 0,
         demos_path: FixedStr::new("demos.csv"),
+        demos_csv: FixedStr::new("x_m,y_m,force_n,quality,subject\n"),
         subject: FixedStr::EMPTY,
+        reserved: 0,
     };
     let line = exchange(&Rig::new("scan-cmd"), topics::SCAN_COMMAND, command);
     assert!(
