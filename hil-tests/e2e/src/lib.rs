@@ -96,7 +96,14 @@ impl Rig {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let shipped = std::fs::read_to_string(repo_root().join("config/sono.toml")).unwrap();
+        // The rig's own demonstrations file: the planner writes captures only beside it.
+        let demos = dir.join("demos.csv");
+        std::fs::copy(repo_root().join("config/demos.csv"), &demos).unwrap();
         let text = shipped
+            .replace(
+                "demos_path = \"config/demos.csv\"",
+                &format!("demos_path = \"{}\"", demos.display()),
+            )
             .replace(
                 "fault_report_dir = \"/tmp/sono/faults\"",
                 &format!("fault_report_dir = \"{}/faults\"", dir.display()),

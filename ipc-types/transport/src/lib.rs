@@ -10,10 +10,12 @@
 //!
 //! Time stamps on the wire come from [`now_ns`] (`CLOCK_MONOTONIC`), comparable across processes.
 
+mod access;
 mod clock;
 mod node;
 mod port;
 
+pub use access::SHM_DIR;
 pub use clock::now_ns;
 pub use node::{CleanupReport, Ipc, IpcError, IpcSettings};
 pub use port::{PublishError, Publisher, Received, Subscriber, WaitOutcome};

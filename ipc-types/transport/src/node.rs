@@ -62,6 +62,15 @@ pub enum IpcError {
         /// What iceoryx2 reported.
         reason: String,
     },
+    /// A file of the namespace that another local user owns and anyone may write: a node
+    /// started over it could be locked out or disturbed by anyone.
+    #[error("refusing namespace {namespace}: {file}")]
+    UnsafeFile {
+        /// The namespace.
+        namespace: String,
+        /// The file and why.
+        file: String,
+    },
     /// A publisher, subscriber, notifier or listener could not be created.
     #[error("cannot create a {port} on {service:?}: {reason}")]
     Port {
@@ -112,6 +121,9 @@ impl Ipc {
     /// stale resources of dead nodes in that namespace.
     pub fn open(settings: &IpcSettings, node_name: &str) -> Result<Self, IpcError> {
         let config = Self::config(settings).map_err(|reason| node_error(node_name, reason))?;
+        // Before the node (refuse a planted file) and after it (iceoryx2 creates its
+        // node-management segment writable by all): no other user may write our files.
+        Self::restrict_files(settings)?;
         let cleanup = Self::cleanup_dead_nodes(&config);
         let name = NodeName::new(node_name).map_err(|e| node_error(node_name, e))?;
         let node = NodeBuilder::new()
@@ -119,11 +131,28 @@ impl Ipc {
             .config(&config)
             .create::<ipc::Service>()
             .map_err(|e| node_error(node_name, e))?;
+        Self::restrict_files(settings)?;
         Ok(Self {
             node,
             namespace: settings.namespace.clone(),
             node_name: node_name.to_owned(),
             cleanup,
+        })
+    }
+
+    /// See [`crate::access`]: the namespace's shared-memory files lose the other users' rights.
+    fn restrict_files(settings: &IpcSettings) -> Result<(), IpcError> {
+        // SAFETY: geteuid has no preconditions and cannot fail.
+        let euid = unsafe { libc::geteuid() };
+        crate::access::restrict_namespace_files(
+            std::path::Path::new(crate::access::SHM_DIR),
+            &settings.namespace.file_prefix(),
+            euid,
+        )
+        .map(|_| ())
+        .map_err(|e| IpcError::UnsafeFile {
+            namespace: settings.namespace.to_string(),
+            file: e.to_string(),
         })
     }
 
