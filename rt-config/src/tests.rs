@@ -437,7 +437,7 @@ fn the_old_one_bus_plan_is_refused_with_its_load() {
 
 #[test]
 fn a_spin_of_more_than_half_the_period_is_refused_and_a_missing_one_is_none() {
-    let spin = "spin_us = 0                           # spin this long before each deadline (0: sleep to it)";
+    let spin = "spin_us = 50                          # spin this long before each deadline (0: sleep to it)";
     let err = error_text(&with(spin, "spin_us = 600"));
     assert!(
         err.contains("control.realtime.spin_us = 600 must be at most half the period"),
