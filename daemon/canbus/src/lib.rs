@@ -21,6 +21,7 @@
 
 use core::time::Duration;
 
+pub mod capture;
 pub mod conformance;
 mod error;
 mod memory;

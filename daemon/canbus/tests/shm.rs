@@ -109,6 +109,154 @@ fn dump_prints_frames_from_another_process_like_candump() {
     dump.finishes_ok();
 }
 
+#[test]
+fn a_dump_writes_candump_logs_and_pcapng_and_a_log_replays_onto_the_bus() {
+    let rig = ShmRig::new("capture");
+    let (log, pcapng) = (rig.dir.join("bus.log"), rig.dir.join("bus.pcapng"));
+    let dump = Tool::start(
+        &rig,
+        "dump",
+        &[
+            "--count",
+            "3",
+            "--log",
+            log.to_str().unwrap(),
+            "--pcapng",
+            pcapng.to_str().unwrap(),
+        ],
+    );
+    let frames = ["181#010203040506", "080#", "7FF#FFFFFFFFFFFFFFFF"];
+    run_tool(&rig, "send", &frames);
+    dump.finishes_ok();
+    // `(seconds.micros) iface ID#DATA`, in order, as candump -l writes it.
+    let text = std::fs::read_to_string(&log).unwrap();
+    let ns = rig.settings.namespace.as_str().to_owned();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 3, "{text}");
+    for (line, frame) in lines.iter().zip(frames) {
+        let record = sono_canbus::capture::parse_candump_log_line(line).unwrap();
+        assert_eq!(record.iface, format!("{ns}/can"));
+        assert!(line.ends_with(&format!(" {frame}")), "{line}");
+    }
+    // pcapng: a section header, an interface (SocketCAN link type), three packets of 16 bytes.
+    let bytes = std::fs::read(&pcapng).unwrap();
+    assert_eq!(&bytes[..4], &[0x0A, 0x0D, 0x0D, 0x0A]);
+    // 28 (section) + 36 + the name padded to 4 (interface) + 48 a packet.
+    let name = format!("{ns}/can").len().next_multiple_of(4);
+    assert_eq!(bytes.len(), 28 + 36 + name + 3 * 48);
+    // The log back onto the bus, spacing kept: a second dump hears the same frames.
+    let mut again = Tool::start(&rig, "dump", &["--count", "3"]);
+    run_tool(&rig, "replay", &[log.to_str().unwrap()]);
+    assert_eq!(
+        again.line(),
+        format!("  {ns}/can  181   [6]  01 02 03 04 05 06")
+    );
+    assert_eq!(again.line(), format!("  {ns}/can  080   [0]"));
+    assert_eq!(
+        again.line(),
+        format!("  {ns}/can  7FF   [8]  FF FF FF FF FF FF FF FF")
+    );
+    again.finishes_ok();
+    // A bad line anywhere: nothing is sent, and the line is named.
+    std::fs::write(&log, format!("{}\n(1.000000) can0 123#0\n", lines[0])).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_sono-can"))
+        .arg("replay")
+        .args(["--namespace", rig.settings.namespace.as_str()])
+        .arg("--root-dir")
+        .arg(&rig.dir)
+        .arg(&log)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("bus.log:2") && err.contains("whole bytes"),
+        "{err}"
+    );
+}
+
+/// Wireshark's own reader and CANopen dissector (tshark, the Debian package `.ci/run` installs)
+/// on a pcapng capture of `sono-can dump`: every frame read, none malformed, and the SDO
+/// index and sub-index, the EMCY code as they were sent.
+#[test]
+fn a_pcapng_capture_is_read_by_tshark_and_decoded_by_its_canopen_dissector() {
+    let rig = ShmRig::new("tshark");
+    let pcapng = rig.dir.join("bus.pcapng");
+    let dump = Tool::start(
+        &rig,
+        "dump",
+        &["--count", "6", "--pcapng", pcapng.to_str().unwrap()],
+    );
+    run_tool(
+        &rig,
+        "send",
+        &[
+            "000#0101",
+            "080#",
+            "601#2B40600006000000",
+            "581#6040600000000000",
+            "081#3081110000000000",
+            "701#05",
+        ],
+    );
+    dump.finishes_ok();
+    let tshark = |extra: &[&str]| {
+        let out = Command::new("tshark")
+            .arg("-r")
+            .arg(&pcapng)
+            .args(["-d", "can.subdissector,canopen"])
+            .args(extra)
+            .output()
+            .expect("tshark runs (apt-get install tshark; .ci/run installs it)");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let fields = tshark(&[
+        "-T",
+        "fields",
+        "-E",
+        "separator=,",
+        "-e",
+        "can.id",
+        "-e",
+        "canopen.sdo.main_idx",
+        "-e",
+        "canopen.sdo.sub_idx",
+        "-e",
+        "canopen.em.err_code",
+    ]);
+    let rows: Vec<&str> = fields.lines().collect();
+    assert_eq!(
+        rows,
+        [
+            "0,,,",
+            "128,,,",
+            "1537,0x6040,0x00,",
+            "1409,0x6040,0x00,",
+            "129,,,0x8130",
+            "1793,,,"
+        ],
+        "{fields}"
+    );
+    let summary = tshark(&[]);
+    for what in [
+        "NMT: Start remote node",
+        "SYNC",
+        "Initiate download request",
+        "Initiate download response",
+        "EMCY",
+        "NMT Error Control: Operational",
+    ] {
+        assert!(summary.contains(what), "{what} not in:\n{summary}");
+    }
+    let bad = tshark(&["-Y", "_ws.malformed || _ws.expert.severity >= error"]);
+    assert!(bad.trim().is_empty(), "malformed or in error:\n{bad}");
+}
+
 fn wire(sender_id: u64, seq: u64) -> CanWireFrame {
     CanWireFrame {
         header: Header::new(seq, sono_ipc::now_ns()),

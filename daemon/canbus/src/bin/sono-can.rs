@@ -6,6 +6,8 @@
 //! sono-can dump --iface vcan0 --count 10        # the same for a SocketCAN interface
 //! sono-can send --namespace rig 080# 601#4000100000000000
 //! sono-can echo --namespace rig                 # sends every frame it receives back
+//! sono-can dump --namespace rig --log rig.log --pcapng rig.pcapng   # also as candump -l, pcapng
+//! sono-can replay --namespace rig rig.log       # a candump -l log back onto the bus, timed
 //! ```
 //!
 //! Output of `dump` is candump's: `  <bus>  <ID>   [<len>]  <bytes>`; lines starting with `#`
@@ -16,7 +18,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use clap::{Args, Parser, Subcommand};
-use sono_canbus::{BusError, BusStats, CanBus, CanFrame, ShmBus, SocketCanBus};
+use sono_canbus::{BusError, BusStats, CanBus, CanFrame, ShmBus, SocketCanBus, capture};
 use sono_ipc::IpcSettings;
 use sono_ipc_types::Namespace;
 
@@ -48,6 +50,24 @@ enum Cmd {
         /// The bus's bit rate, for the measured load printed at the end (`[arm] bitrate_bps`).
         #[arg(long, default_value_t = 1_000_000)]
         bitrate_bps: u32,
+        /// Also write every frame to this file as a `candump -l` log (`canplayer`'s input;
+        /// CLOCK_REALTIME stamps, as can-utils').
+        #[arg(long)]
+        log: Option<std::path::PathBuf>,
+        /// Also write every frame to this file as pcapng, SocketCAN link type (Wireshark).
+        #[arg(long)]
+        pcapng: Option<std::path::PathBuf>,
+    },
+    /// Sends the frames of a `candump -l` log (every line read and checked first), keeping
+    /// their spacing in time; lines starting with `#` and blank lines are passed over.
+    Replay {
+        #[command(flatten)]
+        bus: BusArgs,
+        /// The log.
+        file: std::path::PathBuf,
+        /// Send at once, without the log's spacing.
+        #[arg(long)]
+        fast: bool,
     },
     /// Sends frames given as cansend's `ID#DATA` (hex, 3-digit 11-bit id), in order.
     Send {
@@ -187,25 +207,41 @@ fn open(args: &BusArgs, role: &str) -> anyhow::Result<Opened> {
     })
 }
 
-/// Parses cansend's `ID#DATA`: 1..=3 hex digits of id (<= 0x7FF), then 0..=8 hex byte pairs.
+/// Parses cansend's `ID#DATA` ([`capture::parse_cansend`]).
 fn parse_frame(text: &str) -> anyhow::Result<CanFrame> {
-    let Some((id, data)) = text.split_once('#') else {
-        bail!("{text:?}: expected ID#DATA, e.g. 181#0102");
-    };
-    let id = u32::from_str_radix(id, 16).with_context(|| format!("{text:?}: id {id:?}"))?;
-    let data = data.replace('.', "");
-    if !data.is_ascii() {
-        bail!("{text:?}: data must be hex digits");
+    Ok(capture::parse_cansend(text)?)
+}
+
+/// The most frames a replayed log may hold (read whole before anything is sent).
+const MAX_REPLAY_FRAMES: usize = 10_000_000;
+
+/// Reads a `candump -l` log whole: every line checked before a frame is sent.
+fn read_log(path: &std::path::Path) -> anyhow::Result<Vec<capture::LogRecord>> {
+    use std::io::BufRead;
+    let file = std::fs::File::open(path).with_context(|| format!("{}", path.display()))?;
+    let mut records = Vec::new();
+    for (i, line) in std::io::BufReader::new(file).lines().enumerate() {
+        let line = line.with_context(|| format!("{}:{}", path.display(), i + 1))?;
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        if records.len() == MAX_REPLAY_FRAMES {
+            bail!("{}: more than {MAX_REPLAY_FRAMES} frames", path.display());
+        }
+        records.push(
+            capture::parse_candump_log_line(line)
+                .with_context(|| format!("{}:{}", path.display(), i + 1))?,
+        );
     }
-    if data.len() % 2 != 0 {
-        bail!("{text:?}: data must be whole bytes (pairs of hex digits)");
-    }
-    let bytes = (0..data.len())
-        .step_by(2)
-        .map(|i| u8::from_str_radix(&data[i..i + 2], 16))
-        .collect::<Result<Vec<_>, _>>()
-        .with_context(|| format!("{text:?}: data"))?;
-    CanFrame::new(id, &bytes).map_err(|e| anyhow::anyhow!("{text:?}: {e}"))
+    Ok(records)
+}
+
+/// CLOCK_REALTIME now, ns (capture files are read by people and by tools on other machines).
+fn wall_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 fn candump_line(bus: &str, frame: &CanFrame, stamp: Option<f64>) -> String {
@@ -303,8 +339,20 @@ fn run(cmd: Cmd, out: &mut impl Write) -> anyhow::Result<bool> {
             timeout_s,
             timestamp,
             bitrate_bps,
+            log,
+            pcapng,
         } => {
+            let create = |p: &std::path::Path| {
+                std::fs::File::create(p)
+                    .map(std::io::BufWriter::new)
+                    .with_context(|| format!("creating {}", p.display()))
+            };
+            let mut log = log.as_deref().map(create).transpose()?;
             let mut opened = open(&bus, "dump")?;
+            let mut pcapng = match pcapng.as_deref() {
+                Some(p) => Some(capture::PcapngWriter::new(create(p)?, &opened.name)?),
+                None => None,
+            };
             writeln!(out, "# sono-can dump on {}", opened.banner)?;
             out.flush()?;
             let name = opened.name.clone();
@@ -315,8 +363,21 @@ fn run(cmd: Cmd, out: &mut impl Write) -> anyhow::Result<bool> {
                 let stamp = timestamp.then(|| sono_ipc::now_ns() as f64 * 1e-9);
                 writeln!(out, "{}", candump_line(&name, frame, stamp))?;
                 out.flush()?;
+                let wall = wall_ns();
+                if let Some(log) = &mut log {
+                    writeln!(log, "{}", capture::candump_log_line(wall, &name, frame))?;
+                }
+                if let Some(p) = &mut pcapng {
+                    p.write(wall, frame)?;
+                }
                 Ok(())
             })?;
+            if let Some(log) = &mut log {
+                log.flush()?;
+            }
+            if let Some(p) = &mut pcapng {
+                p.flush()?;
+            }
             print_stats(&opened);
             // What this endpoint heard is every other endpoint's traffic: the bus's load.
             let seconds = started.elapsed().as_secs_f64();
@@ -373,6 +434,39 @@ fn run(cmd: Cmd, out: &mut impl Write) -> anyhow::Result<bool> {
             })?;
             print_stats(&opened);
             Ok(ok)
+        }
+        Cmd::Replay { bus, file, fast } => {
+            let records = read_log(&file)?;
+            let mut opened = open(&bus, "replay")?;
+            let (Some(first), start) = (records.first().map(|r| r.stamp_ns), Instant::now()) else {
+                return Ok(true);
+            };
+            for r in &records {
+                if !fast {
+                    // The log's spacing; a stamp earlier than the first is sent at once.
+                    let due = Duration::from_nanos(r.stamp_ns.saturating_sub(first));
+                    if let Some(wait) = due.checked_sub(start.elapsed()) {
+                        std::thread::sleep(wait);
+                    }
+                }
+                if opened.bus.stop_requested() {
+                    return Ok(false);
+                }
+                opened
+                    .bus
+                    .bus()
+                    .send(&r.frame)
+                    .map_err(|e| anyhow::anyhow!("sending {:?}: {e}", r.frame))?;
+                // A batching bus publishes on flush: one frame at a time, as logged.
+                let _ = opened.bus.bus().flush();
+            }
+            writeln!(
+                out,
+                "# replayed {} frames of {}",
+                records.len(),
+                file.display()
+            )?;
+            Ok(true)
         }
     }
 }
