@@ -366,45 +366,21 @@ pub fn stop(link: &Link) -> Result<(), Exit> {
     ))
 }
 
-/// A demonstrations path as the planner (another process, another working directory) takes
-/// it: absolute, at most 256 bytes.
 /// How long `scan start` waits for the planner to take the scan; the request's deadline.
 const START_PATIENCE: Duration = Duration::from_secs(10);
 
-/// The largest demonstrations file read (far more than [`sono_bo::prior::MAX_DEMONSTRATIONS`]
-/// lines need, comments included).
-const DEMOS_FILE_BYTES: u64 = 64 * 1024;
-
-/// Reads a demonstrations file (a regular file of at most [`DEMOS_FILE_BYTES`]) and checks it
-/// with the planner's own parser, so that what the planner would refuse is bad input here.
+/// Reads a demonstrations file with the planner's own reader (a regular file, bounded) and
+/// checks it with the planner's own parser, so that what the planner would refuse is bad input
+/// here.
 fn read_demos(path: &str) -> Result<String, Exit> {
-    use std::io::Read;
-    let bad = |what: String| Exit::BadInput(format!("demonstrations file {path}: {what}"));
-    let file = std::fs::File::open(path).map_err(|e| bad(e.to_string()))?;
-    let meta = file.metadata().map_err(|e| bad(e.to_string()))?;
-    if !meta.is_file() {
-        return Err(bad("not a regular file".into()));
-    }
-    if meta.len() > DEMOS_FILE_BYTES {
-        return Err(bad(format!(
-            "{} bytes, more than the {DEMOS_FILE_BYTES} a demonstrations file may have",
-            meta.len()
-        )));
-    }
-    let mut bytes = Vec::new();
-    file.take(DEMOS_FILE_BYTES + 1)
-        .read_to_end(&mut bytes)
-        .map_err(|e| bad(e.to_string()))?;
-    if bytes.len() as u64 > DEMOS_FILE_BYTES {
-        return Err(bad(format!(
-            "more than the {DEMOS_FILE_BYTES} bytes a demonstrations file may have"
-        )));
-    }
-    let text = String::from_utf8(bytes).map_err(|_| bad("not UTF-8 text".into()))?;
-    sono_bo::parse_demonstrations(&text).map_err(|e| bad(e.to_string()))?;
+    let text = sono_planner::setup::read_demos(path).map_err(|e| Exit::BadInput(e.to_string()))?;
+    sono_bo::parse_demonstrations(&text)
+        .map_err(|e| Exit::BadInput(format!("demonstrations file {path}: {e}")))?;
     Ok(text)
 }
 
+/// A demonstrations path as the planner (another process, another working directory) takes
+/// it: absolute, at most 256 bytes.
 fn demos_field(absolute: &std::path::Path) -> Result<FixedStr<256>, Exit> {
     let text = absolute.display().to_string();
     if text.len() > 256 {
