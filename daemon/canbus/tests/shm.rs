@@ -175,7 +175,7 @@ fn a_dump_writes_candump_logs_and_pcapng_and_a_log_replays_onto_the_bus() {
     );
 }
 
-/// Wireshark's own reader and CANopen dissector (tshark, the Debian package `.ci/run` installs)
+/// Wireshark's own reader and CANopen dissector (tshark, the Debian package `.ci/peers` installs)
 /// on a pcapng capture of `sono-can dump`: every frame read, none malformed, and the SDO
 /// index and sub-index, the EMCY code as they were sent.
 #[test]
@@ -207,7 +207,7 @@ fn a_pcapng_capture_is_read_by_tshark_and_decoded_by_its_canopen_dissector() {
             .args(["-d", "can.subdissector,canopen"])
             .args(extra)
             .output()
-            .expect("tshark runs (apt-get install tshark; .ci/run installs it)");
+            .expect("tshark runs (apt-get install tshark; .ci/peers installs it)");
         assert!(
             out.status.success(),
             "{}",

@@ -101,6 +101,22 @@ pub struct SdoWrite {
     pub value: SdoValue,
 }
 
+/// `0x6060:00 = 8 (i8)`: unsigned values in hex (COB-IDs, mapping entries), signed ones in
+/// decimal, then the CANopen type.
+impl core::fmt::Display for SdoWrite {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "{:#06x}:{:02x} = ", self.index, self.sub)?;
+        match self.value {
+            SdoValue::U8(v) => write!(f, "{v:#04x} (u8)"),
+            SdoValue::U16(v) => write!(f, "{v:#06x} (u16)"),
+            SdoValue::U32(v) => write!(f, "{v:#010x} (u32)"),
+            SdoValue::I8(v) => write!(f, "{v} (i8)"),
+            SdoValue::I16(v) => write!(f, "{v} (i16)"),
+            SdoValue::I32(v) => write!(f, "{v} (i32)"),
+        }
+    }
+}
+
 /// The controller's heartbeat as a drive should consume it (object 0x1016:01).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct ConsumerEntry {

@@ -12,15 +12,9 @@ use crossbeam_queue::ArrayQueue;
 pub enum Event {
     /// All drives took their SDO start-up configuration and were started.
     DrivesConfigured,
-    /// A drive's SDO start-up failed.
-    StartupFailed {
-        /// Node id.
-        node: u8,
-        /// Object index of the failed write.
-        index: u16,
-        /// Sub-index.
-        sub: u8,
-    },
+    /// A drive's SDO start-up failed: which node, which write, and the drive's abort code (or
+    /// the time-out).
+    StartupFailed(sono_canopen::startup::StartupError),
     /// The drives did not finish start-up in time.
     StartupTimedOut,
     /// A drive's heartbeat consumer timeout expired.
@@ -133,7 +127,7 @@ impl Event {
             {
                 Level::WARN
             }
-            Self::StartupFailed { .. }
+            Self::StartupFailed(_)
             | Self::StartupTimedOut
             | Self::HeartbeatLost { .. }
             | Self::DriveFault { .. }
@@ -232,6 +226,17 @@ impl std::fmt::Display for Event {
             Self::UnreadableEmcy { node } => {
                 write!(f, "unreadable EMCY from node {node}: taken as an emergency")
             }
+            Self::StartupFailed(e) => write!(
+                f,
+                "start-up of drive node {} failed at write {} ({:#06x}:{:02x}): {}; the \
+                 drive refused its configuration (check its object dictionary or EDS against \
+                 [arm]); nothing was retried, restart the controller once it is fixed",
+                e.node.get(),
+                e.step,
+                e.index,
+                e.sub,
+                e.error
+            ),
             Self::BadFrame { can_id } => write!(f, "undecodable frame, COB-ID {can_id:#05x}"),
             other => write!(f, "{other:?}"),
         }

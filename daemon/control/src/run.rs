@@ -254,6 +254,16 @@ fn rt_loop(
         Some(policy) => info!("real-time set-up: {}", setup_current_thread(rt, policy)?),
         None => info!("real-time set-up skipped (--rt off)"),
     }
+    for cfg in &settings.drive_configs {
+        let plan = cfg.plan();
+        let writes: Vec<String> = plan.as_slice().iter().map(|w| w.to_string()).collect();
+        info!(
+            "start-up plan of drive node {}: NMT pre-operational, {} SDO downloads [{}], NMT start",
+            cfg.node.get(),
+            writes.len(),
+            writes.join(", ")
+        );
+    }
     let ipc = Ipc::open(&ipc_settings, "sono-control")?;
     let mut bus = open_bus(&ipc, bus_kind, interfaces, node_buses, bitrate_bps)?;
     // Connect to the peers already on the buses now, not in the first tick (what they sent

@@ -8,6 +8,7 @@
 //! | 0x1005 | 0 | u32 | rw | SYNC COB-ID (0x80) |
 //! | 0x1006 | 0 | u32 | rw | communication cycle period, us (SYNC watchdog) |
 //! | 0x1008 | 0 | str | ro | device name (segmented upload) |
+//! | 0x1018 | 0 / 1-4 | u8 / u32 | ro | identity (CiA 301 mandatory): vendor 0 (none), product code 0x402, revision 0x0001_0000, serial = node id |
 //! | 0x1016 | 0 / 1 | u8 / u32 | ro / rw | consumer heartbeat: 1 entry, `node << 16 \| ms` |
 //! | 0x1017 | 0 | u16 | rw | producer heartbeat time, ms |
 //! | 0x1400-3, 0x1800-3 | 0 / 1 / 2 / 5 | u8 / u32 / u8 / u16 | ro / rw / rw / rw | PDO communication: COB-ID (bit 31 = disabled), transmission type, event timer (ms; RPDO: deadline monitoring, 0 = off) |
@@ -41,6 +42,9 @@ use sono_canopen::startup::{ConsumerEntry, PDO_DISABLED};
 pub const DEVICE_TYPE: u32 = 0x0002_0192;
 /// Device name 0x1008.
 pub const DEVICE_NAME: &[u8] = b"sono fake CiA 402 drive";
+/// Identity 0x1018:01-03 (vendor id, product code, revision); :04, the serial number, is the
+/// node id.
+pub const IDENTITY: [u32; 3] = [0, 0x0402, 0x0001_0000];
 /// Most entries a PDO mapping holds.
 pub const MAX_MAP_ENTRIES: usize = 8;
 
@@ -178,6 +182,8 @@ pub struct DriveObjects {
     pub quick_stop_decel: u32,
     /// What SDO writes changed ([`changed`] bits); the drive takes and clears them.
     pub changed: u32,
+    /// 0x1018:04, the serial number (the node id).
+    pub serial_number: u32,
 }
 
 impl DriveObjects {
@@ -247,6 +253,7 @@ impl DriveObjects {
             target_position: 0,
             quick_stop_decel,
             changed: 0,
+            serial_number: u32::from(node.get()),
         }
     }
 
@@ -419,6 +426,14 @@ impl ObjectDictionary for DriveObjects {
                     _ => Err(AbortCode::NoSuchSubIndex),
                 };
             }
+            0x1018 => {
+                return match sub {
+                    0 => put(buf, &[4]),
+                    1..=3 => put(buf, &IDENTITY[usize::from(sub - 1)].to_le_bytes()),
+                    4 => put(buf, &self.serial_number.to_le_bytes()),
+                    _ => Err(AbortCode::NoSuchSubIndex),
+                };
+            }
             _ => {}
         }
         only_sub0(sub)?;
@@ -486,6 +501,8 @@ impl ObjectDictionary for DriveObjects {
                     _ => Err(AbortCode::NoSuchSubIndex),
                 };
             }
+            0x1018 if sub <= 4 => return Err(AbortCode::ReadOnly),
+            0x1018 => return Err(AbortCode::NoSuchSubIndex),
             _ => {}
         }
         only_sub0(sub)?;
@@ -578,6 +595,20 @@ mod tests {
             o.write(0x1600, 1, &0x6064_0020u32.to_le_bytes()),
             Err(AbortCode::NotMappable)
         );
+    }
+
+    #[test]
+    fn the_identity_object_is_read_only_and_names_the_node() {
+        let mut o = od();
+        let mut b = [0u8; 4];
+        assert_eq!(o.read(0x1018, 0, &mut b), Ok(1));
+        assert_eq!(b[0], 4);
+        assert_eq!(o.read(0x1018, 2, &mut b), Ok(4));
+        assert_eq!(u32::from_le_bytes(b), 0x0402);
+        assert_eq!(o.read(0x1018, 4, &mut b), Ok(4));
+        assert_eq!(u32::from_le_bytes(b), 3, "serial number = node id");
+        assert_eq!(o.read(0x1018, 5, &mut b), Err(AbortCode::NoSuchSubIndex));
+        assert_eq!(o.write(0x1018, 1, &[0; 4]), Err(AbortCode::ReadOnly));
     }
 
     #[test]

@@ -77,7 +77,25 @@ pub struct Rig {
     _one_at_a_time: MutexGuard<'static, ()>,
 }
 
-fn repo_root() -> PathBuf {
+/// The Python of the peers' virtual environment (python-can, python-canopen, iceoryx2's
+/// bindings and our `clients/python` package, pinned in `hil-tests/peers/requirements.txt`):
+/// `$SONO_PEERS_PYTHON`, else `.venv-peers/bin/python` in the repository, which `.ci/peers`
+/// makes.
+pub fn peers_python() -> PathBuf {
+    let path = std::env::var_os("SONO_PEERS_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| repo_root().join(".venv-peers/bin/python"));
+    assert!(
+        path.exists(),
+        "{} is missing: the peer tests run python-canopen and python-can from a virtual \
+         environment that `.ci/peers` makes (or set SONO_PEERS_PYTHON)",
+        path.display()
+    );
+    path
+}
+
+/// The repository's root folder.
+pub fn repo_root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../..")
         .canonicalize()
@@ -166,6 +184,61 @@ impl Rig {
             .spawn()
             .unwrap_or_else(|e| panic!("starting {name}: {e}"));
         self.children.push((name.to_owned(), child));
+    }
+
+    /// Starts a program that is not ours (a peer: python-canopen, ...) with `args`, as
+    /// [`Rig::spawn`] does: output to `<dir>/<name>.log`, stopped with the rig.
+    pub fn spawn_program(&mut self, name: &str, program: &Path, args: &[&str]) {
+        let log = std::fs::File::create(self.dir.join(format!("{name}.log"))).unwrap();
+        let child = Command::new(program)
+            .args(args)
+            .current_dir(repo_root())
+            .stdin(Stdio::null())
+            .stdout(log.try_clone().unwrap())
+            .stderr(log)
+            .spawn()
+            .unwrap_or_else(|e| panic!("starting {name} ({}): {e}", program.display()));
+        self.children.push((name.to_owned(), child));
+    }
+
+    /// Waits until a started process exits by itself and returns its exit code (`None`: still
+    /// running after `timeout`, then killed).
+    pub fn wait_exit(&mut self, name: &str, timeout: Duration) -> Option<i32> {
+        let index = self
+            .children
+            .iter()
+            .position(|(n, _)| n == name)
+            .unwrap_or_else(|| panic!("no process {name}"));
+        let (_, mut child) = self.children.remove(index);
+        let start = Instant::now();
+        while start.elapsed() < timeout {
+            if let Ok(Some(status)) = child.try_wait() {
+                return status.code();
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let _ = child.kill();
+        let _ = child.wait();
+        None
+    }
+
+    /// The whole log of a started process so far.
+    pub fn log(&self, name: &str) -> String {
+        std::fs::read_to_string(self.dir.join(format!("{name}.log"))).unwrap_or_default()
+    }
+
+    /// Waits until the log of `name` has a line containing `needle`; panics with the logs after
+    /// `timeout`.
+    pub fn wait_for_log(&self, name: &str, needle: &str, timeout: Duration) {
+        let start = Instant::now();
+        while !self.log(name).contains(needle) {
+            assert!(
+                start.elapsed() < timeout,
+                "{name} did not log {needle:?} within {timeout:?}\n{}",
+                self.logs()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
     }
 
     /// Runs a workspace binary to completion and returns (exit code, stdout, stderr).

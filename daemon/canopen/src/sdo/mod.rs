@@ -194,7 +194,7 @@ impl AbortCode {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum SdoError {
     /// The server aborted the transfer.
-    #[error("SDO abort on {index:#06x}:{sub}: {code}")]
+    #[error("SDO abort {:#010x} on {index:#06x}:{sub}: {code}", .code.code())]
     Abort {
         /// Object index of the transfer.
         index: u16,

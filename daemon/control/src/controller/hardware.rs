@@ -461,11 +461,7 @@ impl Hardware {
                 }
                 // Raised on every cycle it stays failed; logged the first time.
                 StartupStatus::Failed(e) if self.raise(faults::STARTUP_FAILED, news) => {
-                    self.events.push(Event::StartupFailed {
-                        node: e.node.get(),
-                        index: e.index,
-                        sub: e.sub,
-                    });
+                    self.events.push(Event::StartupFailed(e));
                 }
                 _ => {}
             }

@@ -3,9 +3,12 @@
 //! - `sono-ipc listen TOPIC --namespace NS [--count N]` prints every message of a topic with its
 //!   validation result, one line each (also the peer process of the transport's tests);
 //! - `sono-ipc bench` measures one-way latency through iceoryx2 against a Unix domain socket
-//!   pair carrying the same bytes (see BENCHMARKS.md).
+//!   pair carrying the same bytes (see BENCHMARKS.md);
+//! - `sono-ipc layout` prints the wire layout (type names, sizes, field offsets, QoS) that peers
+//!   in other languages check theirs against (`clients/python`).
 
 mod bench;
+mod layout;
 mod listen;
 
 use clap::{Parser, Subcommand};
@@ -47,6 +50,8 @@ enum Command {
     Listen(listen::Args),
     /// Measure one-way latency: iceoryx2 vs a Unix domain socket, in two processes.
     Bench(bench::Args),
+    /// Print the wire layout of the messages peers in other languages use, as JSON.
+    Layout,
     /// The second process of `bench` (started by it).
     #[command(hide = true)]
     BenchPeer(bench::PeerArgs),
@@ -57,5 +62,6 @@ fn main() -> anyhow::Result<()> {
         Command::Listen(args) => listen::run(&args),
         Command::Bench(args) => bench::run(&args),
         Command::BenchPeer(args) => bench::peer(&args),
+        Command::Layout => layout::run(),
     }
 }
