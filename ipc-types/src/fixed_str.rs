@@ -13,6 +13,11 @@ pub struct FixedStr<const N: usize> {
 }
 
 impl<const N: usize> FixedStr<N> {
+    /// Offset of the length (`u32`), for [`crate::layout`].
+    pub const LEN_OFFSET: usize = core::mem::offset_of!(Self, len);
+    /// Offset of the bytes (`[u8; N]`), for [`crate::layout`].
+    pub const BYTES_OFFSET: usize = core::mem::offset_of!(Self, bytes);
+
     /// The empty string.
     pub const EMPTY: Self = Self {
         len: 0,

@@ -14,6 +14,7 @@ mod command;
 mod fixed_str;
 mod frame;
 mod header;
+pub mod layout;
 mod quality;
 mod robot_state;
 mod scan;

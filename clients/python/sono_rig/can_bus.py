@@ -32,7 +32,8 @@ from typing import Any
 import can
 
 from .ipc import Namespace
-from .messages import CAN_BATCH_FRAMES, CAN_BUSES, WIRE_VERSION, CanWireBatch
+from ._wire import CAN_BATCH_FRAMES, CAN_BUSES, WIRE_VERSION, CanWireBatch
+from .messages import frame_problem
 
 _POLL_S = 0.0005
 _MAX_GAP = 1 << 32
@@ -156,7 +157,7 @@ class _Endpoint:
             return
         for i in range(batch.len):
             f = batch.frames[i]
-            if f.problem() is not None:
+            if frame_problem(f) is not None:
                 self.invalid += 1
                 continue
             if f.sender_id == self.sender_id:

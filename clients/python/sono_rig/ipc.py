@@ -9,7 +9,7 @@ import stat
 
 import iceoryx2 as iox2
 
-from .messages import TOPICS
+from ._wire import TOPICS
 
 _NAMESPACE = re.compile(r"^[a-z0-9][a-z0-9_-]{0,31}$")
 SHM_DIR = "/dev/shm"
@@ -87,7 +87,7 @@ class Namespace:
 
     def publish_subscribe(self, topic: str, message_type):
         """The publish-subscribe service of ``topic`` (a key of ``messages.TOPICS``)."""
-        qos = TOPICS[topic]
+        qos = TOPICS[topic].qos
         service = f"{self.name}/{topic}"
         try:
             return (
@@ -100,6 +100,23 @@ class Namespace:
                 .subscriber_max_borrowed_samples(2)
                 .max_nodes(qos["max_nodes"])
                 .enable_safe_overflow(True)
+                .open_or_create()
+            )
+        except Exception as e:
+            raise IpcError(f"service {service}: {e!r}") from e
+
+    def event(self, topic: str):
+        """The event service that wakes the listeners of ``topic``'s subscribers
+        (``<namespace>/<topic>/event``), as the Rust publishers notify it."""
+        qos = TOPICS[topic].qos
+        service = f"{self.name}/{topic}/event"
+        try:
+            return (
+                self.node.service_builder(iox2.ServiceName.new(service))
+                .event()
+                .max_notifiers(qos["max_publishers"])
+                .max_listeners(qos["max_subscribers"])
+                .max_nodes(qos["max_nodes"])
                 .open_or_create()
             )
         except Exception as e:

@@ -1,145 +1,92 @@
-"""The wire messages of ``ipc-types`` as ctypes structures.
+"""The wire messages of ``ipc-types`` (generated into :mod:`sono_rig._wire` from the Rust
+types by ``sono-ipc layout --python``), and the checks that tie them to the Rust layout.
 
 Each structure names its iceoryx2 type (``type_name()``, as the Rust ``#[type_name]``), so a
-service opened from Python is the very service the Rust processes use. The layouts are written
-here by hand and checked against the Rust ones: :func:`check_layout` compares sizes,
-alignments, field offsets and sizes, constants and QoS with what ``sono-ipc layout`` prints, and
-the test suite runs it (``hil-tests/e2e/tests/python_peers.rs``): a change to a message on either
-side breaks a test, not an experiment.
+service opened from Python is the very service the Rust processes use. :func:`check_layout`
+compares what ctypes made of the generated definitions (sizes, alignments, field offsets and
+sizes), the enums, the constants and the topics' QoS with the JSON ``sono-ipc layout`` prints;
+the tests run it and also compare ``_wire.py`` with a fresh generation
+(``hil-tests/e2e/tests/python_client.rs``): a change to a message on either side breaks a test,
+not an experiment.
 """
 
 import ctypes
+import json
+import sys
 from typing import Any
 
-#: ``ipc-types``' WIRE_VERSION: a receiver rejects any other.
-WIRE_VERSION = 3
-#: Frames one shared-memory CAN sample carries at most.
-CAN_BATCH_FRAMES = 32
-#: Buses one namespace's CAN services carry (``[arm] interfaces``, at most).
-CAN_BUSES = 4
+from . import _wire
+from ._wire import *  # noqa: F401,F403  (the messages, enums, constants, TOPICS)
+from ._wire import CAN_BUSES, TOPICS, WIRE_VERSION
+
+_PRIMITIVE = {"u8": 1, "u16": 2, "u32": 4, "u64": 8, "f32": 4, "f64": 8}
 
 
-class Header(ctypes.Structure):
-    """Common header of every message: wire version, sender's sequence number, send stamp
-    (CLOCK_MONOTONIC nanoseconds)."""
-
-    _fields_ = [
-        ("wire_version", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32),
-        ("seq", ctypes.c_uint64),
-        ("stamp_ns", ctypes.c_uint64),
-    ]
-
-    @staticmethod
-    def type_name() -> str:
-        return "sono::Header"
-
-
-class CanWireFrame(ctypes.Structure):
-    """One classic CAN frame on the shared-memory bus, naming its sender and its bus."""
-
-    _fields_ = [
-        ("header", Header),
-        ("sender_id", ctypes.c_uint64),
-        ("can_id", ctypes.c_uint32),
-        ("dlc", ctypes.c_uint8),
-        ("bus", ctypes.c_uint8),
-        ("reserved", ctypes.c_uint8 * 2),
-        ("data", ctypes.c_uint8 * 8),
-    ]
-
-    @staticmethod
-    def type_name() -> str:
-        return "sono::CanWireFrame"
-
-    def problem(self) -> str | None:
-        """What makes this frame invalid (as ``CanWireFrame::validate``), or None."""
-        if self.header.wire_version != WIRE_VERSION:
-            return f"wire version {self.header.wire_version}, expected {WIRE_VERSION}"
-        if self.can_id > 0x7FF:
-            return f"can_id {self.can_id:#x} is not an 11-bit identifier"
-        if self.dlc > 8:
-            return f"dlc {self.dlc} above 8"
-        if self.bus >= CAN_BUSES:
-            return f"bus {self.bus} beyond the {CAN_BUSES} buses of a plan"
-        return None
-
-
-class CanWireBatch(ctypes.Structure):
-    """The frames one endpoint sent at once: one shared-memory sample."""
-
-    _fields_ = [
-        ("header", Header),
-        ("len", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32),
-        ("frames", CanWireFrame * CAN_BATCH_FRAMES),
-    ]
-
-    @staticmethod
-    def type_name() -> str:
-        return "sono::CanWireBatch"
-
-
-#: The messages :func:`check_layout` checks.
-MESSAGES = (Header, CanWireFrame, CanWireBatch)
-
-#: QoS of the topics Python opens (``ipc-types/src/topics.rs``); iceoryx2 refuses to open a
-#: service whose settings differ from its creator's.
-CAN_QOS = {
-    "max_publishers": 8,
-    "max_subscribers": 8,
-    "subscriber_max_buffer_size": 256,
-    "history_size": 0,
-    "max_loans": 4,
-    "max_nodes": 32,
-}
-TOPICS = {"can/master": CAN_QOS, "can/devices": CAN_QOS}
+def frame_problem(f) -> str | None:
+    """What makes a CanWireFrame invalid (as ``CanWireFrame::validate``), or None."""
+    if f.header.wire_version != WIRE_VERSION:
+        return f"wire version {f.header.wire_version}, expected {WIRE_VERSION}"
+    if f.can_id > 0x7FF:
+        return f"can_id {f.can_id:#x} is not an 11-bit identifier"
+    if f.dlc > 8:
+        return f"dlc {f.dlc} above 8"
+    if f.bus >= CAN_BUSES:
+        return f"bus {f.bus} beyond the {CAN_BUSES} buses of a plan"
+    return None
 
 
 def check_layout(rust: dict[str, Any]) -> list[str]:
-    """Differences between these definitions and the Rust layout document (``sono-ipc layout``
-    parsed from JSON); empty when they agree."""
+    """Differences between the ctypes definitions and the Rust layout document (``sono-ipc
+    layout`` parsed from JSON); empty when they agree."""
     problems = []
-    if rust.get("wire_version") != WIRE_VERSION:
-        problems.append(f"WIRE_VERSION: Rust {rust.get('wire_version')}, Python {WIRE_VERSION}")
-    for name, value in {"CAN_BATCH_FRAMES": CAN_BATCH_FRAMES, "CAN_BUSES": CAN_BUSES}.items():
-        if rust.get("constants", {}).get(name) != value:
-            problems.append(f"{name}: Rust {rust.get('constants', {}).get(name)}, Python {value}")
-    ours = {m.type_name(): m for m in MESSAGES}
-    theirs = {m["type_name"]: m for m in rust.get("messages", [])}
-    for name in sorted(set(ours) | set(theirs)):
-        if name not in ours:
-            problems.append(f"{name}: in Rust, not in Python")
+    for name, value in rust.get("constants", {}).items():
+        if getattr(_wire, name, None) != value:
+            problems.append(f"{name}: Rust {value}, Python {getattr(_wire, name, None)}")
+    sizes = dict(_PRIMITIVE)
+    for m in rust.get("messages", []):
+        sizes[m["name"]] = m["size"]
+        py = getattr(_wire, m["name"], None)
+        if py is None:
+            problems.append(f"{m['name']}: in Rust, not in Python")
             continue
-        if name not in theirs:
-            problems.append(f"{name}: in Python, not in Rust")
+        if ctypes.sizeof(py) != m["size"]:
+            problems.append(f"{m['name']}: size Rust {m['size']}, Python {ctypes.sizeof(py)}")
+        if ctypes.alignment(py) != m["align"]:
+            problems.append(f"{m['name']}: alignment Rust {m['align']}, Python {ctypes.alignment(py)}")
+        if m["type_name"] is not None and (not hasattr(py, "type_name") or py.type_name() != m["type_name"]):
+            problems.append(f"{m['name']}: iceoryx2 type name Rust {m['type_name']}")
+        ours = [(f[0], getattr(py, f[0]).offset, getattr(py, f[0]).size) for f in py._fields_]
+        theirs = [(f["name"], f["offset"], sizes.get(f["type"], -1) * f["count"]) for f in m["fields"]]
+        if ours != theirs:
+            problems.append(f"{m['name']}: fields (name, offset, size) Rust {theirs}, Python {ours}")
+    for e in rust.get("enums", []):
+        py = getattr(_wire, e["name"], None)
+        theirs = [(v["name"], v["code"]) for v in e["variants"]]
+        ours = [(v.name, v.value) for v in py] if py is not None else None
+        if ours != theirs:
+            problems.append(f"enum {e['name']}: Rust {theirs}, Python {ours}")
+    bits = {b["bit"]: b["name"] for b in rust.get("fault_bits", [])}
+    if bits != _wire.FAULT_BITS:
+        problems.append(f"FAULT_BITS: Rust {bits}, Python {_wire.FAULT_BITS}")
+    for t in rust.get("topics", []):
+        py = TOPICS.get(t["name"])
+        if py is None:
+            problems.append(f"topic {t['name']}: in Rust, not in Python")
             continue
-        py, rs = ours[name], theirs[name]
-        if ctypes.sizeof(py) != rs["size"]:
-            problems.append(f"{name}: size Rust {rs['size']}, Python {ctypes.sizeof(py)}")
-        if ctypes.alignment(py) != rs["align"]:
-            problems.append(f"{name}: alignment Rust {rs['align']}, Python {ctypes.alignment(py)}")
-        py_fields = [(f[0], getattr(py, f[0]).offset, getattr(py, f[0]).size) for f in py._fields_]
-        rs_fields = [(f["name"], f["offset"], f["size"]) for f in rs["fields"]]
-        if py_fields != rs_fields:
-            problems.append(f"{name}: fields (name, offset, size) Rust {rs_fields}, Python {py_fields}")
-    rust_topics = {t["name"]: {k: v for k, v in t.items() if k != "name"} for t in rust.get("topics", [])}
-    for topic, q in TOPICS.items():
-        if rust_topics.get(topic) != q:
-            problems.append(f"topic {topic}: QoS Rust {rust_topics.get(topic)}, Python {q}")
+        if py.message.__name__ != t["message"] or py.qos != t["qos"] or py.wakeup != t["wakeup"]:
+            problems.append(f"topic {t['name']}: Rust {t}, Python {py}")
+    if len(rust.get("topics", [])) != len(TOPICS):
+        problems.append(f"topics: Rust {[t['name'] for t in rust.get('topics', [])]}, Python {list(TOPICS)}")
     return problems
 
 
 def main() -> int:
-    """``python -m sono_rig.messages < layout.json``: exit 1 and list the differences."""
-    import json
-    import sys
-
+    """``sono-ipc layout | python -m sono_rig.messages``: exit 1 and list the differences."""
     problems = check_layout(json.load(sys.stdin))
     for p in problems:
         print(p, file=sys.stderr)
     if not problems:
-        print(f"layouts agree: {', '.join(m.type_name() for m in MESSAGES)}, QoS of {', '.join(TOPICS)}")
+        print(f"layouts agree: {len(TOPICS)} topics")
     return 1 if problems else 0
 
 

@@ -9,7 +9,7 @@
 
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::Duration;
 
 use serde_json::Value;
@@ -135,48 +135,6 @@ fn python_nodes(rig: &mut Rig) -> BTreeMap<u8, Value> {
         .filter_map(|v| Some((v.get("downloads")?.is_array(), v)))
         .map(|(_, v)| (v["node"].as_u64().unwrap() as u8, v))
         .collect()
-}
-
-#[test]
-fn python_layouts_agree_with_the_rust_layout() {
-    let layout = Command::new(binary("sono-ipc"))
-        .arg("layout")
-        .output()
-        .unwrap();
-    assert!(layout.status.success());
-    let mut check = Command::new(peers_python())
-        .args(["-m", "sono_rig.messages"])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    use std::io::Write;
-    check
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(&layout.stdout)
-        .unwrap();
-    let out = check.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "Python's messages differ from Rust's:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    // And the check can fail: a Rust layout with one field moved is refused.
-    let mut moved: Value = serde_json::from_slice(&layout.stdout).unwrap();
-    moved["messages"][1]["fields"][3]["offset"] = 33.into();
-    let out = Command::new(peers_python())
-        .args([
-            "-c",
-            "import json, sys; from sono_rig.messages import check_layout; \
-             sys.exit(1 if check_layout(json.loads(sys.argv[1])) else 0)",
-            &moved.to_string(),
-        ])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(1), "a moved field went unnoticed");
 }
 
 /// The controller's start-up against python-canopen's SDO servers: every download of the

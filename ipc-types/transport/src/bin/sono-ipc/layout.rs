@@ -1,39 +1,24 @@
-//! `sono-ipc layout`: the wire layout of the messages that peers in other languages read and
-//! write (the Python package `clients/python` checks its ctypes definitions against it): each
-//! type's iceoryx2 type name, size, alignment and fields (offset, size), and the QoS every
-//! process opens its topics with (a service opened with other settings is refused).
+//! `sono-ipc layout`: the wire layout of every message (`sono_ipc_types::layout`) for peers in
+//! other languages, as JSON or (`--python`) as the Python module the `clients/python` package
+//! uses (`sono_rig/_wire.py`, generated with this command and checked in; the tests compare it
+//! with a fresh generation).
 
-use core::mem::{align_of, offset_of, size_of, size_of_val};
+use std::fmt::Write as _;
 
 use serde_json::{Value, json};
-use sono_ipc::types::{
-    CAN_BATCH_FRAMES, CAN_BUSES, CanWireBatch, CanWireFrame, Header, Qos, WIRE_VERSION, topics,
-};
+use sono_ipc::types::Qos;
+use sono_ipc::types::layout::{self, TypeLayout, primitive_size};
 
-/// One field: name, offset, size (the size of a value of the field's type, arrays whole).
-macro_rules! fields {
-    ($ty:ty, $value:expr, [$($field:ident),* $(,)?]) => {{
-        let v: $ty = $value;
-        vec![$(json!({
-            "name": stringify!($field),
-            "offset": offset_of!($ty, $field),
-            "size": size_of_val(&v.$field),
-        })),*]
-    }};
+/// What to print.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Print the Python module (ctypes structures, enums, constants, topics) instead of JSON.
+    #[arg(long)]
+    python: bool,
 }
 
-fn message<T>(type_name: &str, fields: Vec<Value>) -> Value {
+fn qos_json(q: Qos) -> Value {
     json!({
-        "type_name": type_name,
-        "size": size_of::<T>(),
-        "align": align_of::<T>(),
-        "fields": fields,
-    })
-}
-
-fn qos(name: &str, q: Qos) -> Value {
-    json!({
-        "name": name,
         "max_publishers": q.max_publishers,
         "max_subscribers": q.max_subscribers,
         "subscriber_max_buffer_size": q.subscriber_max_buffer_size,
@@ -43,47 +28,141 @@ fn qos(name: &str, q: Qos) -> Value {
     })
 }
 
-/// The layout document, as printed.
+/// The layout document, as JSON.
 pub fn document() -> Value {
-    let header = Header::new(0, 0);
-    let frame = CanWireFrame {
-        header,
-        sender_id: 0,
-        can_id: 0,
-        dlc: 0,
-        bus: 0,
-        reserved: [0; 2],
-        data: [0; 8],
-    };
     json!({
-        "wire_version": WIRE_VERSION,
-        "constants": {
-            "CAN_BATCH_FRAMES": CAN_BATCH_FRAMES,
-            "CAN_BUSES": CAN_BUSES,
-        },
-        "messages": [
-            message::<Header>(
-                "sono::Header",
-                fields!(Header, header, [wire_version, reserved, seq, stamp_ns]),
-            ),
-            message::<CanWireFrame>(
-                "sono::CanWireFrame",
-                fields!(CanWireFrame, frame, [header, sender_id, can_id, dlc, bus, reserved, data]),
-            ),
-            message::<CanWireBatch>(
-                "sono::CanWireBatch",
-                fields!(CanWireBatch, CanWireBatch::new(header), [header, len, reserved, frames]),
-            ),
-        ],
-        "topics": [
-            qos(topics::CAN_FROM_MASTER.name, topics::CAN_FROM_MASTER.qos),
-            qos(topics::CAN_FROM_DEVICES.name, topics::CAN_FROM_DEVICES.qos),
-        ],
+        "constants": layout::integer_constants().into_iter().map(|(n, v)| (n.to_owned(), json!(v)))
+            .chain(layout::real_constants().into_iter().map(|(n, v)| (n.to_owned(), json!(v))))
+            .collect::<serde_json::Map<_, _>>(),
+        "messages": layout::types().iter().map(|t| json!({
+            "name": t.name,
+            "type_name": t.type_name,
+            "size": t.size,
+            "align": t.align,
+            "fields": t.fields.iter().map(|f| json!({
+                "name": f.name, "offset": f.offset, "type": f.ty, "count": f.count,
+            })).collect::<Vec<_>>(),
+        })).collect::<Vec<_>>(),
+        "enums": layout::enums().iter().map(|e| json!({
+            "name": e.name,
+            "variants": e.variants.iter().map(|(n, c)| json!({"name": n, "code": c})).collect::<Vec<_>>(),
+        })).collect::<Vec<_>>(),
+        "fault_bits": layout::fault_bits().iter().map(|(bit, name)| json!({"bit": bit, "name": name})).collect::<Vec<_>>(),
+        "topics": layout::topics().iter().map(|t| json!({
+            "name": t.name, "message": t.message, "wakeup": t.wakeup, "qos": qos_json(t.qos),
+        })).collect::<Vec<_>>(),
     })
 }
 
-/// Prints [`document`] as JSON.
-pub fn run() -> anyhow::Result<()> {
-    println!("{}", serde_json::to_string_pretty(&document())?);
+fn ctype(ty: &str) -> String {
+    match primitive_size(ty) {
+        Some(_) => match ty {
+            "u8" => "ctypes.c_uint8",
+            "u16" => "ctypes.c_uint16",
+            "u32" => "ctypes.c_uint32",
+            "u64" => "ctypes.c_uint64",
+            "f32" => "ctypes.c_float",
+            _ => "ctypes.c_double",
+        }
+        .to_owned(),
+        None => ty.to_owned(),
+    }
+}
+
+fn python_struct(out: &mut String, t: &TypeLayout) {
+    let _ = writeln!(out, "\n\nclass {}(ctypes.Structure):", t.name);
+    let _ = writeln!(
+        out,
+        "    \"\"\"{} bytes, aligned to {}.\"\"\"\n",
+        t.size, t.align
+    );
+    let _ = writeln!(out, "    _fields_ = [");
+    for f in &t.fields {
+        let ty = if f.count == 1 {
+            ctype(f.ty)
+        } else {
+            format!("{} * {}", ctype(f.ty), f.count)
+        };
+        let _ = writeln!(
+            out,
+            "        (\"{}\", {ty}),  # offset {}",
+            f.name, f.offset
+        );
+    }
+    let _ = writeln!(out, "    ]");
+    let _ = writeln!(out, "    SIZE = {}", t.size);
+    if let Some(name) = t.type_name {
+        let _ = writeln!(
+            out,
+            "\n    @staticmethod\n    def type_name() -> str:\n        return \"{name}\""
+        );
+    }
+}
+
+/// The Python module.
+pub fn python() -> String {
+    let mut out = String::new();
+    out.push_str(
+        "\"\"\"The wire messages of ipc-types as ctypes structures, with the wire enums, the \
+         constants and\nevery topic's QoS.\n\nGenerated by `sono-ipc layout --python` from \
+         ipc-types/src/layout.rs: do not edit; regenerate with\n\n    \
+         target/release/sono-ipc layout --python > clients/python/sono_rig/_wire.py\n\n\
+         (the tests compare this file with a fresh generation).\n\"\"\"\n\n\
+         import ctypes\nimport enum\nfrom typing import NamedTuple\n\n",
+    );
+    for (name, value) in layout::integer_constants() {
+        let _ = writeln!(out, "{name} = {value}");
+    }
+    for (name, value) in layout::real_constants() {
+        let _ = writeln!(out, "{name} = {value:?}");
+    }
+    for e in layout::enums() {
+        let _ = writeln!(out, "\n\nclass {}(enum.IntEnum):", e.name);
+        for (variant, code) in &e.variants {
+            let _ = writeln!(out, "    {variant} = {code}");
+        }
+    }
+    out.push_str("\n\n#: `RobotState.fault_bits`: bit -> name.\nFAULT_BITS = {\n");
+    for (bit, name) in layout::fault_bits() {
+        let _ = writeln!(out, "    {bit:#x}: \"{name}\",");
+    }
+    out.push_str("}\n");
+    for t in layout::types() {
+        python_struct(&mut out, &t);
+    }
+    out.push_str(
+        "\n\nclass Topic(NamedTuple):\n    \"\"\"A topic: its message type, the QoS every \
+         process opens it with, whether publishers wake\n    its listeners.\"\"\"\n\n    \
+         name: str\n    message: type\n    qos: dict\n    wakeup: bool\n\n\nTOPICS = {\n",
+    );
+    for t in layout::topics() {
+        let q = t.qos;
+        let _ = writeln!(
+            out,
+            "    \"{name}\": Topic(\"{name}\", {message}, {{\"max_publishers\": {}, \
+             \"max_subscribers\": {}, \"subscriber_max_buffer_size\": {}, \"history_size\": {}, \
+             \"max_loans\": {}, \"max_nodes\": {}}}, {}),",
+            q.max_publishers,
+            q.max_subscribers,
+            q.subscriber_max_buffer_size,
+            q.history_size,
+            q.max_loans,
+            q.max_nodes,
+            if t.wakeup { "True" } else { "False" },
+            name = t.name,
+            message = t.message,
+        );
+    }
+    out.push_str("}\n");
+    out
+}
+
+/// Prints the layout.
+pub fn run(args: &Args) -> anyhow::Result<()> {
+    if args.python {
+        print!("{}", python());
+    } else {
+        println!("{}", serde_json::to_string_pretty(&document())?);
+    }
     Ok(())
 }

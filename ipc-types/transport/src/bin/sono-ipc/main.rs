@@ -4,10 +4,14 @@
 //!   validation result, one line each (also the peer process of the transport's tests);
 //! - `sono-ipc bench` measures one-way latency through iceoryx2 against a Unix domain socket
 //!   pair carrying the same bytes (see BENCHMARKS.md);
-//! - `sono-ipc layout` prints the wire layout (type names, sizes, field offsets, QoS) that peers
-//!   in other languages check theirs against (`clients/python`).
+//! - `sono-ipc layout [--python]` prints the wire layout (type names, sizes, field offsets,
+//!   enums, QoS) that peers in other languages check theirs against, or the Python module
+//!   generated from it (`clients/python`);
+//! - `sono-ipc check TOPIC` gives the Rust verdict on messages given as hex (peers' checks are
+//!   held to it).
 
 mod bench;
+mod check;
 mod layout;
 mod listen;
 
@@ -50,8 +54,11 @@ enum Command {
     Listen(listen::Args),
     /// Measure one-way latency: iceoryx2 vs a Unix domain socket, in two processes.
     Bench(bench::Args),
-    /// Print the wire layout of the messages peers in other languages use, as JSON.
-    Layout,
+    /// Print the wire layout of the messages peers in other languages use, as JSON (or the
+    /// Python module generated from it).
+    Layout(layout::Args),
+    /// The Rust verdict on messages given as hex bytes, one a line on stdin.
+    Check(check::Args),
     /// The second process of `bench` (started by it).
     #[command(hide = true)]
     BenchPeer(bench::PeerArgs),
@@ -62,6 +69,7 @@ fn main() -> anyhow::Result<()> {
         Command::Listen(args) => listen::run(&args),
         Command::Bench(args) => bench::run(&args),
         Command::BenchPeer(args) => bench::peer(&args),
-        Command::Layout => layout::run(),
+        Command::Layout(args) => layout::run(&args),
+        Command::Check(args) => check::run(&args),
     }
 }
