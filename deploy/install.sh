@@ -8,7 +8,7 @@ cd "$(dirname "$0")/.."
 id sono >/dev/null 2>&1 || useradd --system --user-group --home-dir /var/lib/sono --shell /usr/sbin/nologin sono
 install -d -o sono -g sono -m 0770 /var/lib/sono /var/lib/sono/faults /var/lib/sono/scans
 install -d -m 0755 /etc/sono /usr/share/sono/models
-for bin in sono-control sono-scorer sono-planner sono-imaging sonoctl sono-ipc sono-can; do
+for bin in sono-control sono-scorer sono-planner sono-imaging sono-ros2-bridge sonoctl sono-ipc sono-can; do
     if [ -x "target/release/$bin" ]; then install -m 0755 "target/release/$bin" /usr/bin/; fi
 done
 [ -f /etc/sono/sono.toml ] || install -m 0640 -g sono config/sono-real-arm.toml /etc/sono/sono.toml
