@@ -53,9 +53,14 @@ fn killed_planners_lose_no_evaluation_and_count_none_twice() {
             // Every snapshot of the log taken at a kill: what must still be there at the end.
             let mut snapshots: Vec<Vec<sono_planner::machine::Evaluation>> = Vec::new();
             let done = loop {
+                let spawned = sono_ipc::now_ns();
                 let planner = rig.planner(runs);
                 runs += 1;
-                client.wait_for(&planner, "from a live planner", |_| true);
+                // A status of this planner, not one the killed one left in the queue: a Start
+                // sent before the new planner listens would be lost.
+                client.wait_for(&planner, "from the new planner", |s| {
+                    s.header.stamp_ns > spawned
+                });
                 client.send(start(prior, SearchVars::Xyf, budget));
                 // Where to kill: one run in five while it starts (fitting the prior, opening or
                 // creating the log), the others once the next evaluation is logged and a random
@@ -89,7 +94,11 @@ fn killed_planners_lose_no_evaluation_and_count_none_twice() {
                     if due && !spare {
                         break;
                     }
-                    assert!(t0.elapsed() < DEADLINE, "scan {scan} made no progress");
+                    assert!(
+                        t0.elapsed() < Duration::from_secs(120),
+                        "scan {scan} made no progress in 120 s; the planner said:\n{}",
+                        planner.stderr()
+                    );
                     std::thread::sleep(Duration::from_millis(1));
                 }
                 if let Some(s) = finished {

@@ -139,6 +139,11 @@ impl Planner {
         std::fs::read_to_string(&self.stderr).unwrap_or_default()
     }
 
+    /// Waits for the process to exit by itself.
+    pub fn wait(&mut self) -> std::process::ExitStatus {
+        self.child.wait().unwrap()
+    }
+
     pub fn signal(&mut self, signal: i32) -> std::process::ExitStatus {
         // SAFETY: kill(2) on our own child's pid; no memory is involved.
         assert_eq!(unsafe { libc::kill(self.child.id() as i32, signal) }, 0);
