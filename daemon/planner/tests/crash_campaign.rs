@@ -42,6 +42,7 @@ fn killed_planners_lose_no_evaluation_and_count_none_twice() {
     let started = Instant::now();
     {
         let mut client = Client::new(&rig);
+        let mut last_done = 0;
         for scan in 0..scans {
             let prior = if scan % 2 == 0 {
                 PriorKind::Zero
@@ -52,7 +53,7 @@ fn killed_planners_lose_no_evaluation_and_count_none_twice() {
             let mut id = None;
             // Every snapshot of the log taken at a kill: what must still be there at the end.
             let mut snapshots: Vec<Vec<sono_planner::machine::Evaluation>> = Vec::new();
-            let done = loop {
+            let id = loop {
                 let spawned = sono_ipc::now_ns();
                 let planner = rig.planner(runs);
                 runs += 1;
@@ -75,7 +76,12 @@ fn killed_planners_lose_no_evaluation_and_count_none_twice() {
                 let mut finished = None;
                 loop {
                     if let Some(s) = client.latest() {
-                        if id.is_none() && s.state == ScanState::Running as u32 {
+                        // This scan's id: the first newer than the last one done (a short scan
+                        // may be Running and Done between two looks).
+                        if id.is_none()
+                            && s.scan_id > last_done
+                            && s.state != ScanState::Idle as u32
+                        {
                             id = Some(s.scan_id);
                         }
                         if Some(s.scan_id) == id && s.state == ScanState::Done as u32 {
@@ -103,7 +109,7 @@ fn killed_planners_lose_no_evaluation_and_count_none_twice() {
                 }
                 if let Some(s) = finished {
                     drop(planner);
-                    break s;
+                    break s.scan_id;
                 }
                 let mut planner = planner;
                 planner.signal(libc::SIGKILL);
@@ -112,10 +118,15 @@ fn killed_planners_lose_no_evaluation_and_count_none_twice() {
                     // Readable after any kill: a torn last line is passed over, never an error.
                     let c = log::read(&log::path_of(&rig.logs(), id))
                         .unwrap_or_else(|e| panic!("scan {id} unreadable after a kill: {e}"));
+                    let closed = matches!(c.end, Some(Line::Done(_)));
                     snapshots.push(c.evaluations);
+                    // Killed after it wrote its Done line, before the status said so: done.
+                    if closed {
+                        break id;
+                    }
                 }
             };
-            let id = done.scan_id;
+            last_done = id;
             let c = check_log(&rig, id);
             let Some(Line::Done(d)) = &c.end else {
                 panic!("scan {id} has no done line")
