@@ -94,20 +94,29 @@ const DEFAULT_QOS: QosProfile = QosProfile::publisher_default()
     .durability(Durability::Volatile)
     .history(History::KeepLast { depth: 10 });
 
+fn topic(
+    node: &Node,
+    namespace: &str,
+    name: &str,
+    (package, ty): (&str, &str),
+    qos: &QosProfile,
+) -> anyhow::Result<ros2_client::dds::rustdds::Topic> {
+    node.create_topic(
+        &Name::new(namespace, name).map_err(|e| anyhow::anyhow!("topic {name}: {e:?}"))?,
+        MessageTypeName::new(package, ty),
+        qos,
+    )
+    .map_err(|e| anyhow::anyhow!("topic {name}: {e:?}"))
+}
+
 fn publisher<M: Serialize>(
     node: &mut Node,
     namespace: &str,
     name: &str,
-    (package, ty): (&str, &str),
+    ty: (&str, &str),
     qos: QosProfile,
 ) -> anyhow::Result<Publisher<M>> {
-    let topic = node
-        .create_topic(
-            &Name::new(namespace, name).map_err(|e| anyhow::anyhow!("topic {name}: {e:?}"))?,
-            MessageTypeName::new(package, ty),
-            &qos,
-        )
-        .map_err(|e| anyhow::anyhow!("topic {name}: {e:?}"))?;
+    let topic = topic(node, namespace, name, ty, &qos)?;
     node.create_publisher(&topic, None)
         .map_err(|e| anyhow::anyhow!("publisher {name}: {e:?}"))
 }
@@ -116,15 +125,9 @@ fn subscription<M: DeserializeOwned + 'static>(
     node: &mut Node,
     namespace: &str,
     name: &str,
-    (package, ty): (&str, &str),
+    ty: (&str, &str),
 ) -> anyhow::Result<Subscription<M>> {
-    let topic = node
-        .create_topic(
-            &Name::new(namespace, name).map_err(|e| anyhow::anyhow!("topic {name}: {e:?}"))?,
-            MessageTypeName::new(package, ty),
-            &DEFAULT_QOS,
-        )
-        .map_err(|e| anyhow::anyhow!("topic {name}: {e:?}"))?;
+    let topic = topic(node, namespace, name, ty, &DEFAULT_QOS)?;
     node.create_subscription(&topic, None)
         .map_err(|e| anyhow::anyhow!("subscription {name}: {e:?}"))
 }

@@ -210,16 +210,7 @@ impl Rig {
             .position(|(n, _)| n == name)
             .unwrap_or_else(|| panic!("no process {name}"));
         let (_, mut child) = self.children.remove(index);
-        let start = Instant::now();
-        while start.elapsed() < timeout {
-            if let Ok(Some(status)) = child.try_wait() {
-                return status.code();
-            }
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        let _ = child.kill();
-        let _ = child.wait();
-        None
+        exit_within(&mut child, timeout)
     }
 
     /// The whole log of a started process so far.
@@ -492,6 +483,11 @@ fn watch_states(settings: &IpcSettings, trace: &Mutex<Trace>, stop: &AtomicBool)
 fn terminate(child: &mut Child, timeout: Duration) -> Option<i32> {
     // SAFETY: kill(2) on our own child's pid.
     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    exit_within(child, timeout)
+}
+
+/// The child's exit code once it exits within `timeout`; `None` (and SIGKILL) otherwise.
+fn exit_within(child: &mut Child, timeout: Duration) -> Option<i32> {
     let start = Instant::now();
     while start.elapsed() < timeout {
         if let Ok(Some(status)) = child.try_wait() {

@@ -132,8 +132,8 @@ fn python_nodes(rig: &mut Rig) -> BTreeMap<u8, Value> {
     );
     json_lines(&rig.log("canopen-devices"))
         .into_iter()
-        .filter_map(|v| Some((v.get("downloads")?.is_array(), v)))
-        .map(|(_, v)| (v["node"].as_u64().unwrap() as u8, v))
+        .filter(|v| v.get("downloads").is_some())
+        .map(|v| (v["node"].as_u64().unwrap() as u8, v))
         .collect()
 }
 
@@ -388,6 +388,7 @@ fn tshark_decodes_the_controllers_start_up_as_the_plan_it_logged() {
     let cfg = sono_rt_config::Config::load(&rig.config).unwrap();
     let buses: Vec<u8> = {
         let mut b = cfg.arm.drive_buses.clone();
+        b.sort_unstable();
         b.dedup();
         b
     };
